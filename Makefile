@@ -1,0 +1,136 @@
+# mehas - the single entry point. `make help` lists the targets.
+.DEFAULT_GOAL := all
+SHELL := /bin/bash
+
+BUILD   := build
+BIN     := $(BUILD)/bin
+OBJ     := $(BUILD)/obj
+VENV    := .venv
+PY      := $(VENV)/bin/python
+CC      ?= cc
+ARM_CC  := arm-none-eabi-gcc
+ARM_NM  := arm-none-eabi-nm
+
+# The core's discipline: C99, every warning an error. Host tools use the same flags.
+WARN    := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic
+OPT     := -O2 -g
+SAN     := -fsanitize=undefined -fno-sanitize-recover=all
+INC     := -Ifirmware/core/include -Ifirmware/port/host -Isim/plant -Isim/sil -Isim/common -Itests/c
+
+CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
+CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
+PLANT_SRC := sim/plant/eha_plant.c
+SCN_SRC   := sim/sil/scenario.c sim/common/toml_lite.c
+HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
+SIL_LIB   := sim/sil/sil_run.c
+
+.PHONY: all setup venv debs bins cross test test-c test-py test-cross bench help clean
+
+help: ## list the targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | sort | expand -t 14
+
+all: setup bins cross ## set up (venv, Debian packages), build everything into build/
+
+# ---- setup ----------------------------------------------------------------------------------
+setup: debs venv ## install what the build needs: Debian packages and the pinned .venv
+
+debs:
+	@bash tools/setup-debian.sh
+
+venv: $(VENV)/.stamp
+$(VENV)/.stamp: requirements.txt
+	@test -x $(PY) || python3 -m venv $(VENV)
+	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	@touch $@
+
+# ---- core bundles: each numeric build of the real core, with only its table global -----------
+define core_bundle
+$(OBJ)/$(1)/core_$(2).o: $(CORE_SRC) firmware/port/host/mehas_core_vt_impl.c $(CORE_HDR) firmware/port/host/mehas_core_vt.h
+	@mkdir -p $(OBJ)/$(1)/$(2)
+	@for f in $(CORE_SRC) firmware/port/host/mehas_core_vt_impl.c; do \
+	  $(CC) $(WARN) $(OPT) $(3) $(4) -DMEHAS_VT_NAME=mehas_core_$(2) $(INC) -c $$$$f -o $(OBJ)/$(1)/$(2)/$$$$(basename $$$$f .c).o || exit 1; done
+	@ld -r -o $$@.tmp $(OBJ)/$(1)/$(2)/*.o
+	@objcopy --keep-global-symbol=mehas_core_$(2) $$@.tmp $$@ && rm -f $$@.tmp
+endef
+$(eval $(call core_bundle,rel,float,,))
+$(eval $(call core_bundle,rel,fixed,-DMEHAS_NUMERIC_FIXED,))
+$(eval $(call core_bundle,ubsan,float,,$(SAN)))
+$(eval $(call core_bundle,ubsan,fixed,-DMEHAS_NUMERIC_FIXED,$(SAN)))
+
+CORES_REL   := $(OBJ)/rel/core_float.o $(OBJ)/rel/core_fixed.o
+CORES_UBSAN := $(OBJ)/ubsan/core_float.o $(OBJ)/ubsan/core_fixed.o
+
+# ---- host programs ----------------------------------------------------------------------------
+bins: $(BIN)/mehas-sil $(BIN)/mehas-bench ## build the host programs
+
+$(BIN)/mehas-sil: sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h) $(CORE_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
+
+$(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h) $(CORE_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) -O2 $(INC) tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
+
+# ---- cross build: Cortex-M0+ fixed (no FPU, no float code allowed), Cortex-M4F float ----------
+ARM_WARN := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic -Os -ffunction-sections -fdata-sections
+M0_FLAGS := -mcpu=cortex-m0plus -mthumb -DMEHAS_NUMERIC_FIXED
+M4_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -fno-math-errno -Wdouble-promotion
+CROSS_SRC := $(CORE_SRC) firmware/port/blank/mehas_port_blank.c
+
+cross: $(BUILD)/arm/m0plus-fixed.elf $(BUILD)/arm/m4f-float.elf ## cross-build the core + blank port for Cortex-M0+ (fixed) and M4F (float)
+
+$(BUILD)/arm/m0plus-fixed.elf: $(CROSS_SRC) $(CORE_HDR) firmware/port/port.h
+	@mkdir -p $(BUILD)/arm/m0plus
+	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -Ifirmware/core/include -Ifirmware/port -c $$f -o $(BUILD)/arm/m0plus/$$(basename $$f .c).o || exit 1; done
+	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BUILD)/arm/m0plus/*.o -o $@
+	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
+
+$(BUILD)/arm/m4f-float.elf: $(CROSS_SRC) $(CORE_HDR) firmware/port/port.h
+	@mkdir -p $(BUILD)/arm/m4f
+	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M4_FLAGS) -Ifirmware/core/include -Ifirmware/port -c $$f -o $(BUILD)/arm/m4f/$$(basename $$f .c).o || exit 1; done
+	$(ARM_CC) $(M4_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BUILD)/arm/m4f/*.o -lm -o $@
+	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
+
+# ---- tests ----------------------------------------------------------------------------------
+C_TESTS := $(BIN)/test_plant $(BIN)/test_scenario $(BIN)/test_core $(BIN)/test_fixed_prims
+
+$(BIN)/test_plant: tests/c/test_plant.c $(PLANT_SRC) sim/plant/eha_plant.h tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_plant.c $(PLANT_SRC) -lm -o $@
+
+$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) sim/sil/scenario.h sim/common/toml_lite.h tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_scenario.c $(SCN_SRC) -lm -o $@
+
+# fixed vs float, parameter path, API behaviour: both real builds, under UBSan
+$(BIN)/test_core: tests/c/test_core.c $(HOST_SRC) $(CORES_UBSAN) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_core.c $(HOST_SRC) $(CORES_UBSAN) -lm -o $@
+
+# the fixed-point primitives against exact references, under UBSan
+$(BIN)/test_fixed_prims: tests/c/test_fixed_prims.c firmware/core/src/mehas_gain.c $(CORE_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -DMEHAS_NUMERIC_FIXED $(INC) -Ifirmware/core/src tests/c/test_fixed_prims.c firmware/core/src/mehas_gain.c -lm -o $@
+
+test: all test-cross test-c test-py ## run every test
+
+test-c: $(C_TESTS) ## C unit tests (UBSan/ASan)
+	@set -e; for t in $(C_TESTS); do $$t; done
+
+# The fixed build must carry no floating-point code: no soft-float helper may be referenced.
+test-cross: cross ## check the cross objects: no float code in the M0+ fixed build
+	@if $(ARM_NM) $(BUILD)/arm/m0plus/mehas_*.o | grep -E ' U (__aeabi_[fd]|__aeabi_[ui]2[fd]|__aeabi_[fd]2|__(add|sub|mul|div)[sd]f3|__float|__fix|__extend|__trunc|sqrtf?|fabs)' ; then \
+	  echo "test-cross: FAIL: floating-point symbols in the fixed Cortex-M0+ core"; exit 1; fi
+	@if arm-none-eabi-objdump -d $(BUILD)/arm/m0plus/mehas_*.o | grep -qE '\bv(add|mul|div|sqrt|mov)\.f'; then \
+	  echo "test-cross: FAIL: FPU instructions in the fixed core"; exit 1; fi
+	@n=$$($(ARM_NM) -u $(BUILD)/arm/m0plus/mehas_*.o | grep -c ' U ' || true); \
+	  echo "test-cross: 1 passed, 0 failed (fixed M0+ core references $$n external symbols, none floating-point)"
+
+test-py: bins venv ## Python tests (oracle, SIL)
+	@$(PY) -m pytest -q tests/py
+
+bench: bins ## print measured figures (not a test)
+	@$(BIN)/mehas-bench
+
+clean: ## remove build products
+	rm -rf $(BUILD)

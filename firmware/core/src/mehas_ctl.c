@@ -1,0 +1,457 @@
+/* mehas_ctl.c - the synchronization controller of one node, written once for both numeric builds.
+ *
+ * Per period k (docs/core.md has the derivation):
+ *   z      = [x1, x2, -th1 x1 - th2 x2 + th3 x3]                 (Lie-derivative coordinates)
+ *   dhat   : observer update (paper eq. 12 distributed, or the local DOB, or none)
+ *   zc     = z, with zc3 = z3 + dhat for the local observer        (control coordinates)
+ *   e      = sum_j a_ij (zc - z_j)                                 (neighbours, extrapolated)
+ *   s      = -Kv e = Bc^T P^-1 e                                   (broadcast with zc)
+ *   v      = Kp zc + c Kv e + comp,   comp = q dhat (paper) | th2 dhat (local) | 0
+ *   u      = (v - Lf^3 h) / (th3 th6 sqrt(ps - sgn(.) x3/Ap))      (eq. 5-6, sign from numerator)
+ * Predictive linearization: u is computed once from x(t_k), the plant model is stepped T/2 with
+ * it (Euler), and u is recomputed at the predicted mid-period state, with neighbours
+ * extrapolated to the same instant. Under a zero-order hold this makes the linearization error
+ * second order in T instead of first order (notes §3).
+ */
+#include "mehas_num.h"
+#include "mehas_params_internal.h"
+
+enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
+enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
+
+const char *mehas_numeric_name(void)
+{
+#ifdef MEHAS_NUMERIC_FIXED
+    return "fixed";
+#else
+    return "float";
+#endif
+}
+
+static void bytes_zero(void *p, uint32_t n)
+{
+    unsigned char *b = (unsigned char *)p;
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        b[i] = 0u;
+    }
+}
+
+int mehas_ctl_init(mehas_ctl_t *ctl)
+{
+    if (ctl == 0) {
+        return MEHAS_ERR_ARG;
+    }
+    bytes_zero(ctl, (uint32_t)sizeof *ctl);
+    return MEHAS_OK;
+}
+
+static mehas_gain_t gain_param(const mehas_params_t *p, mehas_param_id_t id)
+{
+    mehas_gain_t g;
+    (void)mh_gain_from_f32(p->scalar_f32[id], &g); /* validated before use */
+    return g;
+}
+
+static int32_t int_param(const mehas_params_t *p, mehas_param_id_t id)
+{
+    return mehas_f32_to_int(p->scalar_f32[id]);
+}
+
+/* a > b for gains */
+static int gain_gt(mehas_gain_t a, mehas_gain_t b)
+{
+    return mh_gain_sign(mh_gain_add(a, mh_gain_neg(b))) > 0;
+}
+
+int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
+{
+    mehas_ctl_t c;
+    mehas_gain_t a0, a1, a2, period, half, one, ps, margin;
+    uint32_t i, k;
+    int rc;
+    if (ctl == 0 || p == 0) {
+        return MEHAS_ERR_ARG;
+    }
+    /* Re-validate everything: the set may come from storage rather than mehas_params_set. */
+    for (i = 0; i < (uint32_t)MEHAS_PARAM_NBR_ID; i++) {
+        rc = mehas_param_check((mehas_param_id_t)i, p->scalar_f32[i]);
+        if (rc != MEHAS_OK) {
+            return rc;
+        }
+    }
+    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
+        rc = mehas_param_check(MEHAS_PARAM_NBR_ID, p->nbr_id_f32[k]);
+        if (rc == MEHAS_OK) {
+            rc = mehas_param_check(MEHAS_PARAM_NBR_WEIGHT, p->nbr_weight_f32[k]);
+        }
+        if (rc != MEHAS_OK) {
+            return rc;
+        }
+    }
+    bytes_zero(&c, (uint32_t)sizeof c);
+    c.node_id = (uint8_t)int_param(p, MEHAS_PARAM_NODE_ID);
+    c.period_us = (uint32_t)int_param(p, MEHAS_PARAM_PERIOD_US);
+    c.consensus_divider = (uint16_t)int_param(p, MEHAS_PARAM_CONSENSUS_DIVIDER);
+    c.linearization = (uint8_t)int_param(p, MEHAS_PARAM_LINEARIZATION);
+    c.observer = (uint8_t)int_param(p, MEHAS_PARAM_OBSERVER);
+    c.timeout_ticks = (uint32_t)int_param(p, MEHAS_PARAM_NBR_TIMEOUT_US) / c.period_us;
+
+    c.th1 = gain_param(p, MEHAS_PARAM_THETA1);
+    c.th2 = gain_param(p, MEHAS_PARAM_THETA2);
+    c.th3 = gain_param(p, MEHAS_PARAM_THETA3);
+    c.th4 = gain_param(p, MEHAS_PARAM_THETA4);
+    c.th5 = gain_param(p, MEHAS_PARAM_THETA5);
+    c.th6 = gain_param(p, MEHAS_PARAM_THETA6);
+    c.th36 = mh_gain_mul(c.th3, c.th6);
+    /* Lf^3 h = th1 th2 x1 - (th1 - th2^2 + th3 th4) x2 - (th2 th3 + th3 th5) x3  (eq. 4) */
+    c.lf1 = mh_gain_mul(c.th1, c.th2);
+    c.lf2 = mh_gain_add(mh_gain_add(c.th1, mh_gain_neg(mh_gain_mul(c.th2, c.th2))),
+                        mh_gain_mul(c.th3, c.th4));
+    c.lf3 = mh_gain_mul(c.th3, mh_gain_add(c.th2, c.th5));
+    c.inv_area = mh_gain_inv(gain_param(p, MEHAS_PARAM_PISTON_AREA_M2));
+
+    /* Kp must place the poles of s^3 + a2 s^2 + a1 s + a0 in the left half plane (Routh). */
+    for (i = 0; i < 3u; i++) {
+        c.kp[i] = gain_param(p, (mehas_param_id_t)((uint32_t)MEHAS_PARAM_KP0 + i));
+        c.kvneg[i] = mh_gain_neg(gain_param(p, (mehas_param_id_t)((uint32_t)MEHAS_PARAM_KV0 + i)));
+        c.ckv[i] = mh_gain_mul(gain_param(p, MEHAS_PARAM_C), mh_gain_neg(c.kvneg[i]));
+    }
+    a0 = mh_gain_neg(c.kp[0]);
+    a1 = mh_gain_neg(c.kp[1]);
+    a2 = mh_gain_neg(c.kp[2]);
+    if (mh_gain_sign(a0) <= 0 || mh_gain_sign(a2) <= 0 || !gain_gt(mh_gain_mul(a1, a2), a0)) {
+        return MEHAS_ERR_CONFIG;
+    }
+
+    c.qd = gain_param(p, MEHAS_PARAM_QD);
+    c.l = gain_param(p, MEHAS_PARAM_LOCAL_GAIN_PER_S);
+    period = mh_gain_mul(mh_gain_from_int((int32_t)c.period_us), mh_gain_inv(mh_gain_from_int(1000000)));
+    half = mh_gain_inv(mh_gain_from_int(2));
+    one = mh_gain_from_int(1);
+    c.period_s = mh_gain_to_sig(period, Q_T);
+    c.half_period_s = mh_gain_to_sig(mh_gain_mul(period, half), Q_T);
+    c.lt = mh_gain_mul(c.l, period);
+    c.qt = mh_gain_mul(c.qd, period);
+    c.mdt = mh_gain_mul(gain_param(p, MEHAS_PARAM_MD), period);
+    /* Discrete observers: keep the Euler/trapezoid steps well inside their stability region. */
+    if (gain_gt(c.lt, half) || gain_gt(c.mdt, one)) {
+        return MEHAS_ERR_CONFIG;
+    }
+
+    ps = gain_param(p, MEHAS_PARAM_SUPPLY_PRESSURE_PA);
+    margin = gain_param(p, MEHAS_PARAM_SQRT_MARGIN_PA);
+    if (!gain_gt(ps, margin)) {
+        return MEHAS_ERR_CONFIG;
+    }
+    c.ps_pa = mh_gain_to_sig(ps, Q_P);
+    c.margin_pa = mh_gain_to_sig(margin, Q_P);
+    c.umax = mh_gain_to_sig(gain_param(p, MEHAS_PARAM_VALVE_LIMIT_V), Q_U);
+
+    c.lii = mh_gain_from_int(0);
+    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
+        int32_t id = mehas_f32_to_int(p->nbr_id_f32[k]);
+        mehas_gain_t w;
+        (void)mh_gain_from_f32(p->nbr_weight_f32[k], &w);
+        if (id == (int32_t)MEHAS_NBR_UNUSED || mh_gain_sign(w) <= 0) {
+            continue;
+        }
+        if (id == (int32_t)c.node_id) {
+            return MEHAS_ERR_CONFIG;
+        }
+        for (i = 0; i < c.n_nbrs; i++) {
+            if (c.nbr[i].id == (uint8_t)id) {
+                return MEHAS_ERR_CONFIG;
+            }
+        }
+        c.nbr[c.n_nbrs].id = (uint8_t)id;
+        c.nbr[c.n_nbrs].weight = w;
+        c.n_nbrs++;
+        c.lii = mh_gain_add(c.lii, w);
+    }
+    c.configured = 1u;
+    *ctl = c;
+    return MEHAS_OK;
+}
+
+int mehas_ctl_reset(mehas_ctl_t *ctl)
+{
+    uint32_t k;
+    if (ctl == 0) {
+        return MEHAS_ERR_ARG;
+    }
+    if (ctl->configured == 0u) {
+        return MEHAS_ERR_STATE;
+    }
+    ctl->started = 0u;
+    ctl->xi = mh_zero();
+    ctl->dhat = mh_zero();
+    ctl->z3_prev = mh_zero();
+    ctl->s_prev = mh_zero();
+    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
+        ctl->nbr[k].valid = 0u;
+    }
+    return MEHAS_OK;
+}
+
+int mehas_ctl_nbr_update(mehas_ctl_t *ctl, const mehas_state_msg_t *msg)
+{
+    uint32_t k;
+    if (ctl == 0 || msg == 0) {
+        return MEHAS_ERR_ARG;
+    }
+    if (ctl->configured == 0u) {
+        return MEHAS_ERR_STATE;
+    }
+    for (k = 0; k < ctl->n_nbrs; k++) {
+        mehas_nbr_t *n = &ctl->nbr[k];
+        if (n->id == msg->node_id) {
+            /* wrap-safe "newer than": keep the latest sample only */
+            if (n->valid == 0u || (int32_t)(msg->tick - n->msg.tick) > 0) {
+                n->msg = *msg;
+                n->valid = 1u;
+            }
+            return MEHAS_OK;
+        }
+    }
+    return MEHAS_ERR_UNKNOWN_NODE;
+}
+
+typedef struct {
+    mehas_num_t x1, x2, x3; /* Q_X1, Q_X2, Q_X3 */
+    mehas_num_t zc3;        /* Q_Z3, control coordinates */
+} node_point_t;
+
+typedef struct {
+    mehas_num_t s;          /* Q_V: -Kv e */
+    mehas_num_t v_cons;     /* Q_V: c Kv e */
+    mehas_num_t sum_as;     /* Q_V: sum_j a_ij s_j over active neighbours */
+    mehas_gain_t lii;       /* sum of active weights */
+    uint32_t stale_mask;
+    uint8_t n_active;
+} cons_t;
+
+/* Consensus sums at offset (2*age + extra_half) half periods from each neighbour's sample.
+ * Bounded by the neighbour table size. */
+static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, uint32_t extra_half,
+                      int extrapolate, cons_t *out)
+{
+    mh_acc_t e1 = mh_acc_zero(), e2 = mh_acc_zero(), e3 = mh_acc_zero(), as = mh_acc_zero();
+    mehas_num_t ev1, ev2, ev3;
+    uint32_t k;
+    out->stale_mask = 0u;
+    out->n_active = 0u;
+    out->lii = mh_gain_from_int(0);
+    for (k = 0; k < c->n_nbrs; k++) {
+        const mehas_nbr_t *n = &c->nbr[k];
+        int32_t dt = (int32_t)(tick - n->msg.tick);
+        uint32_t age = (dt > 0) ? (uint32_t)dt : 0u;
+        mehas_num_t z1, z2, z3;
+        if (n->valid == 0u || (c->timeout_ticks > 0u && age > c->timeout_ticks)) {
+            out->stale_mask |= (uint32_t)1u << k;
+            continue;
+        }
+        z1 = mh_from_raw(n->msg.z1_m_q24, Q_X1);
+        z2 = mh_from_raw(n->msg.z2_m_s_q24, Q_X2);
+        z3 = mh_from_raw(n->msg.z3_m_s2_q16, Q_Z3);
+        if (extrapolate) {
+            /* chain of integrators: z1 += tau z2 + tau^2/2 z3, z2 += tau z3 */
+            mehas_num_t tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age + extra_half), 0), 0,
+                                      Q_TAU);
+            mehas_num_t tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
+            z1 = mh_add(z1, mh_add(mh_smul(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
+            z2 = mh_add(z2, mh_smul(tau, Q_TAU, z3, Q_Z3, Q_X2));
+        }
+        e1 = mh_acc_gmac(e1, n->weight, mh_sub(pt->x1, z1), Q_X1, Q_X1);
+        e2 = mh_acc_gmac(e2, n->weight, mh_sub(pt->x2, z2), Q_X2, Q_X2);
+        e3 = mh_acc_gmac(e3, n->weight, mh_sub(pt->zc3, z3), Q_Z3, Q_Z3);
+        as = mh_acc_gmac(as, n->weight, mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_V);
+        out->lii = mh_gain_add(out->lii, n->weight);
+        out->n_active++;
+    }
+    ev1 = mh_acc_out(e1, Q_X1);
+    ev2 = mh_acc_out(e2, Q_X2);
+    ev3 = mh_acc_out(e3, Q_Z3);
+    {
+        mh_acc_t s = mh_acc_zero(), vc = mh_acc_zero();
+        s = mh_acc_gmac(s, c->kvneg[0], ev1, Q_X1, Q_V);
+        s = mh_acc_gmac(s, c->kvneg[1], ev2, Q_X2, Q_V);
+        s = mh_acc_gmac(s, c->kvneg[2], ev3, Q_Z3, Q_V);
+        vc = mh_acc_gmac(vc, c->ckv[0], ev1, Q_X1, Q_V);
+        vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
+        vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
+        out->s = mh_acc_out(s, Q_V);
+        out->v_cons = mh_acc_out(vc, Q_V);
+    }
+    out->sum_as = mh_acc_out(as, Q_V);
+}
+
+/* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
+static mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
+{
+    mh_acc_t a = mh_acc_zero();
+    a = mh_acc_gmac(a, c->th3, x3, Q_X3, Q_Z3);
+    a = mh_acc_gmac(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
+    a = mh_acc_gmac(a, c->th2, mh_neg(x2), Q_X2, Q_Z3);
+    return mh_acc_out(a, Q_Z3);
+}
+
+/* v = Kp zc + c Kv e + comp, Q_V */
+static mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
+{
+    mh_acc_t a = mh_acc_zero();
+    a = mh_acc_gmac(a, c->kp[0], pt->x1, Q_X1, Q_V);
+    a = mh_acc_gmac(a, c->kp[1], pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac(a, c->kp[2], pt->zc3, Q_Z3, Q_V);
+    a = mh_acc_add(a, v_cons, Q_V, Q_V);
+    a = mh_acc_add(a, comp, Q_V, Q_V);
+    return mh_acc_out(a, Q_V);
+}
+
+/* Feedback linearization (eq. 5-6). sgn(u) = sgn(v - Lf^3 h) because gamma > 0. Returns u in Q_U,
+ * clamped to +-umax, and phi (Q_PHI) for the predictor. */
+static mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
+                             mehas_num_t *phi_out)
+{
+    mh_acc_t a = mh_acc_zero();
+    mehas_num_t num, pl, dp, phi, u;
+    a = mh_acc_add(a, v, Q_V, Q_V);
+    a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
+    a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
+    num = mh_acc_out(a, Q_V);
+    if (mh_at_rail(num)) {
+        *flags |= MEHAS_LIMIT_NUMERIC;
+    }
+    pl = mh_gmul(c->inv_area, pt->x3, Q_X3, Q_P);
+    dp = mh_is_neg(num) ? mh_add(c->ps_pa, pl) : mh_sub(c->ps_pa, pl);
+    if (mh_lt(dp, c->margin_pa)) {
+        dp = c->margin_pa;
+        *flags |= MEHAS_LIMIT_SQRT;
+    }
+    phi = mh_sqrt_pa(dp);
+    *phi_out = phi;
+    u = mh_div_gs(num, Q_V, c->th36, phi, Q_PHI, Q_U);
+    if (mh_lt(c->umax, u)) {
+        u = c->umax;
+        *flags |= MEHAS_LIMIT_VALVE;
+    } else if (mh_lt(u, mh_neg(c->umax))) {
+        u = mh_neg(c->umax);
+        *flags |= MEHAS_LIMIT_VALVE;
+    }
+    return u;
+}
+
+int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, mehas_output_t *out,
+                   mehas_state_msg_t *state_out)
+{
+    mehas_ctl_t *c = ctl;
+    node_point_t pt;
+    cons_t cs;
+    mehas_num_t z3, dhat, comp, v, u, phi;
+    uint32_t flags = 0u;
+    const int predictive = (ctl != 0) && (ctl->linearization == LIN_PREDICTIVE);
+    if (ctl == 0 || in == 0 || out == 0 || state_out == 0) {
+        return MEHAS_ERR_ARG;
+    }
+    if (c->configured == 0u) {
+        return MEHAS_ERR_STATE;
+    }
+    pt.x1 = mh_from_raw(in->x1_m_q24, Q_X1);
+    pt.x2 = mh_from_raw(in->x2_m_s_q24, Q_X2);
+    pt.x3 = mh_from_raw(in->x3_N_q11, Q_X3);
+    z3 = z3_of(c, pt.x1, pt.x2, pt.x3);
+
+    /* Neighbour sums at t_k: s_k (broadcast) and, for the paper observer, sum a_ij s_j. */
+    pt.zc3 = z3; /* provisional for the local observer, fixed below */
+
+    /* ---- observer ---- */
+    dhat = c->dhat;
+    if (c->observer == OBS_LOCAL) {
+        /* dhat = xi + l x2, xi' = -l (z3 + dhat): dhat' = l (d - dhat), since x2' = z3 + d.
+         * Trapezoid on z3 over the last period keeps the discretization error O(T^2). */
+        if (c->started == 0u) {
+            c->xi = mh_neg(mh_gmul(c->l, pt.x2, Q_X2, Q_Z3));
+        } else {
+            mehas_num_t z3avg = mh_half(mh_add(c->z3_prev, z3));
+            c->xi = mh_sub(c->xi, mh_gmul(c->lt, mh_add(z3avg, c->dhat), Q_Z3, Q_Z3));
+        }
+        dhat = mh_add(c->xi, mh_gmul(c->l, pt.x2, Q_X2, Q_Z3));
+        pt.zc3 = mh_add(z3, dhat);
+    }
+    consensus(c, tick, &pt, 0u, predictive, &cs);
+    if (c->observer == OBS_PAPER) {
+        /* eq. 12, distributed: dhat' = -q (l_ii s_i - sum_j a_ij s_j) - Md dhat, forward Euler
+         * with last period's own s_i and the neighbours' latest s_j. */
+        if (c->started == 0u) {
+            dhat = mh_zero();
+        } else {
+            mehas_num_t ls = mh_sub(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V), cs.sum_as);
+            dhat = mh_sub(dhat, mh_add(mh_gmul(c->qt, ls, Q_V, Q_Z3), mh_gmul(c->mdt, dhat, Q_Z3, Q_Z3)));
+        }
+        comp = mh_gmul(c->qd, dhat, Q_Z3, Q_V);
+    } else if (c->observer == OBS_LOCAL) {
+        comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V); /* cancels the -th2 d entering z3' */
+    } else {
+        dhat = mh_zero();
+        comp = mh_zero();
+    }
+    if (mh_at_rail(z3) || mh_at_rail(dhat)) {
+        flags |= MEHAS_LIMIT_NUMERIC;
+    }
+
+    /* ---- state message: sampled at t_k, in control coordinates ---- */
+    state_out->tick = tick;
+    state_out->node_id = c->node_id;
+    state_out->z1_m_q24 = mh_to_raw(pt.x1, Q_X1);
+    state_out->z2_m_s_q24 = mh_to_raw(pt.x2, Q_X2);
+    state_out->z3_m_s2_q16 = mh_to_raw(pt.zc3, Q_Z3);
+    state_out->s_m_s3_q8 = mh_to_raw(cs.s, Q_V);
+    out->stale_mask = cs.stale_mask;
+    out->n_active_nbrs = cs.n_active;
+
+    /* ---- control ---- */
+    v = v_of(c, &pt, cs.v_cons, comp);
+    u = linearize(c, &pt, v, &flags, &phi);
+    if (predictive) {
+        /* One Euler step of the model over T/2 with the nominal u, then recompute at the
+         * predicted mid-period state. x2' = z3 + d uses dhat only where it estimates d. */
+        const mehas_num_t h = c->half_period_s;
+        const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
+        node_point_t mid;
+        cons_t cm;
+        mh_acc_t a = mh_acc_zero();
+        mehas_num_t x3dot, z3m;
+        a = mh_acc_gmac(a, c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
+        a = mh_acc_gmac(a, c->th5, mh_neg(pt.x3), Q_X3, Q_X3D);
+        a = mh_acc_gmac(a, c->th6, mh_smul(phi, Q_PHI, u, Q_U, Q_FLOW), Q_FLOW, Q_X3D);
+        x3dot = mh_acc_out(a, Q_X3D);
+        mid.x1 = mh_add(pt.x1, mh_smul(h, Q_T, pt.x2, Q_X2, Q_X1));
+        mid.x2 = mh_add(pt.x2, mh_smul(h, Q_T, mh_add(z3, d_est), Q_Z3, Q_X2));
+        mid.x3 = mh_add(pt.x3, mh_smul(h, Q_T, x3dot, Q_X3D, Q_X3));
+        z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
+        mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
+        consensus(c, tick, &mid, 1u, 1, &cm);
+        v = v_of(c, &mid, cm.v_cons, comp);
+        flags &= ~(MEHAS_LIMIT_VALVE | MEHAS_LIMIT_SQRT); /* the final u decides these */
+        u = linearize(c, &mid, v, &flags, &phi);
+        if (mh_at_rail(x3dot)) {
+            flags |= MEHAS_LIMIT_NUMERIC;
+        }
+    }
+    if (cs.stale_mask != 0u) {
+        flags |= MEHAS_LIMIT_NBR_STALE;
+    }
+
+    out->u_V_q24 = mh_to_raw(u, Q_U);
+    out->dhat_m_s2_q16 = mh_to_raw(dhat, Q_Z3);
+    out->v_m_s3_q8 = mh_to_raw(v, Q_V);
+    out->limit_flags = flags;
+    out->broadcast_due = (uint8_t)((tick % (uint32_t)c->consensus_divider) == 0u);
+
+    c->dhat = dhat;
+    c->z3_prev = z3;
+    c->s_prev = cs.s;
+    c->started = 1u;
+    return MEHAS_OK;
+}

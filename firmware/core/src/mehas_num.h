@@ -1,0 +1,286 @@
+/* mehas_num.h - the numeric layer: the controller is written once against these primitives and
+ * built twice. Internal to the core.
+ *
+ * Signals (mehas_num_t) carry a fixed Q format per signal (MEHAS_Q_* in mehas.h, Q_* below);
+ * every primitive names the Q formats of its operands and result. In the float build the Q
+ * arguments are ignored and the primitives are plain float32 arithmetic.
+ *
+ * Fixed build: signals are int32 with value = raw * 2^-Q. Gains (mehas_gain_t) are block floating
+ * point, value = m * 2^-e with |m| in [2^29, 2^30) (or m = 0), so a parameter keeps 30
+ * significant bits whatever its magnitude. Products use int64 intermediates. Every primitive
+ * rounds to nearest (ties up) and SATURATES to the int32 range of its result; none wraps.
+ * Right shifts of negative values rely on arithmetic shift, checked at compile time below.
+ */
+#ifndef MEHAS_NUM_H
+#define MEHAS_NUM_H
+
+#include <stdint.h>
+#include "mehas/mehas.h"
+
+/* Internal formats beyond the API ones. */
+#define Q_X1 MEHAS_Q_X1
+#define Q_X2 MEHAS_Q_X2
+#define Q_X3 MEHAS_Q_X3
+#define Q_Z3 MEHAS_Q_Z3
+#define Q_V MEHAS_Q_S
+#define Q_U MEHAS_Q_U
+#define Q_P 0    /* pressure [Pa], +-2.1e9 Pa */
+#define Q_PHI 15 /* sqrt(pressure) [sqrt(Pa)], +-65536 */
+#define Q_T 31   /* period [s], < 1 s */
+#define Q_TAU 24 /* extrapolation horizon [s], < 128 s */
+#define Q_X3D 4  /* force rate [N/s], +-1.3e8 N/s */
+#define Q_FLOW 8 /* sqrt(Pa)*V, +-8.4e6 */
+#define Q_ACC_GUARD 8 /* extra fractional bits kept in accumulators */
+
+#ifdef MEHAS_NUMERIC_FIXED
+
+/* Arithmetic right shift of negative values is implementation-defined in C99; the core needs
+ * it to be arithmetic (true for GCC, Clang, IAR, armcc). Fails to compile otherwise. */
+typedef char mehas_asr_check_[((-8 >> 1) == -4) ? 1 : -1];
+
+typedef int64_t mh_acc_t;
+
+static inline int32_t mh_sat32(int64_t v)
+{
+    return (v > (int64_t)INT32_MAX) ? INT32_MAX : ((v < (int64_t)INT32_MIN) ? INT32_MIN : (int32_t)v);
+}
+
+/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
+ * Q: any; saturates. */
+static inline int64_t mh_shift64(int64_t v, int32_t sh)
+{
+    const int64_t lim = (int64_t)1 << 62;
+    if (sh > 0) {
+        if (sh > 62) {
+            return 0;
+        }
+        return (v + ((int64_t)1 << (sh - 1))) >> sh;
+    }
+    if (sh < 0) {
+        int32_t n = -sh;
+        if (v == 0) {
+            return 0;
+        }
+        if (n >= 62) {
+            return (v > 0) ? lim : -lim;
+        }
+        if (v >= (lim >> n)) {
+            return lim;
+        }
+        if (v <= -(lim >> n)) {
+            return -lim;
+        }
+        return v * ((int64_t)1 << n);
+    }
+    return v;
+}
+
+static inline int64_t mh_clamp62(int64_t v)
+{
+    const int64_t lim = (int64_t)1 << 62;
+    return (v > lim) ? lim : ((v < -lim) ? -lim : v);
+}
+
+/* a + b, a - b, -a: same Q in and out; saturate. */
+static inline int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
+static inline int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
+static inline int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
+/* a / 2 (same Q), rounded. */
+static inline int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
+
+/* Re-scale Q qa -> Q qr; saturates. */
+static inline int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
+{
+    return mh_sat32(mh_shift64((int64_t)a, qa - qr));
+}
+
+/* Signal * signal: Q qa * Q qb -> Q qr; int64 product, rounds, saturates. */
+static inline int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
+{
+    return mh_sat32(mh_shift64((int64_t)a * (int64_t)b, qa + qb - qr));
+}
+
+/* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
+static inline int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_sat32(mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - qr));
+}
+
+/* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
+static inline int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32((int64_t)x * (int64_t)n); }
+
+/* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
+ * a few dozen terms are summed, so the sum cannot overflow. */
+static inline mh_acc_t mh_acc_zero(void) { return 0; }
+static inline mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_clamp62(acc + mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - (qr + Q_ACC_GUARD)));
+}
+static inline mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
+}
+static inline int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+{
+    (void)qr;
+    return mh_sat32(mh_shift64(acc, Q_ACC_GUARD));
+}
+
+/* Saturation test on a result: true when a value sits on the rail of its format. */
+static inline int mh_at_rail(int32_t a) { return (a == INT32_MAX) || (a == INT32_MIN); }
+
+/* API raw <-> internal: identical formats in the fixed build. */
+static inline int32_t mh_from_raw(int32_t raw, int32_t q) { (void)q; return raw; }
+static inline int32_t mh_to_raw(int32_t a, int32_t q) { (void)q; return a; }
+static inline int32_t mh_zero(void) { return 0; }
+static inline int mh_is_pos(int32_t a) { return a > 0; }
+static inline int mh_is_neg(int32_t a) { return a < 0; }
+static inline int mh_lt(int32_t a, int32_t b) { return a < b; }
+static inline int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
+static inline int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
+
+/* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI. Bit-by-bit integer square root of p * 2^30,
+ * 32 iterations, rounded to nearest. Saturates (cannot exceed 2^31 for p < 2^31). */
+static inline int32_t mh_sqrt_pa(int32_t p_pa)
+{
+    uint64_t x, r = 0, bit = (uint64_t)1 << 62;
+    int i;
+    if (p_pa <= 0) {
+        return 0;
+    }
+    x = (uint64_t)(uint32_t)p_pa << (2 * Q_PHI);
+    for (i = 0; i < 32; i++) {
+        if (x >= r + bit) {
+            x -= r + bit;
+            r = (r >> 1) + bit;
+        } else {
+            r >>= 1;
+        }
+        bit >>= 2;
+    }
+    if (x > r) {
+        r++; /* round to nearest */
+    }
+    return mh_sat32((int64_t)r);
+}
+
+/* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
+ * normalized first, so the quotient keeps 30 significant bits before the final rounding.
+ * Saturates; d*g must be > 0 (else the result is the rail of num's sign). */
+static inline int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
+                                int32_t qr)
+{
+    int64_t den = (int64_t)g.m * (int64_t)d; /* Q (g.e + qd), |den| < 2^61 */
+    int32_t qden = g.e + qd;
+    int64_t an, q;
+    int neg;
+    if (den <= 0) {
+        return (num >= 0) ? INT32_MAX : INT32_MIN;
+    }
+    while (den >= ((int64_t)1 << 31)) { /* normalize the divisor to 31 bits: at most 30 passes */
+        den >>= 1;
+        qden--;
+    }
+    neg = num < 0;
+    an = neg ? -(int64_t)num : (int64_t)num;
+    if (an == 0) {
+        return 0;
+    }
+    while (an < ((int64_t)1 << 30)) { /* normalize the dividend too: at most 30 passes */
+        an <<= 1;
+        qn++;
+    }
+    q = (an * ((int64_t)1 << 31)) / den; /* Q (qn + 31 - qden), in [2^30, 2^32) */
+    q = mh_shift64(q, qn + 31 - qden - qr);
+    return mh_sat32(neg ? -q : q);
+}
+
+#else /* float32 build */
+
+#include <math.h>
+
+typedef float mh_acc_t;
+
+static inline float mh_add(float a, float b) { return a + b; }
+static inline float mh_sub(float a, float b) { return a - b; }
+static inline float mh_neg(float a) { return -a; }
+static inline float mh_half(float a) { return 0.5f * a; }
+static inline float mh_conv(float a, int32_t qa, int32_t qr) { (void)qa; (void)qr; return a; }
+static inline float mh_smul(float a, int32_t qa, float b, int32_t qb, int32_t qr)
+{
+    (void)qa; (void)qb; (void)qr;
+    return a * b;
+}
+static inline float mh_gmul(float g, float x, int32_t qx, int32_t qr)
+{
+    (void)qx; (void)qr;
+    return g * x;
+}
+static inline float mh_imul(float x, int32_t n) { return x * (float)n; }
+static inline mh_acc_t mh_acc_zero(void) { return 0.0f; }
+static inline mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
+{
+    (void)qx; (void)qr;
+    return acc + g * x;
+}
+static inline mh_acc_t mh_acc_add(mh_acc_t acc, float x, int32_t qx, int32_t qr)
+{
+    (void)qx; (void)qr;
+    return acc + x;
+}
+static inline float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
+static inline int mh_at_rail(float a) { (void)a; return 0; }
+
+/* 2^-q for q in [0, 62] without libm: exact powers of two. */
+static inline float mh_pow2_neg(int32_t q)
+{
+    float r = 1.0f;
+    int32_t i;
+    for (i = 0; i < q && i < 62; i++) {
+        r *= 0.5f;
+    }
+    return r;
+}
+static inline float mh_from_raw(int32_t raw, int32_t q) { return (float)raw * mh_pow2_neg(q); }
+/* Rounds to nearest and saturates to int32 (NaN -> 0). */
+static inline int32_t mh_to_raw(float a, int32_t q)
+{
+    float s = a / mh_pow2_neg(q);
+    if (!(s == s)) {
+        return 0;
+    }
+    if (s >= 2147483520.0f) {
+        return INT32_MAX;
+    }
+    if (s <= -2147483648.0f) {
+        return INT32_MIN;
+    }
+    return (int32_t)((s >= 0.0f) ? (s + 0.5f) : (s - 0.5f));
+}
+static inline float mh_zero(void) { return 0.0f; }
+static inline int mh_is_pos(float a) { return a > 0.0f; }
+static inline int mh_is_neg(float a) { return a < 0.0f; }
+static inline int mh_lt(float a, float b) { return a < b; }
+static inline float mh_min(float a, float b) { return a < b ? a : b; }
+static inline float mh_max(float a, float b) { return a > b ? a : b; }
+static inline float mh_sqrt_pa(float p_pa) { return (p_pa > 0.0f) ? sqrtf(p_pa) : 0.0f; }
+static inline float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, int32_t qr)
+{
+    (void)qn; (void)qd; (void)qr;
+    return num / (g * d);
+}
+
+#endif
+
+/* Gain arithmetic, used at configure time only (mehas_gain.c). */
+int mh_gain_from_f32(uint32_t bits, mehas_gain_t *g);  /* MEHAS_OK or MEHAS_ERR_NOT_FINITE */
+mehas_gain_t mh_gain_mul(mehas_gain_t a, mehas_gain_t b);
+mehas_gain_t mh_gain_add(mehas_gain_t a, mehas_gain_t b);
+mehas_gain_t mh_gain_neg(mehas_gain_t a);
+mehas_gain_t mh_gain_inv(mehas_gain_t a);              /* a != 0 */
+mehas_gain_t mh_gain_from_int(int32_t n);
+int mh_gain_sign(mehas_gain_t a);                      /* -1, 0, +1 */
+/* Gain as a signal in Q q (rounded, saturating): for constants like ps or T. */
+mehas_num_t mh_gain_to_sig(mehas_gain_t g, int32_t q);
+
+#endif /* MEHAS_NUM_H */

@@ -1,0 +1,321 @@
+/* eha_plant.c - nonlinear EHA plant (Qi et al., eq. 1), classic RK4 with zero-order-hold input.
+ * See eha_plant.h for the model and the physical limits. */
+#include "eha_plant.h"
+
+#include <math.h>
+
+/* Which physical limit the right-hand side had to enforce (used for the hit counters). */
+typedef struct {
+    int pressure_blocked;
+    int stop_blocked;
+} deriv_flags_t;
+
+/* |x3| <= Ap*(ps - pr): both chamber pressures stay in [pr, ps] (Remark 1). */
+static double pressure_bound_N(const eha_plant_params_t *p)
+{
+    return p->piston_area_m2 * (p->supply_pressure_Pa - p->return_pressure_Pa);
+}
+
+static double clamp_u_V(const eha_plant_params_t *p, double u_V)
+{
+    /* A NaN command would poison the state; treat it as a closed valve. */
+    if (isnan(u_V)) {
+        return 0.0;
+    }
+    if (u_V > p->valve_limit_V) {
+        return p->valve_limit_V;
+    }
+    if (u_V < -p->valve_limit_V) {
+        return -p->valve_limit_V;
+    }
+    return u_V;
+}
+
+/* sgn(0) = 0, as in the paper: with u = 0 there is no flow term at all. */
+static double sgn(double v)
+{
+    return (v > 0.0) ? 1.0 : ((v < 0.0) ? -1.0 : 0.0);
+}
+
+static void deriv_impl(const eha_plant_params_t *p, const double x[3], double u_V, double load_N,
+                       double dx[3], deriv_flags_t *flags)
+{
+    const double *th = p->theta;
+    const double u_clamped_V = clamp_u_V(p, u_V);
+    const double bound_N = pressure_bound_N(p);
+    const double d_m_s2 = -th[2] * load_N; /* d = -F_L/m, th3 = 1/m */
+
+    /* Inside the bound the argument is >= pr > 0; RK4 stage states may overshoot, so guard. */
+    double phi_arg_Pa = p->supply_pressure_Pa - sgn(u_clamped_V) * x[2] / p->piston_area_m2;
+    if (phi_arg_Pa < 0.0) {
+        phi_arg_Pa = 0.0;
+    }
+
+    dx[0] = x[1];
+    dx[1] = -th[0] * x[0] - th[1] * x[1] + th[2] * x[2] + d_m_s2;
+    dx[2] = -th[3] * x[1] - th[4] * x[2] + th[5] * sqrt(phi_arg_Pa) * u_clamped_V;
+
+    flags->pressure_blocked = 0;
+    flags->stop_blocked = 0;
+
+    /* A chamber cannot go below pr or above ps: the load force stops growing at the bound. */
+    if ((x[2] >= bound_N && dx[2] > 0.0) || (x[2] <= -bound_N && dx[2] < 0.0)) {
+        dx[2] = 0.0;
+        flags->pressure_blocked = 1;
+    }
+
+    /* Inelastic stop: the stop takes the outward force as long as the piston is not leaving it. */
+    if (p->has_end_stops) {
+        const int at_min = x[0] <= p->stroke_min_m && dx[1] < 0.0 && x[1] <= 0.0;
+        const int at_max = x[0] >= p->stroke_max_m && dx[1] > 0.0 && x[1] >= 0.0;
+        if (at_min || at_max) {
+            dx[0] = 0.0;
+            dx[1] = 0.0;
+            flags->stop_blocked = 1;
+        }
+    }
+}
+
+void eha_plant_deriv(const eha_plant_params_t *p, const double x[3], double u_V, double load_N,
+                     double dx[3])
+{
+    deriv_flags_t flags;
+    deriv_impl(p, x, u_V, load_N, dx, &flags);
+}
+
+static int params_valid(const eha_plant_params_t *p)
+{
+    size_t k;
+    for (k = 0; k < 6u; ++k) {
+        if (!isfinite(p->theta[k])) {
+            return 0;
+        }
+    }
+    /* Written as negated comparisons so that NaN is rejected too. */
+    if (!(p->piston_area_m2 > 0.0) || !isfinite(p->piston_area_m2)) {
+        return 0;
+    }
+    if (!(p->return_pressure_Pa >= 0.0) || !(p->supply_pressure_Pa > p->return_pressure_Pa) ||
+        !isfinite(p->supply_pressure_Pa)) {
+        return 0;
+    }
+    if (!(p->valve_limit_V > 0.0) || !isfinite(p->valve_limit_V)) {
+        return 0;
+    }
+    if (p->has_end_stops) {
+        if (!(p->stroke_min_m < p->stroke_max_m) || !isfinite(p->stroke_min_m) ||
+            !isfinite(p->stroke_max_m)) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int load_valid(const eha_load_t *load, size_t n_nodes)
+{
+    size_t i;
+    if (load->kind != EHA_LOAD_NONE && load->kind != EHA_LOAD_SINE &&
+        load->kind != EHA_LOAD_CONSTANT) {
+        return 0;
+    }
+    if (load->kind == EHA_LOAD_NONE) {
+        return 1;
+    }
+    if (load->kind == EHA_LOAD_SINE && !isfinite(load->omega_rad_s)) {
+        return 0;
+    }
+    for (i = 0; i < n_nodes; ++i) {
+        if (!isfinite(load->amplitude_N[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int state_valid(const eha_plant_params_t *p, const double x[3])
+{
+    const double bound_N = pressure_bound_N(p);
+    if (!isfinite(x[0]) || !isfinite(x[1]) || !isfinite(x[2])) {
+        return 0;
+    }
+    if (x[2] > bound_N || x[2] < -bound_N) {
+        return 0;
+    }
+    if (p->has_end_stops && (x[0] < p->stroke_min_m || x[0] > p->stroke_max_m)) {
+        return 0;
+    }
+    return 1;
+}
+
+int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t *params,
+                   const eha_load_t *load, const double x0[][3])
+{
+    size_t i;
+    size_t k;
+
+    if (plant == NULL || params == NULL || n_nodes == 0u || n_nodes > EHA_MAX_NODES) {
+        return -1;
+    }
+    if (!params_valid(params)) {
+        return -1;
+    }
+    if (load != NULL && !load_valid(load, n_nodes)) {
+        return -1;
+    }
+    if (x0 != NULL) {
+        for (i = 0; i < n_nodes; ++i) {
+            if (!state_valid(params, x0[i])) {
+                return -1;
+            }
+        }
+    }
+    /* Validate everything before writing, so a failed init leaves *plant untouched. */
+
+    plant->n_nodes = n_nodes;
+    plant->p = *params;
+    if (load != NULL) {
+        plant->load = *load;
+    } else {
+        /* NULL load means no external load. */
+        plant->load.kind = EHA_LOAD_NONE;
+        plant->load.omega_rad_s = 0.0;
+        for (i = 0; i < EHA_MAX_NODES; ++i) {
+            plant->load.amplitude_N[i] = 0.0;
+        }
+    }
+    plant->t_s = 0.0;
+    /* Zero every slot, used or not, so nothing depends on the caller's memory. */
+    for (i = 0; i < EHA_MAX_NODES; ++i) {
+        for (k = 0; k < 3u; ++k) {
+            /* NULL x0 means start at rest at the origin. */
+            plant->x[i][k] = (x0 != NULL && i < n_nodes) ? x0[i][k] : 0.0;
+        }
+        plant->u_V[i] = 0.0;
+        plant->end_stop_hits[i] = 0u;
+        plant->pressure_limit_hits[i] = 0u;
+    }
+    return 0;
+}
+
+void eha_plant_set_u(eha_plant_t *plant, size_t i, double u_V)
+{
+    if (plant == NULL || i >= plant->n_nodes) {
+        return;
+    }
+    plant->u_V[i] = clamp_u_V(&plant->p, u_V);
+}
+
+double eha_plant_load_N(const eha_plant_t *plant, size_t i, double t_s)
+{
+    if (plant == NULL || i >= plant->n_nodes) {
+        return 0.0;
+    }
+    switch (plant->load.kind) {
+    case EHA_LOAD_SINE:
+        return plant->load.amplitude_N[i] * sin(plant->load.omega_rad_s * t_s);
+    case EHA_LOAD_CONSTANT:
+        return plant->load.amplitude_N[i];
+    case EHA_LOAD_NONE:
+    default:
+        return 0.0;
+    }
+}
+
+/* One classic RK4 sub-step of node i from t_s over h_s, then the hard limits and the counters. */
+static void rk4_substep(eha_plant_t *plant, size_t i, double t_s, double h_s)
+{
+    const eha_plant_params_t *p = &plant->p;
+    const double u_V = plant->u_V[i];
+    double *x = plant->x[i];
+    double k1[3], k2[3], k3[3], k4[3], xs[3];
+    deriv_flags_t flags_start, flags_stage;
+    const double load_t_N = eha_plant_load_N(plant, i, t_s);
+    const double load_mid_N = eha_plant_load_N(plant, i, t_s + 0.5 * h_s);
+    const double load_end_N = eha_plant_load_N(plant, i, t_s + h_s);
+    const double bound_N = pressure_bound_N(p);
+    int pressure_hit;
+    int stop_hit;
+    size_t k;
+
+    /* flags_start tells whether the sub-step began pressed against a limit. */
+    deriv_impl(p, x, u_V, load_t_N, k1, &flags_start);
+    for (k = 0; k < 3u; ++k) {
+        xs[k] = x[k] + 0.5 * h_s * k1[k];
+    }
+    deriv_impl(p, xs, u_V, load_mid_N, k2, &flags_stage);
+    for (k = 0; k < 3u; ++k) {
+        xs[k] = x[k] + 0.5 * h_s * k2[k];
+    }
+    deriv_impl(p, xs, u_V, load_mid_N, k3, &flags_stage);
+    for (k = 0; k < 3u; ++k) {
+        xs[k] = x[k] + h_s * k3[k];
+    }
+    deriv_impl(p, xs, u_V, load_end_N, k4, &flags_stage);
+    for (k = 0; k < 3u; ++k) {
+        x[k] += h_s / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+    }
+
+    /* The zeroed derivative only acts at the bound; the step may still overshoot it. */
+    pressure_hit = flags_start.pressure_blocked;
+    if (x[2] > bound_N) {
+        x[2] = bound_N;
+        pressure_hit = 1;
+    } else if (x[2] < -bound_N) {
+        x[2] = -bound_N;
+        pressure_hit = 1;
+    }
+
+    stop_hit = flags_start.stop_blocked;
+    if (p->has_end_stops) {
+        /* Inelastic impact: position clamped, outward velocity lost. */
+        if (x[0] <= p->stroke_min_m) {
+            if (x[0] < p->stroke_min_m || x[1] < 0.0) {
+                stop_hit = 1;
+            }
+            x[0] = p->stroke_min_m;
+            if (x[1] < 0.0) {
+                x[1] = 0.0;
+            }
+        } else if (x[0] >= p->stroke_max_m) {
+            if (x[0] > p->stroke_max_m || x[1] > 0.0) {
+                stop_hit = 1;
+            }
+            x[0] = p->stroke_max_m;
+            if (x[1] > 0.0) {
+                x[1] = 0.0;
+            }
+        }
+    }
+
+    if (pressure_hit) {
+        plant->pressure_limit_hits[i]++;
+    }
+    if (stop_hit) {
+        plant->end_stop_hits[i]++;
+    }
+}
+
+void eha_plant_advance(eha_plant_t *plant, double dt_s, unsigned substeps)
+{
+    size_t i;
+    unsigned k;
+    double h_s;
+    double t0_s;
+
+    if (plant == NULL || !(dt_s > 0.0) || !isfinite(dt_s)) {
+        return;
+    }
+    if (substeps == 0u) {
+        substeps = 1u; /* header requires >= 1; be forgiving rather than divide by zero */
+    }
+    h_s = dt_s / (double)substeps;
+    t0_s = plant->t_s;
+    /* Nodes are decoupled in the plant, so each runs its own sub-steps. Sub-step times are
+     * computed from t0 (not accumulated) so the load phase does not drift. */
+    for (i = 0; i < plant->n_nodes; ++i) {
+        for (k = 0; k < substeps; ++k) {
+            rk4_substep(plant, i, t0_s + (double)k * h_s, h_s);
+        }
+    }
+    plant->t_s = t0_s + dt_s;
+}

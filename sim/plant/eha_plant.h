@@ -1,0 +1,73 @@
+/* eha_plant.h - nonlinear electrohydraulic actuator model (Qi et al., eq. 1) for N nodes.
+ *
+ * Host-side C99 (double precision). Linked by the SIL runner and by the HIL emulator, so there is
+ * exactly one plant implementation.
+ *
+ * States per node, SI: x[0] = x1 position [m], x[1] = x2 velocity [m/s], x[2] = x3 = Ap*pL force [N].
+ *   x1' = x2
+ *   x2' = -th1*x1 - th2*x2 + th3*x3 + d,        d = -th3 * F_L   (th3 = 1/m)
+ *   x3' = -th4*x2 - th5*x3 + th6*sqrt(ps - sgn(u)*x3/Ap) * u
+ * Physical limits kept by the model:
+ *   - valve input saturates at +-valve_limit_V;
+ *   - chamber pressures stay in [pr, ps], so |x3| <= Ap*(ps - pr) (Remark 1); at the bound the
+ *     outward derivative of x3 is zeroed. The square-root argument is then always >= pr > 0;
+ *   - optional end stops: x1 held in [stroke_min_m, stroke_max_m], inelastic (velocity zeroed,
+ *     outward acceleration blocked).
+ */
+#ifndef EHA_PLANT_H
+#define EHA_PLANT_H
+
+#include <stddef.h>
+
+#define EHA_MAX_NODES 64u
+
+typedef struct {
+    double theta[6];            /* th1..th6, SI */
+    double supply_pressure_Pa;  /* ps */
+    double return_pressure_Pa;  /* pr, 0 <= pr < ps */
+    double piston_area_m2;      /* Ap > 0 */
+    double valve_limit_V;       /* > 0; physical valve input range */
+    int has_end_stops;          /* 0 = no end stops */
+    double stroke_min_m;        /* with has_end_stops: stroke_min_m < stroke_max_m */
+    double stroke_max_m;
+} eha_plant_params_t;
+
+typedef enum { EHA_LOAD_NONE = 0, EHA_LOAD_SINE = 1, EHA_LOAD_CONSTANT = 2 } eha_load_kind_t;
+
+typedef struct {
+    eha_load_kind_t kind;
+    double amplitude_N[EHA_MAX_NODES]; /* sine: F_L,i = A_i sin(omega t); constant: F_L,i = A_i */
+    double omega_rad_s;                /* sine only */
+} eha_load_t;
+
+typedef struct {
+    size_t n_nodes;
+    eha_plant_params_t p;
+    eha_load_t load;
+    double t_s;                        /* plant time */
+    double x[EHA_MAX_NODES][3];        /* states, SI */
+    double u_V[EHA_MAX_NODES];         /* held valve inputs (already clamped to +-valve_limit_V) */
+    unsigned long end_stop_hits[EHA_MAX_NODES];   /* count of steps that touched an end stop */
+    unsigned long pressure_limit_hits[EHA_MAX_NODES]; /* count of steps that touched the pressure bound */
+} eha_plant_t;
+
+/* Returns 0 on success, -1 on invalid arguments (n_nodes == 0 or > EHA_MAX_NODES, non-positive Ap,
+ * ps <= pr, valve_limit_V <= 0, bad end stops, x0 outside the physical bounds). */
+int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t *params,
+                   const eha_load_t *load, const double x0[][3]);
+
+/* Holds u for node i until the next call (zero-order hold). Clamps to +-valve_limit_V. */
+void eha_plant_set_u(eha_plant_t *plant, size_t i, double u_V);
+
+/* Advances all nodes by dt_s using `substeps` classic RK4 steps (substeps >= 1), u held. */
+void eha_plant_advance(eha_plant_t *plant, double dt_s, unsigned substeps);
+
+/* External load force F_L of node i at time t_s [N]. */
+double eha_plant_load_N(const eha_plant_t *plant, size_t i, double t_s);
+
+/* The right-hand side for one node (exposed for tests): dx = f(x, u, F_L). Applies the valve
+ * clamp, the pressure bound and the end stops exactly as the integrator does. */
+void eha_plant_deriv(const eha_plant_params_t *p, const double x[3], double u_V, double load_N,
+                     double dx[3]);
+
+#endif /* EHA_PLANT_H */

@@ -1,0 +1,68 @@
+/* scenario.h - the mehas scenario file (TOML, SI units): parse, validate, default.
+ *
+ * One loader for every C program that takes --scenario (SIL runner, emulator, Linux node).
+ * The full key reference is docs/scenario.md; the loader and that document must agree.
+ */
+#ifndef MEHAS_SCENARIO_H
+#define MEHAS_SCENARIO_H
+
+#include <stddef.h>
+#include "eha_plant.h"
+
+#define SCN_MAX_NODES EHA_MAX_NODES
+
+typedef enum { SCN_OBSERVER_PAPER = 0, SCN_OBSERVER_LOCAL = 1, SCN_OBSERVER_NONE = 2 } scn_observer_t;
+typedef enum { SCN_LIN_PREDICTIVE = 0, SCN_LIN_NAIVE = 1 } scn_linearization_t;
+
+typedef struct {
+    size_t n_nodes;                       /* from [initial] x (rows) == adjacency size */
+
+    /* [plant] */
+    eha_plant_params_t plant;             /* theta, pressures, area, valve_limit_V, end stops */
+    unsigned plant_substeps;              /* RK4 sub-steps per control period, default 4 */
+
+    /* [load] */
+    eha_load_t load;
+
+    /* [topology] */
+    double adjacency[SCN_MAX_NODES][SCN_MAX_NODES]; /* symmetric, zero diagonal, >= 0, connected */
+    double lambda2;                       /* algebraic connectivity of L (computed) */
+
+    /* [control] */
+    double rate_hz;                       /* inner loop rate */
+    double consensus_rate_hz;             /* default rate_hz; rate_hz / consensus_rate_hz integer */
+    unsigned consensus_divider;           /* rate_hz / consensus_rate_hz (computed) */
+    double Kp[3];                         /* given, or from poles */
+    int Kp_from_poles;                    /* 1 when [control] poles was given instead of Kp */
+    double poles[3];                      /* real poles, valid when Kp_from_poles */
+    double P[3][3];                       /* symmetric positive definite */
+    double Kv[3];                         /* -Bc^T P^-1 (computed) */
+    double c;                             /* default 1/lambda2 */
+    int c_given;
+    scn_observer_t observer;              /* default "local" */
+    double Qd[SCN_MAX_NODES];             /* per node, default 10 */
+    double Md[SCN_MAX_NODES];             /* per node, default 4 */
+    double local_observer_gain_per_s;     /* default 50 */
+    scn_linearization_t linearization;    /* default "predictive" */
+    double valve_limit_V;                 /* controller's output clamp, default = plant valve_limit_V */
+    double sqrt_margin_Pa;                /* guard on the sqrt argument, default 1e4 */
+    unsigned neighbour_delay_periods;     /* SIL: control periods before a state reaches a neighbour, default 1 */
+    double neighbour_timeout_s;           /* neighbour leaves the sum after this age, default 0.05 */
+    double delta, k;                      /* LMI (14) constants, default 0.1 and 1 (design only) */
+
+    /* [initial] */
+    double x0[SCN_MAX_NODES][3];          /* per node: m, m/s, N */
+
+    /* [run] */
+    double duration_s;
+} scenario_t;
+
+/* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to
+ * err, of the form "<path>: <key>: <problem>", e.g.
+ * "s.toml: topology.adjacency: not symmetric: a[0][1] = 1 but a[1][0] = 0.5". On success 0. */
+int scenario_load(const char *path, scenario_t *out, char *err, size_t err_len);
+
+/* Same, from a string already in memory (name is used in messages). */
+int scenario_parse(const char *name, const char *text, scenario_t *out, char *err, size_t err_len);
+
+#endif /* MEHAS_SCENARIO_H */

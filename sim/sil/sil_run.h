@@ -1,0 +1,43 @@
+/* sil_run.h - software-in-the-loop: N real controller cores + the real plant, in lockstep.
+ *
+ * Per control period k (t_k = k T):
+ *   1. the states x_i(t_k) are sampled and quantized to the core's API formats;
+ *   2. state messages broadcast at period k - neighbour_delay_periods are delivered;
+ *   3. each core steps at tick k and returns u_k, held by the plant over [t_k, t_k + T);
+ *   4. the plant integrates one period (RK4, sub-steps).
+ * A row callback sees x(t_k), u_k and dhat_k.
+ */
+#ifndef MEHAS_SIL_RUN_H
+#define MEHAS_SIL_RUN_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include "mehas_core_vt.h"
+#include "scenario.h"
+
+typedef struct {
+    double t_s;
+    size_t n_nodes;
+    const double (*x)[3];   /* x[i][0..2], SI, at t_k */
+    const double *u_V;      /* u_k per node */
+    const double *dhat_m_s2;/* dhat_k per node */
+    const uint32_t *limit_flags;
+} sil_row_t;
+
+/* Return non-zero to stop the run early. */
+typedef int (*sil_row_fn)(void *user, const sil_row_t *row);
+
+/* Fills a core parameter set for node i (0-based; node id = i + 1) from the scenario. On error
+ * returns a negative mehas_err_t and writes "<key>: <problem>" to err. */
+int sil_node_params(const scenario_t *scn, size_t i, mehas_params_t *params, char *err, size_t err_len);
+
+/* Runs the scenario for n_periods (0 = the scenario's duration). Returns 0, or -1 with a
+ * message in err (parameter or configuration rejected by the core). */
+int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_periods, sil_row_fn row_fn,
+            void *user, char *err, size_t err_len);
+
+/* Converts SI to the API's Q formats: rounds, saturates. */
+int32_t sil_q(double v, int q);
+double sil_unq(int32_t raw, int q);
+
+#endif

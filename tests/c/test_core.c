@@ -1,0 +1,537 @@
+/* test_core.c - the controller core, both real numeric builds, under UBSan.
+ *
+ *  1. Parameter path: bounds table, set/get, rejection of NaN/inf/out of range/non-integer,
+ *     identical behaviour of both builds.
+ *  2. configure: rejection of inconsistent sets.
+ *  3. One step against an independent double-precision reference of the control law
+ *     (eq. 4-6, 13, predictive and naive), for random states, neighbours and gains across the
+ *     operating envelope, in both builds. Prints the worst errors and checks the stated bounds.
+ *  4. Multi-step: the observers (paper, local) of both builds track each other over a sequence.
+ *  5. Extreme inputs (int32 rails) saturate: u stays within the valve limit, no UB.
+ */
+#include <float.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "mehas_core_vt.h"
+#include "mtest.h"
+
+/* Stated bounds (docs/core.md): one step, |u_build - u_ref| <= U_ABS + U_REL |u_ref|. */
+#define U_ABS_FLOAT 2e-6
+#define U_REL_FLOAT 1e-4
+#define U_ABS_FIXED 2e-6
+#define U_REL_FIXED 1e-4
+#define U_ABS_FF 4e-6   /* fixed vs float */
+#define U_REL_FF 2e-4
+#define S_ABS 0.05      /* s_j [m/s^3], both builds, plus S_REL */
+#define S_REL 1e-4
+
+static uint32_t f32(double v)
+{
+    float f = (float)v;
+    uint32_t b;
+    memcpy(&b, &f, sizeof b);
+    return b;
+}
+
+static double unq(int32_t raw, int q) { return ldexp((double)raw, -q); }
+static int32_t toq(double v, int q)
+{
+    double s = ldexp(v, q);
+    if (s >= 2147483647.0) return INT32_MAX;
+    if (s <= -2147483648.0) return INT32_MIN;
+    return (int32_t)lround(s);
+}
+
+/* xorshift64* */
+static uint64_t rng_state = 0x9E3779B97F4A7C15ull;
+static double urand(void)
+{
+    rng_state ^= rng_state >> 12;
+    rng_state ^= rng_state << 25;
+    rng_state ^= rng_state >> 27;
+    return (double)((rng_state * 0x2545F4914F6CDD1Dull) >> 11) * (1.0 / 9007199254740992.0);
+}
+static double uni(double a, double b) { return a + (b - a) * urand(); }
+
+/* ---- 1. parameter path ---------------------------------------------------------------------- */
+static void test_param_table(void)
+{
+    /* The table's bounds are bit patterns; check each against the value the header documents. */
+    static const struct { mehas_param_id_t id; double lo, hi, def; } expect[] = {
+        {MEHAS_PARAM_NODE_ID, 0, 127, 1},          {MEHAS_PARAM_PERIOD_US, 10, 100000, 100},
+        {MEHAS_PARAM_CONSENSUS_DIVIDER, 1, 1000, 1}, {MEHAS_PARAM_LINEARIZATION, 0, 1, 0},
+        {MEHAS_PARAM_OBSERVER, 0, 2, 1},            {MEHAS_PARAM_THETA1, 0, 1e7, 500},
+        {MEHAS_PARAM_THETA2, 0, 1e5, 50},           {MEHAS_PARAM_THETA3, 1e-6, 1e3, 0.5},
+        {MEHAS_PARAM_THETA4, 0, 1e9, 5.63e5},       {MEHAS_PARAM_THETA5, 0, 1e5, 348},
+        {MEHAS_PARAM_THETA6, 1e-3, 1e7, 1130},      {MEHAS_PARAM_SUPPLY_PRESSURE_PA, 1e4, 2e9, 4e6},
+        {MEHAS_PARAM_PISTON_AREA_M2, 1e-7, 1, 4.91e-4}, {MEHAS_PARAM_KP0, -1e8, 0, -600},
+        {MEHAS_PARAM_KP1, -1e7, 0, -250},           {MEHAS_PARAM_KP2, -1e5, 0, -29},
+        {MEHAS_PARAM_KV0, -1e7, 1e7, -6.147008547}, {MEHAS_PARAM_KV1, -1e7, 1e7, -2.461538462},
+        {MEHAS_PARAM_KV2, -1e7, 1e7, -0.3448107448}, {MEHAS_PARAM_C, 0, 1e4, 0.5},
+        {MEHAS_PARAM_QD, 0, 1e4, 10},               {MEHAS_PARAM_MD, 0, 1e4, 4},
+        {MEHAS_PARAM_LOCAL_GAIN_PER_S, 1e-2, 1e4, 50}, {MEHAS_PARAM_VALVE_LIMIT_V, 1e-2, 100, 10},
+        {MEHAS_PARAM_SQRT_MARGIN_PA, 1, 1e9, 1e4},  {MEHAS_PARAM_NBR_TIMEOUT_US, 0, 1e7, 50000},
+        {MEHAS_PARAM_NBR_ID, 0, 255, 255},          {MEHAS_PARAM_NBR_WEIGHT, 0, 1e4, 0},
+    };
+    size_t i;
+    CHECK(sizeof expect / sizeof expect[0] == (size_t)MEHAS_PARAM_COUNT);
+    for (i = 0; i < sizeof expect / sizeof expect[0]; i++) {
+        const mehas_param_info_t *info = mehas_param_info(expect[i].id);
+        CHECK(info != NULL);
+        if (info == NULL) continue;
+        CHECK_MSG(info->min_f32 == f32(expect[i].lo), "%s min", info->name);
+        CHECK_MSG(info->max_f32 == f32(expect[i].hi), "%s max", info->name);
+        CHECK_MSG(info->default_f32 == f32(expect[i].def), "%s default", info->name);
+    }
+    CHECK(mehas_param_info(MEHAS_PARAM_COUNT) == NULL);
+}
+
+static void test_param_set(void)
+{
+    mehas_params_t p, before;
+    uint32_t v;
+    const uint32_t nan_bits = 0x7FC00000u, inf_bits = 0x7F800000u, ninf_bits = 0xFF800000u;
+    mehas_params_default(&p);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, f32(750.0)) == MEHAS_OK);
+    CHECK(mehas_params_get(&p, MEHAS_PARAM_THETA1, 0, &v) == MEHAS_OK && v == f32(750.0));
+    before = p;
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, nan_bits) == MEHAS_ERR_NOT_FINITE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, inf_bits) == MEHAS_ERR_NOT_FINITE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, ninf_bits) == MEHAS_ERR_NOT_FINITE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, f32(-1.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, f32(1.5e7)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, f32(1.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_PERIOD_US, 0, f32(100.5)) == MEHAS_ERR_NOT_INTEGER);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_PERIOD_US, 0, f32(5.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, f32(200.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, MEHAS_MAX_NEIGHBOURS, f32(2.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 1, f32(2.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_COUNT, 0, f32(2.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(NULL, MEHAS_PARAM_THETA1, 0, f32(2.0)) == MEHAS_ERR_ARG);
+    CHECK(memcmp(&p, &before, sizeof p) == 0); /* rejected values leave the set unchanged */
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, 0x80000000u) == MEHAS_OK); /* -0 is 0 */
+    CHECK(mehas_params_get(&p, MEHAS_PARAM_KP0, 0, &v) == MEHAS_OK && v == 0u);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, f32(127.0)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, f32(255.0)) == MEHAS_OK);
+}
+
+/* ---- helpers to build a configured node ------------------------------------------------------ */
+typedef struct {
+    double theta[6], ps, area, kp[3], kv[3], c, qd, md, l, umax, margin;
+    unsigned period_us, divider, lin, obs, timeout_us;
+    unsigned n_nbrs;
+    unsigned nbr_id[MEHAS_MAX_NEIGHBOURS];
+    double nbr_w[MEHAS_MAX_NEIGHBOURS];
+} cfg_t;
+
+static void cfg_paper(cfg_t *c)
+{
+    static const double th[6] = {500, 50, 0.5, 5.63e5, 348, 1130};
+    memset(c, 0, sizeof *c);
+    memcpy(c->theta, th, sizeof th);
+    c->ps = 4e6;
+    c->area = 4.91e-4;
+    c->kp[0] = -600; c->kp[1] = -250; c->kp[2] = -29;
+    c->kv[0] = -6.147008547; c->kv[1] = -2.461538462; c->kv[2] = -0.3448107448;
+    c->c = 0.5; c->qd = 10; c->md = 4; c->l = 50; c->umax = 10; c->margin = 1e4;
+    c->period_us = 100; c->divider = 1; c->lin = 0; c->obs = 1; c->timeout_us = 50000;
+    c->n_nbrs = 1; c->nbr_id[0] = 2; c->nbr_w[0] = 1.0;
+}
+
+static int cfg_params(const cfg_t *c, mehas_params_t *p)
+{
+    int rc = 0;
+    unsigned k;
+    mehas_params_default(p);
+    rc |= mehas_params_set(p, MEHAS_PARAM_NODE_ID, 0, f32(1));
+    rc |= mehas_params_set(p, MEHAS_PARAM_PERIOD_US, 0, f32(c->period_us));
+    rc |= mehas_params_set(p, MEHAS_PARAM_CONSENSUS_DIVIDER, 0, f32(c->divider));
+    rc |= mehas_params_set(p, MEHAS_PARAM_LINEARIZATION, 0, f32(c->lin));
+    rc |= mehas_params_set(p, MEHAS_PARAM_OBSERVER, 0, f32(c->obs));
+    for (k = 0; k < 6; k++) rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_THETA1 + k), 0, f32(c->theta[k]));
+    rc |= mehas_params_set(p, MEHAS_PARAM_SUPPLY_PRESSURE_PA, 0, f32(c->ps));
+    rc |= mehas_params_set(p, MEHAS_PARAM_PISTON_AREA_M2, 0, f32(c->area));
+    for (k = 0; k < 3; k++) {
+        rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_KP0 + k), 0, f32(c->kp[k]));
+        rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_KV0 + k), 0, f32(c->kv[k]));
+    }
+    rc |= mehas_params_set(p, MEHAS_PARAM_C, 0, f32(c->c));
+    rc |= mehas_params_set(p, MEHAS_PARAM_QD, 0, f32(c->qd));
+    rc |= mehas_params_set(p, MEHAS_PARAM_MD, 0, f32(c->md));
+    rc |= mehas_params_set(p, MEHAS_PARAM_LOCAL_GAIN_PER_S, 0, f32(c->l));
+    rc |= mehas_params_set(p, MEHAS_PARAM_VALVE_LIMIT_V, 0, f32(c->umax));
+    rc |= mehas_params_set(p, MEHAS_PARAM_SQRT_MARGIN_PA, 0, f32(c->margin));
+    rc |= mehas_params_set(p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, f32(c->timeout_us));
+    for (k = 0; k < c->n_nbrs; k++) {
+        rc |= mehas_params_set(p, MEHAS_PARAM_NBR_ID, k, f32(c->nbr_id[k]));
+        rc |= mehas_params_set(p, MEHAS_PARAM_NBR_WEIGHT, k, f32(c->nbr_w[k]));
+    }
+    return rc;
+}
+
+/* The float32-rounded value each build actually receives. */
+static double fr(double v) { return (double)(float)v; }
+
+static unsigned char ctl_mem[2][8192];
+
+static int make_node(const mehas_core_vt_t *vt, int which, const cfg_t *c)
+{
+    mehas_params_t p;
+    void *ctl = ctl_mem[which];
+    if (vt->ctl_size > sizeof ctl_mem[0]) return -100;
+    if (cfg_params(c, &p) != 0) return -101;
+    if (vt->init(ctl) != MEHAS_OK) return -102;
+    {
+        int rc = vt->configure(ctl, &p);
+        if (rc != MEHAS_OK) return rc;
+    }
+    return vt->reset(ctl);
+}
+
+/* ---- 2. configure ------------------------------------------------------------------------------ */
+static void test_configure(void)
+{
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    int b;
+    for (b = 0; b < 2; b++) {
+        cfg_t c;
+        mehas_sensors_t s = {0, 0, 0};
+        mehas_output_t o;
+        mehas_state_msg_t m;
+        cfg_paper(&c);
+        CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+        /* s^3 + 29 s^2 + 250 s + 8000: a2 a1 = 7250 < a0 -> not Hurwitz */
+        cfg_paper(&c); c.kp[0] = -8000; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.kp[0] = 0; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.kp[2] = 0; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.margin = 4e6; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.l = 6000; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG); /* l T = 0.6 */
+        cfg_paper(&c); c.md = 1e4; c.period_us = 200; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.n_nbrs = 2; c.nbr_id[1] = 2; c.nbr_w[1] = 1; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.nbr_id[0] = 1; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG); /* self */
+        /* step before configure */
+        CHECK(vts[b]->init(ctl_mem[b]) == MEHAS_OK);
+        CHECK(vts[b]->step(ctl_mem[b], 0, &s, &o, &m) == MEHAS_ERR_STATE);
+        CHECK(vts[b]->reset(ctl_mem[b]) == MEHAS_ERR_STATE);
+        /* unknown neighbour */
+        cfg_paper(&c);
+        CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+        memset(&m, 0, sizeof m);
+        m.node_id = 9;
+        CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_ERR_UNKNOWN_NODE);
+        m.node_id = 2;
+        CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+    }
+}
+
+/* ---- 3. one step against a double reference ---------------------------------------------------- */
+typedef struct {
+    double x[3];
+    unsigned n;
+    double z[MEHAS_MAX_NEIGHBOURS][3], s[MEHAS_MAX_NEIGHBOURS];
+    unsigned age[MEHAS_MAX_NEIGHBOURS];
+} step_in_t;
+
+/* u from eq. 5-6: sgn(u) = sgn(v - Lf^3h); returns u (clamped) and phi. */
+static double ref_lin(const cfg_t *c, const double x[3], double v, double *phi)
+{
+    const double *t = c->theta;
+    double lf3 = fr(t[0]) * fr(t[1]) * x[0] - (fr(t[0]) - fr(t[1]) * fr(t[1]) + fr(t[2]) * fr(t[3])) * x[1] -
+                 (fr(t[1]) * fr(t[2]) + fr(t[2]) * fr(t[4])) * x[2];
+    double num = v - lf3;
+    double sg = num > 0 ? 1.0 : (num < 0 ? -1.0 : 0.0);
+    double dp = fr(c->ps) - sg * x[2] / fr(c->area);
+    double u;
+    if (dp < fr(c->margin)) dp = fr(c->margin);
+    *phi = sqrt(dp);
+    u = num / (fr(t[2]) * fr(t[5]) * *phi);
+    if (u > fr(c->umax)) u = fr(c->umax);
+    if (u < -fr(c->umax)) u = -fr(c->umax);
+    return u;
+}
+
+/* First step after reset (observer states zero) at tick `tick`, all neighbours in the sum. */
+static double ref_step(const cfg_t *c, const step_in_t *in, double *s_out)
+{
+    const double *t = c->theta;
+    const double T = c->period_us * 1e-6;
+    double x[3], z3, e[3] = {0, 0, 0}, v, u, phi;
+    unsigned k, pass;
+    memcpy(x, in->x, sizeof x);
+    for (pass = 0; pass < (c->lin == 0 ? 2u : 1u); pass++) {
+        double off = pass == 0 ? 0.0 : 0.5;
+        z3 = -fr(t[0]) * x[0] - fr(t[1]) * x[1] + fr(t[2]) * x[2];
+        e[0] = e[1] = e[2] = 0;
+        for (k = 0; k < in->n; k++) {
+            double tau = (in->age[k] + off) * T, zj[3];
+            zj[0] = in->z[k][0];
+            zj[1] = in->z[k][1];
+            zj[2] = in->z[k][2];
+            if (c->lin == 0) { /* predictive extrapolates along the chain of integrators */
+                zj[0] += tau * in->z[k][1] + 0.5 * tau * tau * in->z[k][2];
+                zj[1] += tau * in->z[k][2];
+            }
+            e[0] += fr(c->nbr_w[k]) * (x[0] - zj[0]);
+            e[1] += fr(c->nbr_w[k]) * (x[1] - zj[1]);
+            e[2] += fr(c->nbr_w[k]) * (z3 - zj[2]);
+        }
+        if (pass == 0) {
+            *s_out = -(fr(c->kv[0]) * e[0] + fr(c->kv[1]) * e[1] + fr(c->kv[2]) * e[2]);
+        }
+        v = fr(c->kp[0]) * x[0] + fr(c->kp[1]) * x[1] + fr(c->kp[2]) * z3 +
+            fr(c->c) * (fr(c->kv[0]) * e[0] + fr(c->kv[1]) * e[1] + fr(c->kv[2]) * e[2]);
+        u = ref_lin(c, x, v, &phi);
+        if (pass == 0 && c->lin == 0) {
+            /* Euler step of eq. 1 over T/2 with u (dhat = 0 on the first step) */
+            double h = 0.5 * T, xm[3];
+            xm[0] = x[0] + h * x[1];
+            xm[1] = x[1] + h * z3;
+            xm[2] = x[2] + h * (-fr(t[3]) * x[1] - fr(t[4]) * x[2] + fr(t[5]) * phi * u);
+            memcpy(x, xm, sizeof x);
+        }
+    }
+    return u;
+}
+
+static void run_build_step(const mehas_core_vt_t *vt, int which, const cfg_t *c, const step_in_t *in, uint32_t tick,
+                           double *u, double *s, uint32_t *flags)
+{
+    mehas_sensors_t sn;
+    mehas_output_t o;
+    mehas_state_msg_t st;
+    unsigned k;
+    sn.x1_m_q24 = toq(in->x[0], MEHAS_Q_X1);
+    sn.x2_m_s_q24 = toq(in->x[1], MEHAS_Q_X2);
+    sn.x3_N_q11 = toq(in->x[2], MEHAS_Q_X3);
+    for (k = 0; k < in->n; k++) {
+        mehas_state_msg_t m;
+        m.tick = tick - in->age[k];
+        m.node_id = (uint8_t)c->nbr_id[k];
+        m.z1_m_q24 = toq(in->z[k][0], MEHAS_Q_X1);
+        m.z2_m_s_q24 = toq(in->z[k][1], MEHAS_Q_X2);
+        m.z3_m_s2_q16 = toq(in->z[k][2], MEHAS_Q_Z3);
+        m.s_m_s3_q8 = toq(in->s[k], MEHAS_Q_S);
+        CHECK(vt->nbr_update(ctl_mem[which], &m) == MEHAS_OK);
+    }
+    CHECK(vt->step(ctl_mem[which], tick, &sn, &o, &st) == MEHAS_OK);
+    *u = unq(o.u_V_q24, MEHAS_Q_U);
+    *s = unq(st.s_m_s3_q8, MEHAS_Q_S);
+    *flags = o.limit_flags;
+}
+
+static void test_step_vs_reference(void)
+{
+    static const double kps[5][3] = {{-600, -250, -29}, {-2400, -580, -43}, {-5250, -1025, -60},
+                                     {-1200, -395, -36}, {-6000, -1150, -65}};
+    static const double kvs[2][3] = {{-6.147008547, -2.461538462, -0.3448107448},
+                                     {-0.6011473411, -0.1168614297, -0.008959036371}};
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    double worst_u[2] = {0, 0}, worst_urel[2] = {0, 0}, worst_s[2] = {0, 0}, worst_ff = 0;
+    int trial, b, fails_before = mtest_failed_;
+    for (trial = 0; trial < 4000; trial++) {
+        cfg_t c;
+        step_in_t in;
+        double u_ref, s_ref;
+        unsigned k;
+        const double f_max = 4.91e-4 * (4e6 - 2e5);
+        uint32_t tick = (uint32_t)(1000 + (unsigned)(urand() * 1e6));
+        cfg_paper(&c);
+        memcpy(c.kp, kps[trial % 5], sizeof c.kp);
+        memcpy(c.kv, kvs[(trial / 5) % 2], sizeof c.kv);
+        c.lin = (unsigned)(trial % 3 == 0); /* two thirds predictive */
+        c.obs = (unsigned)(trial % 3);      /* first step: dhat = 0 in every mode */
+        c.c = uni(0.1, 2.0);
+        c.n_nbrs = 1u + (unsigned)(urand() * 8.0);
+        in.x[0] = uni(-0.1, 0.1);
+        in.x[1] = uni(-1.0, 1.0);
+        in.x[2] = uni(-f_max, f_max);
+        in.n = c.n_nbrs;
+        for (k = 0; k < in.n; k++) {
+            c.nbr_id[k] = 2u + k;
+            c.nbr_w[k] = uni(0.05, 3.0);
+            in.z[k][0] = uni(-0.1, 0.1);
+            in.z[k][1] = uni(-1.0, 1.0);
+            in.z[k][2] = uni(-500.0, 500.0);
+            in.s[k] = uni(-1e3, 1e3);
+            in.age[k] = (unsigned)(urand() * 20.0);
+        }
+        /* the reference sees the quantized inputs the builds see */
+        in.x[0] = unq(toq(in.x[0], MEHAS_Q_X1), MEHAS_Q_X1);
+        in.x[1] = unq(toq(in.x[1], MEHAS_Q_X2), MEHAS_Q_X2);
+        in.x[2] = unq(toq(in.x[2], MEHAS_Q_X3), MEHAS_Q_X3);
+        for (k = 0; k < in.n; k++) {
+            in.z[k][0] = unq(toq(in.z[k][0], MEHAS_Q_X1), MEHAS_Q_X1);
+            in.z[k][1] = unq(toq(in.z[k][1], MEHAS_Q_X2), MEHAS_Q_X2);
+            in.z[k][2] = unq(toq(in.z[k][2], MEHAS_Q_Z3), MEHAS_Q_Z3);
+        }
+        u_ref = ref_step(&c, &in, &s_ref);
+        double u_build[2] = {0, 0};
+        for (b = 0; b < 2; b++) {
+            double u, s, du, ds;
+            uint32_t fl;
+            int rc = make_node(vts[b], b, &c);
+            CHECK(rc == MEHAS_OK);
+            if (rc != MEHAS_OK) continue;
+            run_build_step(vts[b], b, &c, &in, tick, &u, &s, &fl);
+            du = fabs(u - u_ref);
+            ds = fabs(s - s_ref);
+            u_build[b] = u;
+            if (du > worst_u[b]) worst_u[b] = du;
+            if (fabs(u_ref) > 1e-3 && du / fabs(u_ref) > worst_urel[b]) worst_urel[b] = du / fabs(u_ref);
+            if (ds > worst_s[b]) worst_s[b] = ds;
+            CHECK_MSG(du <= (b ? U_ABS_FIXED : U_ABS_FLOAT) + (b ? U_REL_FIXED : U_REL_FLOAT) * fabs(u_ref),
+                      "%s trial %d: u %.9g ref %.9g", vts[b]->name, trial, u, u_ref);
+            CHECK_MSG(ds <= S_ABS + S_REL * fabs(s_ref), "%s trial %d: s %.9g ref %.9g", vts[b]->name, trial, s, s_ref);
+            CHECK((fl & MEHAS_LIMIT_NUMERIC) == 0u);
+        }
+        {
+            double dff = fabs(u_build[1] - u_build[0]);
+            if (dff > worst_ff) worst_ff = dff;
+            CHECK_MSG(dff <= U_ABS_FF + U_REL_FF * fabs(u_ref), "trial %d: u fixed %.9g float %.9g", trial,
+                      u_build[1], u_build[0]);
+        }
+        if (mtest_failed_ > fails_before + 20) break; /* enough evidence */
+    }
+    printf("test_core: one step vs double reference, 4000 random cases: worst |du| float %.3g V, fixed %.3g V; "
+           "worst |du|/|u| float %.3g, fixed %.3g; worst |ds| float %.3g, fixed %.3g m/s^3; worst |u_fixed - u_float| %.3g V\n",
+           worst_u[0], worst_u[1], worst_urel[0], worst_urel[1], worst_s[0], worst_s[1], worst_ff);
+}
+
+/* ---- 4. multi-step: observers of both builds agree -------------------------------------------- */
+static void test_multistep(void)
+{
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    unsigned obs;
+    for (obs = 0; obs < 3; obs++) {
+        cfg_t c;
+        int k, b;
+        double worst_du = 0, worst_dd = 0;
+        cfg_paper(&c);
+        c.obs = obs;
+        for (b = 0; b < 2; b++) CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+        for (k = 0; k < 20000; k++) {
+            /* a smooth synthetic trajectory and neighbour, including a d-like mismatch */
+            double t = k * 1e-4;
+            mehas_sensors_t s;
+            mehas_state_msg_t m;
+            double u[2], d[2];
+            m.tick = (uint32_t)(k > 0 ? k - 1 : 0);
+            m.node_id = 2;
+            m.z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
+            m.z2_m_s_q24 = toq(-0.03 * sin(3 * t), MEHAS_Q_X2);
+            m.z3_m_s2_q16 = toq(-0.09 * cos(3 * t), MEHAS_Q_Z3);
+            m.s_m_s3_q8 = toq(5 * sin(2 * t), MEHAS_Q_S);
+            s.x1_m_q24 = toq(0.02 * sin(2 * t), MEHAS_Q_X1);
+            s.x2_m_s_q24 = toq(0.04 * cos(2 * t) + 0.001 * t, MEHAS_Q_X2);
+            s.x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+            for (b = 0; b < 2; b++) {
+                mehas_output_t o;
+                mehas_state_msg_t st;
+                if (k > 0) CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+                CHECK(vts[b]->step(ctl_mem[b], (uint32_t)k, &s, &o, &st) == MEHAS_OK);
+                u[b] = unq(o.u_V_q24, MEHAS_Q_U);
+                d[b] = unq(o.dhat_m_s2_q16, MEHAS_Q_Z3);
+            }
+            if (fabs(u[0] - u[1]) > worst_du) worst_du = fabs(u[0] - u[1]);
+            if (fabs(d[0] - d[1]) > worst_dd) worst_dd = fabs(d[0] - d[1]);
+        }
+        printf("test_core: 20000 steps, observer %u: worst |u_fixed - u_float| %.3g V, |dhat_fixed - dhat_float| %.3g m/s^2\n",
+               obs, worst_du, worst_dd);
+        CHECK(worst_du <= 1e-5);
+        CHECK(worst_dd <= 2e-3);
+    }
+}
+
+/* ---- 5. extreme inputs -------------------------------------------------------------------------- */
+static void test_extremes(void)
+{
+    static const int32_t vals[] = {INT32_MIN, INT32_MIN + 1, -1, 0, 1, INT32_MAX - 1, INT32_MAX};
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    const size_t nv = sizeof vals / sizeof vals[0];
+    size_t a, bb, cc, dd;
+    int b;
+    unsigned lin, obs;
+    for (b = 0; b < 2; b++) {
+        for (lin = 0; lin < 2; lin++) {
+            for (obs = 0; obs < 3; obs++) {
+                cfg_t c;
+                uint32_t tick = 0;
+                cfg_paper(&c);
+                c.lin = lin;
+                c.obs = obs;
+                CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+                for (a = 0; a < nv; a++) for (bb = 0; bb < nv; bb++) for (cc = 0; cc < nv; cc++) for (dd = 0; dd < nv; dd += 3) {
+                    mehas_sensors_t s;
+                    mehas_output_t o;
+                    mehas_state_msg_t m, st;
+                    double u;
+                    s.x1_m_q24 = vals[a];
+                    s.x2_m_s_q24 = vals[bb];
+                    s.x3_N_q11 = vals[cc];
+                    m.tick = tick;
+                    m.node_id = 2;
+                    m.z1_m_q24 = vals[dd];
+                    m.z2_m_s_q24 = vals[(dd + 1) % nv];
+                    m.z3_m_s2_q16 = vals[(dd + 2) % nv];
+                    m.s_m_s3_q8 = vals[(dd + 3) % nv];
+                    CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+                    CHECK(vts[b]->step(ctl_mem[b], ++tick, &s, &o, &st) == MEHAS_OK);
+                    u = unq(o.u_V_q24, MEHAS_Q_U);
+                    CHECK_MSG(fabs(u) <= 10.0 + 1e-6, "%s u %.9g", vts[b]->name, u);
+                }
+            }
+        }
+    }
+}
+
+/* Neighbour timeout: stale data leaves the sum and is reported. */
+static void test_stale(void)
+{
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    int b;
+    for (b = 0; b < 2; b++) {
+        cfg_t c;
+        mehas_sensors_t s = {toq(0.01, 24), 0, 0};
+        mehas_output_t o;
+        mehas_state_msg_t m, st;
+        cfg_paper(&c);
+        c.timeout_us = 1000; /* 10 periods */
+        CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+        CHECK(vts[b]->step(ctl_mem[b], 0, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 1u && o.n_active_nbrs == 0 && (o.limit_flags & MEHAS_LIMIT_NBR_STALE));
+        memset(&m, 0, sizeof m);
+        m.node_id = 2;
+        m.tick = 0;
+        CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+        CHECK(vts[b]->step(ctl_mem[b], 10, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 0u && o.n_active_nbrs == 1);
+        CHECK(vts[b]->step(ctl_mem[b], 11, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 1u && o.n_active_nbrs == 0);
+        /* an older message does not replace a newer one */
+        m.tick = 11;
+        CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+        m.tick = 5;
+        CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+        CHECK(vts[b]->step(ctl_mem[b], 21, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.n_active_nbrs == 1);
+        CHECK(o.broadcast_due == 1);
+    }
+}
+
+int main(void)
+{
+    CHECK(strcmp(mehas_core_float.name, "float") == 0);
+    CHECK(strcmp(mehas_core_fixed.name, "fixed") == 0);
+    test_param_table();
+    test_param_set();
+    test_configure();
+    test_step_vs_reference();
+    test_multistep();
+    test_extremes();
+    test_stale();
+    return MTEST_SUMMARY("test_core");
+}

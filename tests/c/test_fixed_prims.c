@@ -1,0 +1,155 @@
+/* test_fixed_prims.c - the fixed-point primitives of mehas_num.h and the gain arithmetic of
+ * mehas_gain.c against double-precision references, under UBSan. Each primitive's stated Q
+ * behaviour: rounding to nearest (error <= 1/2 LSB + the gain's 2^-29 relative error) and
+ * saturation at the int32 rails. */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "mehas_num.h"
+#include "mtest.h"
+
+static uint64_t rs = 0x1234567887654321ull;
+static uint64_t rnd(void)
+{
+    rs ^= rs >> 12;
+    rs ^= rs << 25;
+    rs ^= rs >> 27;
+    return rs * 0x2545F4914F6CDD1Dull;
+}
+static int32_t rnd32(void) { return (int32_t)(uint32_t)(rnd() >> 32); }
+static double urand(void) { return (double)(rnd() >> 11) * (1.0 / 9007199254740992.0); }
+
+static uint32_t f32(double v)
+{
+    float f = (float)v;
+    uint32_t b;
+    memcpy(&b, &f, sizeof b);
+    return b;
+}
+static double gval(mehas_gain_t g) { return ldexp((double)g.m, -g.e); }
+static double sat(double v) { return v > 2147483647.0 ? 2147483647.0 : (v < -2147483648.0 ? -2147483648.0 : v); }
+
+static void test_gains(void)
+{
+    int i;
+    double worst = 0;
+    for (i = 0; i < 20000; i++) {
+        /* log-uniform magnitudes 1e-8 .. 1e8, random sign */
+        double a = pow(10.0, -8 + 16 * urand()) * (urand() < 0.5 ? -1 : 1);
+        double b = pow(10.0, -8 + 16 * urand()) * (urand() < 0.5 ? -1 : 1);
+        mehas_gain_t ga, gb, r;
+        double fa = (double)(float)a, fb = (double)(float)b, e;
+        CHECK(mh_gain_from_f32(f32(a), &ga) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(f32(b), &gb) == MEHAS_OK);
+        CHECK(gval(ga) == fa); /* decoding a binary32 value is exact */
+        CHECK(ga.m == 0 || (labs((long)ga.m) >= (1L << 29) && labs((long)ga.m) < (1L << 30)));
+        r = mh_gain_mul(ga, gb);
+        e = fabs(gval(r) - fa * fb) / fabs(fa * fb);
+        if (e > worst) worst = e;
+        CHECK(e <= 4e-9);
+        r = mh_gain_add(ga, gb);
+        CHECK(fabs(gval(r) - (fa + fb)) <= 4e-9 * (fabs(fa) + fabs(fb)));
+        r = mh_gain_inv(ga);
+        CHECK(fabs(gval(r) * fa - 1.0) <= 4e-9);
+        CHECK(mh_gain_sign(ga) == (fa > 0 ? 1 : -1));
+    }
+    {
+        mehas_gain_t g;
+        CHECK(mh_gain_from_f32(0x7F800000u, &g) == MEHAS_ERR_NOT_FINITE);
+        CHECK(mh_gain_from_f32(0x7FC00001u, &g) == MEHAS_ERR_NOT_FINITE);
+        CHECK(mh_gain_from_f32(0u, &g) == MEHAS_OK && g.m == 0);
+        CHECK(mh_gain_sign(mh_gain_add(mh_gain_from_int(5), mh_gain_from_int(-5))) == 0);
+        CHECK(gval(mh_gain_from_int(1000000)) == 1e6);
+        CHECK(mh_gain_to_sig(mh_gain_from_int(4000000), 0) == 4000000);
+        CHECK(mh_gain_to_sig(mh_gain_from_int(4000000), 20) == INT32_MAX); /* saturates */
+    }
+    printf("test_fixed_prims: gain multiply worst relative error %.3g (bound 4e-9)\n", worst);
+}
+
+static void test_signal_ops(void)
+{
+    int i;
+    for (i = 0; i < 200000; i++) {
+        int32_t a = rnd32() >> (rnd() % 31), b = rnd32() >> (rnd() % 31);
+        int32_t qa = (int32_t)(rnd() % 32), qb = (int32_t)(rnd() % 32), qr = (int32_t)(rnd() % 32);
+        double ref, got;
+        CHECK((double)mh_add(a, b) == sat((double)a + (double)b));
+        CHECK((double)mh_sub(a, b) == sat((double)a - (double)b));
+        /* smul: exact product rescaled, rounded (<= 1/2 LSB), saturated */
+        ref = sat(ldexp((double)a * (double)b, qr - qa - qb));
+        got = (double)mh_smul(a, qa, b, qb, qr);
+        CHECK_MSG(fabs(got - ref) <= 0.5 + 1e-9 * fabs(ref), "smul %d %d q %d %d %d: %.17g vs %.17g", a, b, qa, qb, qr, got, ref);
+        ref = sat(ldexp((double)a, qr - qa));
+        got = (double)mh_conv(a, qa, qr);
+        CHECK(fabs(got - ref) <= 0.5);
+    }
+    CHECK(mh_neg(INT32_MIN) == INT32_MAX);
+    CHECK(mh_add(INT32_MAX, 1) == INT32_MAX);
+    CHECK(mh_sub(INT32_MIN, 1) == INT32_MIN);
+    CHECK(mh_smul(INT32_MAX, 0, INT32_MAX, 0, 0) == INT32_MAX);
+    CHECK(mh_smul(INT32_MIN, 0, INT32_MAX, 0, 0) == INT32_MIN);
+    CHECK(mh_conv(INT32_MIN, 0, 31) == INT32_MIN);
+    CHECK(mh_half(-3) == -1); /* round half up: -1.5 -> -1 */
+}
+
+static void test_gmul_acc(void)
+{
+    int i;
+    for (i = 0; i < 100000; i++) {
+        double gv = pow(10.0, -6 + 12 * urand()) * (urand() < 0.5 ? -1 : 1);
+        mehas_gain_t g;
+        int32_t x = rnd32() >> (rnd() % 31);
+        int32_t qx = (int32_t)(rnd() % 28), qr = (int32_t)(rnd() % 28);
+        double ref, got;
+        mh_acc_t acc;
+        CHECK(mh_gain_from_f32(f32(gv), &g) == MEHAS_OK);
+        ref = sat(gval(g) * ldexp((double)x, qr - qx));
+        got = (double)mh_gmul(g, x, qx, qr);
+        CHECK_MSG(fabs(got - ref) <= 0.5 + 1e-9 * fabs(ref), "gmul %.9g * %d: %.17g vs %.17g", gval(g), x, got, ref);
+        acc = mh_acc_zero();
+        acc = mh_acc_gmac(acc, g, x, qx, qr);
+        acc = mh_acc_add(acc, x >> 4, qx, qr);
+        ref = sat(gval(g) * ldexp((double)x, qr - qx) + ldexp((double)(x >> 4), qr - qx));
+        got = (double)mh_acc_out(acc, qr);
+        CHECK_MSG(fabs(got - ref) <= 0.51 + 1e-9 * fabs(ref), "acc: %.17g vs %.17g", got, ref);
+    }
+}
+
+static void test_sqrt_div(void)
+{
+    int i;
+    double worst_div = 0;
+    for (i = 0; i < 200000; i++) {
+        int32_t p = (int32_t)(rnd() % 2147483647u);
+        double ref = ldexp(sqrt((double)p), Q_PHI);
+        double got = (double)mh_sqrt_pa(p);
+        CHECK_MSG(fabs(got - ref) <= 0.5 + 1e-9, "sqrt(%d): %.17g vs %.17g", p, got, ref);
+    }
+    CHECK(mh_sqrt_pa(0) == 0 && mh_sqrt_pa(-5) == 0);
+    CHECK(mh_sqrt_pa(INT32_MAX) == (int32_t)lround(ldexp(sqrt(2147483647.0), Q_PHI)));
+    for (i = 0; i < 200000; i++) {
+        double gv = pow(10.0, -3 + 8 * urand());
+        mehas_gain_t g;
+        int32_t num = rnd32() >> (rnd() % 31);
+        int32_t d = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u));
+        double ref, got;
+        CHECK(mh_gain_from_f32(f32(gv), &g) == MEHAS_OK);
+        ref = sat(ldexp((double)num, Q_U - Q_V) / (gval(g) * ldexp((double)d, -Q_PHI)));
+        got = (double)mh_div_gs(num, Q_V, g, d, Q_PHI, Q_U);
+        if (fabs(ref) < 2e9 && fabs(got - ref) > worst_div) worst_div = fabs(got - ref) / (1.0 + 1e-9 * fabs(ref));
+        CHECK_MSG(fabs(got - ref) <= 1.0 + 2e-9 * fabs(ref), "div %d / (%.9g*%d): %.17g vs %.17g", num, gval(g), d, got, ref);
+    }
+    printf("test_fixed_prims: division worst error %.3g LSB (bound 1 LSB + 2e-9 relative)\n", worst_div);
+}
+
+int main(void)
+{
+    test_gains();
+    test_signal_ops();
+    test_gmul_acc();
+    test_sqrt_div();
+    return MTEST_SUMMARY("test_fixed_prims");
+}
