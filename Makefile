@@ -15,14 +15,28 @@ ARM_NM  := arm-none-eabi-nm
 WARN    := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic
 OPT     := -O2 -g
 SAN     := -fsanitize=undefined -fno-sanitize-recover=all
-INC     := -Ifirmware/core/include -Ifirmware/port/host -Isim/plant -Isim/sil -Isim/common -Itests/c
+INC     := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux \
+           -Isim/plant -Isim/sil -Isim/common -Itests/c
 
 CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
 PLANT_SRC := sim/plant/eha_plant.c
 SCN_SRC   := sim/sil/scenario.c sim/common/toml_lite.c
 HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
-SIL_LIB   := sim/sil/sil_run.c
+SIL_LIB   := sim/sil/sil_run.c firmware/proto/mehas_proto.c
+PROTO_SRC := firmware/proto/mehas_proto.c
+APP_SRC   := firmware/app/mehas_node.c
+BUS_SRC   := firmware/port/linux/mehas_bus.c
+NODE_SRC  := firmware/port/linux/mehas_node_main.c firmware/port/linux/mehas_param_file.c
+ALL_HDR   := $(wildcard firmware/*/*.h firmware/*/*/*.h firmware/core/include/mehas/*.h sim/*/*.h)
+
+# LCM: the pip package ships lcm-gen, liblcm and its headers; types are generated at build time.
+GEN      := $(BUILD)/gen
+PYSITE    = $(shell $(PY) -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
+LCM_CFLAGS = -isystem $(PYSITE)/include -isystem $(GEN)/c
+LCM_LIBS   = -L$(PYSITE)/lib -llcm -Wl,-rpath,$(PYSITE)/lib
+LCM_TYPES := $(wildcard lcmtypes/*.lcm)
+LCM_C     := $(patsubst lcmtypes/%.lcm,$(GEN)/c/mehas_%.c,$(LCM_TYPES))
 
 .PHONY: all setup venv debs bins cross test test-c test-py test-cross bench help clean
 
@@ -61,7 +75,39 @@ CORES_REL   := $(OBJ)/rel/core_float.o $(OBJ)/rel/core_fixed.o
 CORES_UBSAN := $(OBJ)/ubsan/core_float.o $(OBJ)/ubsan/core_fixed.o
 
 # ---- host programs ----------------------------------------------------------------------------
-bins: $(BIN)/mehas-sil $(BIN)/mehas-bench ## build the host programs
+bins: $(BIN)/mehas-sil $(BIN)/mehas-bench $(BIN)/mehas-node $(BIN)/mehas-emu $(BIN)/mehas-canframe $(BIN)/mehas-canpipe lcm-py ## build the host programs
+
+$(GEN)/.stamp-c: $(LCM_TYPES) $(VENV)/.stamp
+	@mkdir -p $(GEN)/c
+	$(VENV)/bin/lcm-gen -c --c-cpath $(GEN)/c --c-hpath $(GEN)/c $(LCM_TYPES)
+	@touch $@
+$(GEN)/.stamp-py: $(LCM_TYPES) $(VENV)/.stamp
+	@mkdir -p $(GEN)/py
+	$(VENV)/bin/lcm-gen -p --ppath $(GEN)/py $(LCM_TYPES)
+	@touch $@
+lcm-py: $(GEN)/.stamp-py
+
+# generated code: compiled without the project's warning set (never edited, never committed)
+$(OBJ)/lcm.a: $(GEN)/.stamp-c
+	@mkdir -p $(OBJ)/lcm
+	@for f in $(GEN)/c/*.c; do $(CC) -std=gnu99 -O2 -fPIC $(LCM_CFLAGS) -c $$f -o $(OBJ)/lcm/$$(basename $$f .c).o || exit 1; done
+	@rm -f $@ && ar rcs $@ $(OBJ)/lcm/*.o
+
+$(BIN)/mehas-node: $(NODE_SRC) $(APP_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) sim/sil/sil_run.c $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(ALL_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) $(NODE_SRC) $(APP_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) sim/sil/sil_run.c $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
+
+$(BIN)/mehas-emu: sim/emulator/mehas_emu.c $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(ALL_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) $(LCM_CFLAGS) sim/emulator/mehas_emu.c $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(LCM_LIBS) -lm -o $@
+
+$(BIN)/mehas-canframe: tools/canframe/mehas_canframe.c $(PROTO_SRC) $(ALL_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) tools/canframe/mehas_canframe.c $(PROTO_SRC) -o $@
+
+$(BIN)/mehas-canpipe: tools/canframe/mehas_canpipe.c $(BUS_SRC) $(ALL_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) tools/canframe/mehas_canpipe.c $(BUS_SRC) -o $@
 
 $(BIN)/mehas-sil: sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h) $(CORE_HDR)
 	@mkdir -p $(BIN)
@@ -92,7 +138,20 @@ $(BUILD)/arm/m4f-float.elf: $(CROSS_SRC) $(CORE_HDR) firmware/port/port.h
 	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
 
 # ---- tests ----------------------------------------------------------------------------------
-C_TESTS := $(BIN)/test_plant $(BIN)/test_scenario $(BIN)/test_core $(BIN)/test_fixed_prims
+C_TESTS := $(BIN)/test_plant $(BIN)/test_scenario $(BIN)/test_core $(BIN)/test_fixed_prims $(BIN)/test_proto $(BIN)/test_node
+C_TESTS_NETNS := $(BIN)/test_bus_udp
+
+$(BIN)/test_proto: tests/c/test_proto.c $(PROTO_SRC) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_proto.c $(PROTO_SRC) -o $@
+
+$(BIN)/test_node: tests/c/test_node.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(CORES_UBSAN) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_node.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(CORES_UBSAN) -lm -o $@
+
+$(BIN)/test_bus_udp: tests/c/test_bus_udp.c $(BUS_SRC) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_bus_udp.c $(BUS_SRC) -o $@
 
 $(BIN)/test_plant: tests/c/test_plant.c $(PLANT_SRC) sim/plant/eha_plant.h tests/c/mtest.h
 	@mkdir -p $(BIN)
@@ -114,8 +173,9 @@ $(BIN)/test_fixed_prims: tests/c/test_fixed_prims.c firmware/core/src/mehas_gain
 
 test: all test-cross test-c test-py ## run every test
 
-test-c: $(C_TESTS) ## C unit tests (UBSan/ASan)
+test-c: $(C_TESTS) $(C_TESTS_NETNS) ## C unit tests (UBSan/ASan)
 	@set -e; for t in $(C_TESTS); do $$t; done
+	@set -e; for t in $(C_TESTS_NETNS); do tools/netns-run.sh $$t; done
 
 # The fixed build must carry no floating-point code: no soft-float helper may be referenced.
 test-cross: cross ## check the cross objects: no float code in the M0+ fixed build
@@ -126,8 +186,9 @@ test-cross: cross ## check the cross objects: no float code in the M0+ fixed bui
 	@n=$$($(ARM_NM) -u $(BUILD)/arm/m0plus/mehas_*.o | grep -c ' U ' || true); \
 	  echo "test-cross: 1 passed, 0 failed (fixed M0+ core references $$n external symbols, none floating-point)"
 
-test-py: bins venv ## Python tests (oracle, SIL)
-	@$(PY) -m pytest -q tests/py
+# pytest runs inside a private network namespace: UDP and LCM multicast never leave it.
+test-py: bins venv ## Python tests (oracle, SIL, protocol, HIL over the user-space bus)
+	@PYTHONPATH=$(GEN)/py tools/netns-run.sh $(PY) -m pytest -q tests/py
 
 bench: bins ## print measured figures (not a test)
 	@$(BIN)/mehas-bench

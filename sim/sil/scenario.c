@@ -296,7 +296,7 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
 
 /* ------------------------------------------------------------------ sections */
 
-static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", NULL};
+static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
                                       "valve_limit_V", "end_stops_m", "substeps", NULL};
 static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", NULL};
@@ -307,6 +307,8 @@ static const char *const k_control[] = {"rate_hz", "consensus_rate_hz", "Kp", "p
                                         "delta", "k", NULL};
 static const char *const k_initial[] = {"x", NULL};
 static const char *const k_run[] = {"duration_s", NULL};
+static const char *const k_sensors[] = {"position_quantum_m", "velocity_quantum_m_s", "force_quantum_N",
+                                        "position_noise_m", "velocity_noise_m_s", "force_noise_N", "seed", NULL};
 
 static int load_plant(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
@@ -617,12 +619,33 @@ static int load_run(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
+/* [sensors] (optional; emulator only): quantization steps and white-noise standard deviations. */
+static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
+{
+    static const char *const S = "sensors";
+    double seed;
+    int i;
+    const char *const qk[3] = {"position_quantum_m", "velocity_quantum_m_s", "force_quantum_N"};
+    const char *const nk[3] = {"position_noise_m", "velocity_noise_m_s", "force_noise_N"};
+    for (i = 0; i < 3; i++) {
+        if (opt_number(c, t, S, qk[i], 0.0, &s->sensor_quantum[i], NULL) != 0) return -1;
+        if (s->sensor_quantum[i] < 0.0) return scn_fail(c, S, qk[i], "must be >= 0, got %g", s->sensor_quantum[i]);
+        if (opt_number(c, t, S, nk[i], 0.0, &s->sensor_noise[i], NULL) != 0) return -1;
+        if (s->sensor_noise[i] < 0.0) return scn_fail(c, S, nk[i], "must be >= 0, got %g", s->sensor_noise[i]);
+    }
+    if (opt_number(c, t, S, "seed", 1.0, &seed, NULL) != 0) return -1;
+    if (seed < 0.0 || seed > 4294967295.0 || seed != floor(seed))
+        return scn_fail(c, S, "seed", "must be an integer 0..4294967295, got %g", seed);
+    s->sensor_seed = (unsigned long)seed;
+    return 0;
+}
+
 static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenario_t *out)
 {
     char terr[256];
     tl_value_t *root;
-    const tl_value_t *sec[6];
-    const char *const *sec_keys[6] = {k_plant, k_load, k_topology, k_control, k_initial, k_run};
+    const tl_value_t *sec[7];
+    const char *const *sec_keys[7] = {k_plant, k_load, k_topology, k_control, k_initial, k_run, k_sensors};
     size_t i;
     int rc = -1;
 
@@ -650,7 +673,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
             goto done;
         }
     }
-    for (i = 0; i < 6; i++) {
+    for (i = 0; i < 7; i++) {
         sec[i] = tl_get(root, k_root[i]);
         if (check_keys(c, sec[i], k_root[i], sec_keys[i]) != 0) goto done;
     }
@@ -660,6 +683,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
     if (load_control(c, sec[3], out) != 0) goto done;
     if (load_initial(c, sec[4], out) != 0) goto done;
     if (load_run(c, sec[5], out) != 0) goto done;
+    if (load_sensors(c, sec[6], out) != 0) goto done;
     rc = 0;
 done:
     tl_free(root);

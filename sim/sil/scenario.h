@@ -55,6 +55,11 @@ typedef struct {
 
     /* [run] */
     double duration_s;
+
+    /* [sensors] (emulator sensor model; off by default) */
+    double sensor_quantum[3];             /* quantization step: m, m/s, N (0 = none) */
+    double sensor_noise[3];               /* white noise std dev: m, m/s, N (0 = none) */
+    unsigned long sensor_seed;            /* default 1 */
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to

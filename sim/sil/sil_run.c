@@ -1,5 +1,6 @@
 /* sil_run.c - see sil_run.h. Links the real plant (sim/plant) and the real core (via its table). */
 #include "sil_run.h"
+#include "mehas_proto.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -193,14 +194,24 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
             s.x1_m_q24 = sil_q(plant->x[i][0], MEHAS_Q_X1);
             s.x2_m_s_q24 = sil_q(plant->x[i][1], MEHAS_Q_X2);
             s.x3_N_q11 = sil_q(plant->x[i][2], MEHAS_Q_X3);
+            mehas_sensors_quantize(&s); /* exactly what the I/O bus carries in HIL */
             if (core->step(ctl + i * core->ctl_size, tick, &s, &out, &msg) != MEHAS_OK) {
                 snprintf(err, err_len, "node %zu: controller step failed at period %llu", i + 1, (unsigned long long)k);
                 goto done;
             }
+            mehas_state_msg_quantize(&msg); /* exactly what the field bus carries */
             slot->msg = msg;
             slot->valid = out.broadcast_due != 0u;
-            u[i] = sil_unq(out.u_V_q24, MEHAS_Q_U);
-            dh[i] = sil_unq(out.dhat_m_s2_q16, MEHAS_Q_Z3);
+            {
+                mehas_valve_wire_t vw;
+                vw.u_V_q24 = out.u_V_q24;
+                vw.dhat_m_s2_q16 = out.dhat_m_s2_q16;
+                vw.limit_flags = 0u;
+                vw.node_state = 0u;
+                mehas_valve_quantize(&vw); /* and the I/O bus's valve command */
+                u[i] = sil_unq(vw.u_V_q24, MEHAS_Q_U);
+                dh[i] = sil_unq(vw.dhat_m_s2_q16, MEHAS_Q_Z3);
+            }
             flags[i] = out.limit_flags;
         }
         row.t_s = (double)k * T;

@@ -1,9 +1,11 @@
 /* sil_run.h - software-in-the-loop: N real controller cores + the real plant, in lockstep.
  *
  * Per control period k (t_k = k T):
- *   1. the states x_i(t_k) are sampled and quantized to the core's API formats;
- *   2. state messages broadcast at period k - neighbour_delay_periods are delivered;
- *   3. each core steps at tick k and returns u_k, held by the plant over [t_k, t_k + T);
+ *   1. the states x_i(t_k) are sampled and quantized as the I/O bus carries them;
+ *   2. state messages broadcast at period k - neighbour_delay_periods are delivered, quantized
+ *      as the field bus carries them (so SIL and HIL exchange the same values);
+ *   3. each core steps at tick k and returns u_k (quantized as the valve frame), held by the
+ *      plant over [t_k, t_k + T);
  *   4. the plant integrates one period (RK4, sub-steps).
  * A row callback sees x(t_k), u_k and dhat_k.
  */

@@ -1,0 +1,509 @@
+/* mehas_node.c - see mehas_node.h. */
+#include "mehas_node.h"
+
+/* ---- small helpers: integer <-> binary32 without floating-point code ---------------------- */
+static uint32_t u32_to_f32(uint32_t v) /* exact for v < 2^24 */
+{
+    uint32_t e = 150u, m = v;
+    if (v == 0u) {
+        return 0u;
+    }
+    while (m >= (1u << 24)) {
+        m >>= 1;
+        e++;
+    }
+    while (m < (1u << 23)) {
+        m <<= 1;
+        e--;
+    }
+    return (e << 23) | (m & 0x7FFFFFu);
+}
+
+/* Integer value of a non-negative integer-valued binary32 below 2^31, or -1 if it is not one. */
+static int32_t f32_to_u31(uint32_t b)
+{
+    int32_t e = (int32_t)((b >> 23) & 0xFFu) - 127;
+    uint32_t m = (b & 0x7FFFFFu) | 0x800000u;
+    if ((b & 0x7FFFFFFFu) == 0u) {
+        return 0;
+    }
+    if ((b & 0x80000000u) != 0u || e < 0 || e > 30) {
+        return -1;
+    }
+    if (e < 23) {
+        if ((m & ((1u << (23 - e)) - 1u)) != 0u) {
+            return -1;
+        }
+        return (int32_t)(m >> (23 - e));
+    }
+    return (int32_t)(m << (e - 23));
+}
+
+static uint8_t sat8(uint32_t v) { return (uint8_t)(v > 255u ? 255u : v); }
+
+static void out_push(mehas_node_out_t *out, uint8_t bus, const mehas_frame_t *f)
+{
+    if (out != 0 && out->n < MEHAS_NODE_OUT_MAX) {
+        out->bus[out->n] = bus;
+        out->f[out->n] = *f;
+        out->n++;
+    }
+}
+
+void mehas_node_cfg_default(mehas_node_cfg_t *c)
+{
+    c->heartbeat_period_ms = 100u;
+    c->sup_timeout_ms = 0u;
+    c->sensor_timeout_ms = 50u;
+    c->lockstep_wait_ms = 500u;
+}
+
+uint32_t mehas_node_divider(const mehas_node_t *n)
+{
+    int32_t d = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_CONSENSUS_DIVIDER]);
+    return d > 0 ? (uint32_t)d : 1u;
+}
+
+static int node_observer_is_paper(const mehas_node_t *n)
+{
+    return f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_OBSERVER]) == 0;
+}
+
+uint32_t mehas_node_neighbours(const mehas_node_t *n, uint8_t ids[MEHAS_MAX_NEIGHBOURS])
+{
+    uint32_t k, c = 0;
+    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
+        int32_t id = f32_to_u31(n->params.nbr_id_f32[k]);
+        uint32_t w = n->params.nbr_weight_f32[k];
+        if (id > 0 && id <= 127 && (w & 0x7FFFFFFFu) != 0u && (w & 0x80000000u) == 0u) {
+            ids[c++] = (uint8_t)id;
+        }
+    }
+    return c;
+}
+
+static void queue_status(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    mehas_frame_t f;
+    mehas_status_wire_t s;
+    uint8_t ids[MEHAS_MAX_NEIGHBOURS];
+    uint32_t n_cfg = mehas_node_neighbours(n, ids);
+    s.state = n->state;
+    s.fault = n->fault;
+    s.numeric_fixed = (uint8_t)(n->core->name[1] == 'i'); /* "fixed" */
+    s.n_active = n->state == MEHAS_NODE_RUNNING ? n->last_out.n_active_nbrs : 0u;
+    s.n_stale = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? n_cfg - n->last_out.n_active_nbrs : 0u);
+    s.crc_errors = sat8(n->rx_field.crc_errors + n->rx_io.crc_errors);
+    s.counter_errors = sat8(n->rx_field.repeated + n->rx_field.lost + n->rx_io.repeated + n->rx_io.lost);
+    s.other_drops = sat8(n->rx_field.bad_dlc + n->rx_field.unknown_id + n->rx_field.bad_counter + n->rx_io.bad_dlc +
+                         n->rx_io.unknown_id + n->rx_io.bad_counter);
+    s.run_id_lsb = (uint8_t)(n->run_id & 0x1Fu);
+    mehas_pack_status(&f, n->node_id, mehas_counter_next(&n->ctr_status), &s);
+    out_push(out, MEHAS_NODE_BUS_FIELD, &f);
+    n->last_status_us = now_us;
+}
+
+void mehas_node_fault(mehas_node_t *n, uint8_t fault, mehas_node_out_t *out)
+{
+    n->state = MEHAS_NODE_FAULT;
+    n->fault = fault;
+    queue_status(n, n->last_status_us, out);
+}
+
+int mehas_node_init(mehas_node_t *n, const mehas_core_vt_t *core, void *ctl_mem, uint8_t node_id,
+                    const mehas_params_t *params, const mehas_node_cfg_t *cfg, uint64_t now_us)
+{
+    uint32_t i;
+    unsigned char *b = (unsigned char *)n;
+    if (n == 0 || core == 0 || ctl_mem == 0 || node_id == 0u || node_id > 127u) {
+        return MEHAS_ERR_ARG;
+    }
+    for (i = 0; i < (uint32_t)sizeof *n; i++) {
+        b[i] = 0u;
+    }
+    n->core = core;
+    n->ctl = ctl_mem;
+    n->node_id = node_id;
+    n->state = MEHAS_NODE_BOOT;
+    if (params != 0) {
+        n->params = *params;
+    } else {
+        mehas_params_default(&n->params);
+    }
+    if (cfg != 0) {
+        n->cfg = *cfg;
+    } else {
+        mehas_node_cfg_default(&n->cfg);
+    }
+    /* the node id is the node's, whatever the set says */
+    (void)mehas_params_set(&n->params, MEHAS_PARAM_NODE_ID, 0, u32_to_f32(node_id));
+    if (core->init(ctl_mem) != MEHAS_OK) {
+        return MEHAS_ERR_ARG;
+    }
+    n->state = MEHAS_NODE_IDLE;
+    n->last_status_us = now_us;
+    return MEHAS_OK;
+}
+
+int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_t v)
+{
+    int32_t iv;
+    if (n->state != MEHAS_NODE_IDLE) {
+        return MEHAS_ERR_STATE;
+    }
+    if (id < (uint32_t)MEHAS_PARAM_COUNT) {
+        if (id == (uint32_t)MEHAS_PARAM_NODE_ID) {
+            return MEHAS_ERR_RANGE; /* fixed by the port (--node) */
+        }
+        return mehas_params_set(&n->params, (mehas_param_id_t)id, index, v);
+    }
+    if (id < (uint32_t)MEHAS_NPARAM_HEARTBEAT_PERIOD_MS || id >= (uint32_t)MEHAS_NPARAM_END || index != 0u) {
+        return MEHAS_ERR_PARAM_ID;
+    }
+    if (((v >> 23) & 0xFFu) == 0xFFu) {
+        return MEHAS_ERR_NOT_FINITE;
+    }
+    iv = f32_to_u31(v);
+    if (iv < 0) {
+        return ((v & 0x80000000u) != 0u) ? MEHAS_ERR_RANGE : MEHAS_ERR_NOT_INTEGER;
+    }
+    switch (id) {
+    case MEHAS_NPARAM_HEARTBEAT_PERIOD_MS:
+        if (iv < 10 || iv > 10000) return MEHAS_ERR_RANGE;
+        n->cfg.heartbeat_period_ms = (uint32_t)iv;
+        break;
+    case MEHAS_NPARAM_SUP_TIMEOUT_MS:
+        if (iv > 60000) return MEHAS_ERR_RANGE;
+        n->cfg.sup_timeout_ms = (uint32_t)iv;
+        break;
+    case MEHAS_NPARAM_SENSOR_TIMEOUT_MS:
+        if (iv < 1 || iv > 60000) return MEHAS_ERR_RANGE;
+        n->cfg.sensor_timeout_ms = (uint32_t)iv;
+        break;
+    default: /* MEHAS_NPARAM_LOCKSTEP_WAIT_MS */
+        if (iv > 60000) return MEHAS_ERR_RANGE;
+        n->cfg.lockstep_wait_ms = (uint32_t)iv;
+        break;
+    }
+    return MEHAS_OK;
+}
+
+int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, uint32_t *v)
+{
+    if (id < (uint32_t)MEHAS_PARAM_COUNT) {
+        return mehas_params_get(&n->params, (mehas_param_id_t)id, index, v);
+    }
+    if (index != 0u) {
+        return MEHAS_ERR_PARAM_ID;
+    }
+    switch (id) {
+    case MEHAS_NPARAM_HEARTBEAT_PERIOD_MS: *v = u32_to_f32(n->cfg.heartbeat_period_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_SUP_TIMEOUT_MS: *v = u32_to_f32(n->cfg.sup_timeout_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_SENSOR_TIMEOUT_MS: *v = u32_to_f32(n->cfg.sensor_timeout_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_LOCKSTEP_WAIT_MS: *v = u32_to_f32(n->cfg.lockstep_wait_ms); return MEHAS_OK;
+    default: return MEHAS_ERR_PARAM_ID;
+    }
+}
+
+static void handle_param_req(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+{
+    mehas_param_req_wire_t q;
+    mehas_param_rsp_wire_t r;
+    mehas_frame_t rf;
+    int rc = MEHAS_OK;
+    mehas_unpack_param_req(f, &q);
+    r.op = q.op;
+    r.param_id = q.param_id;
+    r.value_f32 = 0u;
+    switch (q.op) {
+    case MEHAS_OP_READ:
+        rc = mehas_node_param_read(n, q.param_id, q.param_index, &r.value_f32);
+        break;
+    case MEHAS_OP_WRITE:
+        rc = mehas_node_param_write(n, q.param_id, q.param_index, q.value_f32);
+        if (rc == MEHAS_OK) {
+            (void)mehas_node_param_read(n, q.param_id, q.param_index, &r.value_f32);
+        }
+        break;
+    case MEHAS_OP_SAVE:
+        rc = (n->storage.save == 0) ? MEHAS_ERR_STATE : n->storage.save(n->storage.user, &n->params, &n->cfg);
+        break;
+    case MEHAS_OP_RESTORE:
+        if (n->state != MEHAS_NODE_IDLE) {
+            rc = MEHAS_ERR_STATE;
+        } else if (n->storage.load == 0) {
+            rc = MEHAS_ERR_STATE;
+        } else {
+            mehas_params_t p;
+            mehas_node_cfg_t c;
+            rc = n->storage.load(n->storage.user, &p, &c);
+            if (rc == MEHAS_OK) {
+                n->params = p;
+                n->cfg = c;
+                (void)mehas_params_set(&n->params, MEHAS_PARAM_NODE_ID, 0, u32_to_f32(n->node_id));
+            }
+        }
+        break;
+    case MEHAS_OP_DEFAULTS:
+        if (n->state != MEHAS_NODE_IDLE) {
+            rc = MEHAS_ERR_STATE;
+        } else {
+            mehas_params_default(&n->params);
+            mehas_node_cfg_default(&n->cfg);
+            (void)mehas_params_set(&n->params, MEHAS_PARAM_NODE_ID, 0, u32_to_f32(n->node_id));
+        }
+        break;
+    default:
+        rc = MEHAS_ERR_ARG;
+        break;
+    }
+    r.status = (int8_t)rc;
+    mehas_pack_param_rsp(&rf, n->node_id, mehas_counter_next(&n->ctr_param_rsp), &r);
+    out_push(out, MEHAS_NODE_BUS_FIELD, &rf);
+    (void)now_us;
+}
+
+static void go_idle(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    n->state = MEHAS_NODE_IDLE;
+    n->fault = MEHAS_FAULT_NONE;
+    queue_status(n, now_us, out);
+}
+
+static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+{
+    mehas_run_cmd_wire_t c;
+    uint32_t target = MEHAS_CAN_NODE(f->id);
+    if (target != 0u && target != n->node_id) {
+        return;
+    }
+    mehas_unpack_run_cmd(f, &c);
+    switch (c.cmd) {
+    case MEHAS_CMD_ARM:
+        if (n->state != MEHAS_NODE_IDLE) {
+            return;
+        }
+        if (n->core->configure(n->ctl, &n->params) != MEHAS_OK) {
+            n->run_id = c.run_id;
+            mehas_node_fault(n, MEHAS_FAULT_CONFIG, out);
+            return;
+        }
+        n->run_id = c.run_id;
+        n->state = MEHAS_NODE_ARMED;
+        n->armed_us = now_us;
+        queue_status(n, now_us, out);
+        break;
+    case MEHAS_CMD_START:
+        if (n->state != MEHAS_NODE_ARMED || c.run_id != n->run_id) {
+            return;
+        }
+        (void)n->core->reset(n->ctl);
+        {
+            uint32_t i;
+            for (i = 0; i < 128u; i++) {
+                n->trk_state[i].valid = 0u;
+                n->trk_state_s[i].valid = 0u;
+                n->nbr_seen_k[i] = 0u;
+                n->nbr_s[i] = 0;
+                n->pending_valid[i] = 0u;
+            }
+        }
+        n->t0_tick = c.t0_tick;
+        n->k = 0u;
+        n->stepped = 0u;
+        n->periods_run = 0u;
+        n->state = MEHAS_NODE_RUNNING;
+        queue_status(n, now_us, out);
+        break;
+    case MEHAS_CMD_STOP:
+        if ((n->state == MEHAS_NODE_RUNNING || n->state == MEHAS_NODE_ARMED) && c.run_id == n->run_id) {
+            go_idle(n, now_us, out);
+        }
+        break;
+    case MEHAS_CMD_RESET_FAULT:
+        if (n->state == MEHAS_NODE_FAULT) {
+            go_idle(n, now_us, out);
+        }
+        break;
+    default:
+        break;
+    }
+}
+
+void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+{
+    const uint32_t fn = MEHAS_CAN_FN(f->id), src = MEHAS_CAN_NODE(f->id);
+    mehas_rx_track_t *trk = 0;
+    if (f->id > 0x7FFu) {
+        n->rx_field.unknown_id++;
+        return;
+    }
+    switch (fn) {
+    case MEHAS_FN_ESTOP: trk = (src == 0u) ? &n->trk_estop : 0; break;
+    case MEHAS_FN_RUN_CMD: trk = &n->trk_run_cmd; break;
+    case MEHAS_FN_STATE: trk = (src != n->node_id) ? &n->trk_state[src] : 0; break;
+    case MEHAS_FN_STATE_S: trk = (src != n->node_id) ? &n->trk_state_s[src] : 0; break;
+    case MEHAS_FN_PARAM_REQ: trk = (src == n->node_id) ? &n->trk_param_req : 0; break;
+    case MEHAS_FN_STATUS: trk = (src == 0u) ? &n->trk_sup_hb : 0; break;
+    case MEHAS_FN_PARAM_RSP: return; /* other nodes' answers: not for us */
+    default: trk = 0; break;
+    }
+    if (trk == 0) {
+        if (fn != MEHAS_FN_STATUS && fn != MEHAS_FN_PARAM_REQ) {
+            n->rx_field.unknown_id++;
+        }
+        return; /* another node's STATUS / PARAM_REQ: legitimate, not ours */
+    }
+    if (mehas_e2e_check(f, trk, &n->rx_field) != MEHAS_RX_OK) {
+        return;
+    }
+    switch (fn) {
+    case MEHAS_FN_ESTOP:
+        n->estop_reason = mehas_unpack_estop(f);
+        mehas_node_fault(n, MEHAS_FAULT_ESTOP, out);
+        break;
+    case MEHAS_FN_RUN_CMD:
+        handle_run_cmd(n, f, now_us, out);
+        break;
+    case MEHAS_FN_STATUS:
+        n->last_sup_hb_us = now_us;
+        n->sup_hb_seen = 1u;
+        break;
+    case MEHAS_FN_PARAM_REQ:
+        handle_param_req(n, f, now_us, out);
+        break;
+    case MEHAS_FN_STATE_S: {
+        mehas_state_wire_t w;
+        mehas_unpack_state_s(f, &w);
+        n->nbr_s[src] = w.s_m_s3_q8;
+        n->nbr_s_ctr[src] = mehas_frame_counter(f);
+        break;
+    }
+    case MEHAS_FN_STATE: {
+        mehas_state_wire_t w;
+        mehas_state_msg_t m;
+        uint32_t div = mehas_node_divider(n);
+        if (n->state != MEHAS_NODE_RUNNING) {
+            break;
+        }
+        mehas_unpack_state(f, &w);
+        m.node_id = (uint8_t)src;
+        /* the sender's period: it may be one period ahead of our last step */
+        m.tick = mehas_state_tick(mehas_frame_counter(f), n->stepped ? n->k + 1u : 0u, div);
+        m.z1_m_q24 = w.z1_m_q24;
+        m.z2_m_s_q24 = w.z2_m_s_q24;
+        m.z3_m_s2_q16 = w.z3_m_s2_q16;
+        m.s_m_s3_q8 = n->nbr_s[src]; /* STATE_S(b) precedes STATE(b) on the bus */
+        n->nbr_seen_k[src] = m.tick + 1u;
+        /* A state sampled at or after the period we are about to step is held back until the
+         * next one: every neighbour's data is at least one period old, on any transport. */
+        if (m.tick >= (n->stepped ? n->k + 1u : 0u)) {
+            n->pending[src] = m;
+            n->pending_valid[src] = 1u;
+        } else if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
+            n->state_frames_rx++;
+        }
+        break;
+    }
+    default:
+        break;
+    }
+}
+
+int mehas_node_has_state(const mehas_node_t *n, uint8_t id, uint32_t k_due)
+{
+    return id < 128u && n->nbr_seen_k[id] >= k_due + 1u;
+}
+
+int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensors_t *s)
+{
+    const uint32_t fn = MEHAS_CAN_FN(f->id), dst = MEHAS_CAN_NODE(f->id);
+    if (dst != n->node_id || (fn != MEHAS_FN_IO_SENS_A && fn != MEHAS_FN_IO_SENS_B)) {
+        if (fn != MEHAS_FN_IO_SENS_A && fn != MEHAS_FN_IO_SENS_B && fn != MEHAS_FN_IO_VALVE) {
+            n->rx_io.unknown_id++;
+        }
+        return 0;
+    }
+    if (mehas_e2e_check(f, fn == MEHAS_FN_IO_SENS_A ? &n->trk_sens_a : &n->trk_sens_b, &n->rx_io) != MEHAS_RX_OK) {
+        return 0;
+    }
+    if (fn == MEHAS_FN_IO_SENS_A) {
+        mehas_unpack_sens_a(f, s);
+        return 1;
+    }
+    mehas_unpack_sens_b(f, s);
+    return 2;
+}
+
+int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
+                          uint8_t io_counter, mehas_node_out_t *out)
+{
+    int32_t u = 0;
+    mehas_frame_t f;
+    mehas_valve_wire_t vw;
+    if (n->state == MEHAS_NODE_RUNNING) {
+        mehas_output_t o;
+        mehas_state_msg_t st;
+        uint32_t i;
+        for (i = 1; i < 128u; i++) {
+            if (n->pending_valid[i] != 0u && n->pending[i].tick < k_run) {
+                if (n->core->nbr_update(n->ctl, &n->pending[i]) == MEHAS_OK) {
+                    n->state_frames_rx++;
+                }
+                n->pending_valid[i] = 0u;
+            }
+        }
+        if (n->core->step(n->ctl, k_run, s, &o, &st) != MEHAS_OK) {
+            mehas_node_fault(n, MEHAS_FAULT_CORE, out);
+        } else {
+            n->last_out = o;
+            n->k = k_run;
+            n->stepped = 1u;
+            n->periods_run++;
+            u = o.u_V_q24;
+            if (o.broadcast_due != 0u) {
+                mehas_state_wire_t w;
+                uint8_t ctr = (uint8_t)((k_run / mehas_node_divider(n)) % MEHAS_COUNTER_MOD);
+                w.z1_m_q24 = st.z1_m_q24;
+                w.z2_m_s_q24 = st.z2_m_s_q24;
+                w.z3_m_s2_q16 = st.z3_m_s2_q16;
+                w.s_m_s3_q8 = st.s_m_s3_q8;
+                w.dhat_m_s2_q16 = o.dhat_m_s2_q16;
+                w.limit_flags = (uint8_t)o.limit_flags;
+                /* STATE_S first, so a receiver has s_j when STATE(b) arrives */
+                if (node_observer_is_paper(n)) {
+                    mehas_pack_state_s(&f, n->node_id, ctr, &w);
+                    out_push(out, MEHAS_NODE_BUS_FIELD, &f);
+                }
+                mehas_pack_state(&f, n->node_id, ctr, &w);
+                out_push(out, MEHAS_NODE_BUS_FIELD, &f);
+                n->state_frames_tx++;
+            }
+        }
+    }
+    vw.u_V_q24 = u;
+    vw.dhat_m_s2_q16 = (n->state == MEHAS_NODE_RUNNING) ? n->last_out.dhat_m_s2_q16 : 0;
+    vw.limit_flags = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? (n->last_out.limit_flags & 0x0Fu) : 0u);
+    vw.node_state = n->state;
+    mehas_pack_valve(&f, n->node_id, io_counter, &vw);
+    out_push(out, MEHAS_NODE_BUS_IO, &f);
+    (void)now_us;
+    return u;
+}
+
+void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    if (n->cfg.sup_timeout_ms > 0u && (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING)) {
+        uint64_t ref = n->sup_hb_seen ? n->last_sup_hb_us : n->armed_us;
+        if (ref < n->armed_us) {
+            ref = n->armed_us; /* a heartbeat from before ARM does not count against us */
+        }
+        if (now_us > ref && now_us - ref > (uint64_t)n->cfg.sup_timeout_ms * 1000u) {
+            mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
+            return;
+        }
+    }
+    if (now_us - n->last_status_us >= (uint64_t)n->cfg.heartbeat_period_ms * 1000u) {
+        queue_status(n, now_us, out);
+    }
+}

@@ -1,0 +1,128 @@
+/* mehas_node.h - the node application: the protocol, the state machine and the core, wired.
+ *
+ * Portable C99 like the core (no OS, no malloc, no clock reads, no floating-point code): the port
+ * passes every received frame, the time and each control period in, and sends the frames this
+ * layer queues. The Linux port (firmware/port/linux/mehas_node_main.c) drives it from SocketCAN
+ * or UDP; an MCU port would drive it from its CAN ISR and timer.
+ *
+ *   BOOT -> IDLE            init done, parameters loaded (settable only in IDLE)
+ *   IDLE -> ARMED           RUN_CMD ARM: the core is configured from the parameter set
+ *   ARMED -> RUNNING        RUN_CMD START with the armed run id; runs from period t0 on
+ *   RUNNING/ARMED -> IDLE   RUN_CMD STOP
+ *   any -> FAULT            ESTOP, supervisor heartbeat lost (when configured), core error,
+ *                           configure rejected, sensor timeout. The valve goes to 0 V at once.
+ *   FAULT -> IDLE           RUN_CMD RESET_FAULT
+ */
+#ifndef MEHAS_NODE_H
+#define MEHAS_NODE_H
+
+#include <stdint.h>
+
+#include "mehas/mehas.h"
+#include "mehas_core_vt.h"
+#include "mehas_proto.h"
+
+/* Node-level parameters, ids from 64 on (the core's are 0..MEHAS_PARAM_COUNT-1). */
+typedef enum {
+    MEHAS_NPARAM_HEARTBEAT_PERIOD_MS = 64, /* int 10..10000, default 100 */
+    MEHAS_NPARAM_SUP_TIMEOUT_MS = 65,      /* int 0..60000, default 0 = no supervisor required */
+    MEHAS_NPARAM_SENSOR_TIMEOUT_MS = 66,   /* int 1..60000, default 50 (real-time mode) */
+    MEHAS_NPARAM_LOCKSTEP_WAIT_MS = 67,    /* int 0..60000, default 500: wait for due neighbour states */
+    MEHAS_NPARAM_END = 68
+} mehas_nparam_id_t;
+
+typedef struct {
+    uint32_t heartbeat_period_ms;
+    uint32_t sup_timeout_ms;
+    uint32_t sensor_timeout_ms;
+    uint32_t lockstep_wait_ms;
+} mehas_node_cfg_t;
+
+#define MEHAS_NODE_BUS_FIELD 0u
+#define MEHAS_NODE_BUS_IO 1u
+#define MEHAS_NODE_OUT_MAX 8u
+
+typedef struct {
+    uint8_t n;
+    uint8_t bus[MEHAS_NODE_OUT_MAX];
+    mehas_frame_t f[MEHAS_NODE_OUT_MAX];
+} mehas_node_out_t;
+
+/* Storage hooks (save/restore of the parameter set); may be NULL (then SAVE/RESTORE nack). */
+typedef struct {
+    int (*save)(void *user, const mehas_params_t *p, const mehas_node_cfg_t *c);
+    int (*load)(void *user, mehas_params_t *p, mehas_node_cfg_t *c);
+    void *user;
+} mehas_node_storage_t;
+
+typedef struct {
+    const mehas_core_vt_t *core;
+    void *ctl;                      /* core instance memory, core->ctl_size bytes */
+    mehas_node_storage_t storage;
+    uint8_t node_id;
+    uint8_t state;                  /* mehas_node_state_t */
+    uint8_t fault;                  /* mehas_fault_t */
+    uint8_t estop_reason;
+    uint16_t run_id;
+    uint32_t t0_tick;
+    uint32_t k;                     /* run-relative period of the last step */
+    uint8_t stepped;                /* at least one step in this run */
+    mehas_params_t params;
+    mehas_node_cfg_t cfg;
+    /* transmit counters */
+    uint8_t ctr_state, ctr_state_s, ctr_status, ctr_param_rsp;
+    /* receive tracking */
+    mehas_rx_track_t trk_state[128], trk_state_s[128];
+    mehas_rx_track_t trk_run_cmd, trk_estop, trk_sup_hb, trk_param_req, trk_sens_a, trk_sens_b;
+    mehas_rx_stats_t rx_field, rx_io;
+    int32_t nbr_s[128];             /* latest s_j per node id, and its counter */
+    uint8_t nbr_s_ctr[128];
+    uint32_t nbr_seen_k[128];       /* run tick of the latest STATE per node id (+1; 0 = none) */
+    mehas_state_msg_t pending[128]; /* states not yet old enough to use */
+    uint8_t pending_valid[128];
+    uint64_t last_sup_hb_us, last_status_us, armed_us;
+    uint8_t sup_hb_seen;
+    mehas_output_t last_out;
+    uint32_t periods_run, state_frames_tx, state_frames_rx;
+} mehas_node_t;
+
+/* BOOT -> IDLE with `params` (or defaults when NULL) and node id. ctl_mem: core->ctl_size bytes. */
+int mehas_node_init(mehas_node_t *n, const mehas_core_vt_t *core, void *ctl_mem, uint8_t node_id,
+                    const mehas_params_t *params, const mehas_node_cfg_t *cfg, uint64_t now_us);
+
+void mehas_node_cfg_default(mehas_node_cfg_t *c);
+
+/* Handles one received field-bus frame at now_us; may queue responses in out. */
+void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out);
+
+/* Checks one received I/O-bus frame. Returns 1 for this node's IO_SENS_A, 2 for IO_SENS_B
+ * (accepted, payload decoded into s), 0 otherwise (dropped or not ours). */
+int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensors_t *s);
+
+/* One control period: k_run is the period index relative to the run's t0 (tick - t0). Steps
+ * the core when RUNNING, queues STATE_S/STATE when due, and returns the valve command (0 V
+ * unless RUNNING). io_counter: counter for the IO_VALVE frame (echo of the sensor pair). */
+int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
+                          uint8_t io_counter, mehas_node_out_t *out);
+
+/* Time-driven work: heartbeat emission, supervisor-heartbeat timeout. Call often (>= 100 Hz). */
+void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
+
+/* Enters FAULT with `fault` (valve safe, STATUS queued). */
+void mehas_node_fault(mehas_node_t *n, uint8_t fault, mehas_node_out_t *out);
+
+/* Whether, in lockstep, the STATE of neighbour slot `id` for run period `k_due` has arrived. */
+int mehas_node_has_state(const mehas_node_t *n, uint8_t id, uint32_t k_due);
+
+/* Configured neighbour ids (from the parameter set), for lockstep waiting. Returns count. */
+uint32_t mehas_node_neighbours(const mehas_node_t *n, uint8_t ids[MEHAS_MAX_NEIGHBOURS]);
+
+/* Parameter access used by PARAM_REQ and by ports: id < MEHAS_PARAM_COUNT is the core's set,
+ * 64.. the node's. Write only in IDLE (MEHAS_ERR_STATE otherwise). */
+int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_t value_f32);
+int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, uint32_t *value_f32);
+
+/* Run-relative consensus divider (from the parameter set). */
+uint32_t mehas_node_divider(const mehas_node_t *n);
+
+#endif

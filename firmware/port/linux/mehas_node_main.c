@@ -1,0 +1,409 @@
+/* mehas-node - one EHA node controller on Linux: the real core, the node application and the
+ * mehas CAN protocol over SocketCAN or python-can's UDP multicast bus (docs/node.md).
+ *
+ *   mehas-node --bus BUS --node ID [--numeric float|fixed] [--scenario S.toml | --params FILE]
+ *              [--lockstep | --realtime] [--store FILE] [--sup-timeout-ms N] [--rt-prio P]
+ *              [--mlockall] [--quiet]
+ *
+ * Lockstep (default): every control period is triggered by the emulator's sensor pair on the
+ * I/O bus; before a period that needs neighbour states broadcast in the previous one, the node
+ * waits for them (lockstep_wait_ms), so HIL reproduces SIL exactly. Real time: periods follow
+ * CLOCK_MONOTONIC with absolute clock_nanosleep; the latest sensor sample is used.
+ * SIGINT/SIGTERM: valve to 0 V, exit 0.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <poll.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <time.h>
+
+#include "mehas_bus.h"
+#include "mehas_core_vt.h"
+#include "mehas_node.h"
+#include "mehas_param_file.h"
+#include "sil_run.h"
+
+static volatile sig_atomic_t g_stop;
+static void on_signal(int sig) { (void)sig; g_stop = 1; }
+
+static uint64_t mono_us(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (uint64_t)t.tv_sec * 1000000u + (uint64_t)t.tv_nsec / 1000u;
+}
+
+typedef struct {
+    mehas_bus_t field, io;
+    mehas_node_t node;
+    int quiet;
+    const char *store_path;
+    uint32_t tx_errors;
+} ctx_t;
+
+static void flush(ctx_t *c, mehas_node_out_t *out)
+{
+    uint8_t i;
+    for (i = 0; i < out->n; i++) {
+        mehas_bus_t *b = out->bus[i] == MEHAS_NODE_BUS_IO ? &c->io : &c->field;
+        int rc;
+        int tries = 0;
+        /* a full queue (ENOBUFS on vcan) is transient: retry briefly, then count */
+        while ((rc = mehas_bus_send(b, &out->f[i])) == -ENOBUFS && tries++ < 100) {
+            struct timespec ts = {0, 20000};
+            nanosleep(&ts, NULL);
+        }
+        if (rc != 0) {
+            c->tx_errors++;
+        }
+    }
+    out->n = 0;
+}
+
+static int store_save(void *user, const mehas_params_t *p, const mehas_node_cfg_t *cfg)
+{
+    ctx_t *c = (ctx_t *)user;
+    char err[512];
+    if (c->store_path == NULL) return MEHAS_ERR_STATE;
+    if (mehas_param_file_save(c->store_path, p, cfg, err, sizeof err) != 0) {
+        fprintf(stderr, "mehas-node %u: SAVE failed: %s\n", c->node.node_id, err);
+        return MEHAS_ERR_STATE;
+    }
+    return MEHAS_OK;
+}
+
+static int store_load(void *user, mehas_params_t *p, mehas_node_cfg_t *cfg)
+{
+    ctx_t *c = (ctx_t *)user;
+    char err[512];
+    if (c->store_path == NULL) return MEHAS_ERR_STATE;
+    if (mehas_param_file_load(c->store_path, p, cfg, err, sizeof err) != 0) {
+        fprintf(stderr, "mehas-node %u: RESTORE failed: %s\n", c->node.node_id, err);
+        return MEHAS_ERR_STATE;
+    }
+    return MEHAS_OK;
+}
+
+static const char *state_name(uint8_t s)
+{
+    static const char *const n[] = {"BOOT", "IDLE", "ARMED", "RUNNING", "FAULT"};
+    return s < 5 ? n[s] : "?";
+}
+
+static const char *fault_name(uint8_t f)
+{
+    static const char *const n[] = {"none", "supervisor heartbeat lost", "sensor timeout", "e-stop",
+                                    "core error", "configure rejected", "I/O timeout"};
+    return f < 7 ? n[f] : "?";
+}
+
+static void report_state(ctx_t *c, uint8_t *last_state, uint8_t *last_fault)
+{
+    if (c->node.state != *last_state || c->node.fault != *last_fault) {
+        if (c->node.state == MEHAS_NODE_FAULT) {
+            fprintf(stderr, "mehas-node %u: %s -> FAULT: %s; valve at 0 V\n", c->node.node_id, state_name(*last_state),
+                    fault_name(c->node.fault));
+        } else if (!c->quiet) {
+            fprintf(stderr, "mehas-node %u: %s -> %s (run %u)\n", c->node.node_id, state_name(*last_state),
+                    state_name(c->node.state), c->node.run_id);
+        }
+        *last_state = c->node.state;
+        *last_fault = c->node.fault;
+    }
+}
+
+static void drain_field(ctx_t *c, mehas_node_out_t *out, int timeout_ms)
+{
+    mehas_frame_t f;
+    int first = 1;
+    for (;;) {
+        int rc = mehas_bus_recv(&c->field, &f, first ? timeout_ms : 0, NULL);
+        first = 0;
+        if (rc <= 0) break;
+        mehas_node_on_field_frame(&c->node, &f, mono_us(), out);
+        if (out->n >= MEHAS_NODE_OUT_MAX - 2) flush(c, out);
+    }
+}
+
+/* Lockstep: wait for neighbour states due at run period k (broadcast at k - 1). */
+static void lockstep_wait(ctx_t *c, uint32_t k, uint8_t missing[128], mehas_node_out_t *out)
+{
+    uint8_t ids[MEHAS_MAX_NEIGHBOURS];
+    uint32_t n = mehas_node_neighbours(&c->node, ids), i, div = mehas_node_divider(&c->node);
+    uint64_t deadline;
+    if (k == 0 || (k - 1u) % div != 0u) return;
+    deadline = mono_us() + (uint64_t)c->node.cfg.lockstep_wait_ms * 1000u;
+    for (;;) {
+        int all = 1;
+        for (i = 0; i < n; i++) {
+            if (mehas_node_has_state(&c->node, ids[i], k - 1u)) {
+                if (missing[ids[i]]) {
+                    fprintf(stderr, "mehas-node %u: neighbour %u is back at period %u\n", c->node.node_id, ids[i], k);
+                    missing[ids[i]] = 0;
+                }
+            } else if (!missing[ids[i]]) {
+                all = 0;
+            }
+        }
+        if (all || g_stop) return;
+        if (mono_us() >= deadline) {
+            for (i = 0; i < n; i++) {
+                if (!missing[ids[i]] && !mehas_node_has_state(&c->node, ids[i], k - 1u)) {
+                    fprintf(stderr,
+                            "mehas-node %u: neighbour %u sent no state for period %u within %u ms; not waiting for it "
+                            "again until it returns\n",
+                            c->node.node_id, ids[i], k - 1u, c->node.cfg.lockstep_wait_ms);
+                    missing[ids[i]] = 1;
+                }
+            }
+            return;
+        }
+        drain_field(c, out, 1);
+        flush(c, out);
+    }
+}
+
+static int run_lockstep(ctx_t *c)
+{
+    mehas_node_out_t out = {0};
+    mehas_sensors_t s = {0, 0, 0};
+    int have_a = 0, have_b = 0;
+    uint8_t ctr_a = 0, ctr_b = 0, last_state = c->node.state, last_fault = c->node.fault;
+    uint8_t missing[128] = {0};
+    uint32_t k_next = 0, seq_errors = 0;
+    struct pollfd pf[2];
+    pf[0].fd = c->field.rx_fd;
+    pf[0].events = POLLIN;
+    pf[1].fd = c->io.rx_fd;
+    pf[1].events = POLLIN;
+    mehas_node_poll(&c->node, mono_us() + 1000000000u, &out); /* first heartbeat now */
+    c->node.last_status_us = mono_us();
+    flush(c, &out);
+    while (!g_stop) {
+        mehas_frame_t f;
+        int rc = poll(pf, 2, 10);
+        if (rc < 0 && errno != EINTR) {
+            perror("mehas-node: poll");
+            return 1;
+        }
+        drain_field(c, &out, 0);
+        flush(c, &out);
+        while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
+            int which = mehas_node_on_io_frame(&c->node, &f, &s);
+            if (which == 1) {
+                have_a = 1;
+                ctr_a = mehas_frame_counter(&f);
+            } else if (which == 2) {
+                have_b = 1;
+                ctr_b = mehas_frame_counter(&f);
+            }
+            if (have_a && have_b && ctr_a == ctr_b) {
+                uint8_t prev = c->node.state;
+                if (c->node.state == MEHAS_NODE_RUNNING) {
+                    if (ctr_a != (uint8_t)(k_next % MEHAS_COUNTER_MOD)) {
+                        seq_errors++;
+                        fprintf(stderr, "mehas-node %u: sensor pair counter %u, expected %u (period %u)\n",
+                                c->node.node_id, ctr_a, k_next % MEHAS_COUNTER_MOD, k_next);
+                    }
+                    lockstep_wait(c, k_next, missing, &out);
+                }
+                (void)mehas_node_period(&c->node, k_next, &s, mono_us(), ctr_a, &out);
+                flush(c, &out);
+                if (prev == MEHAS_NODE_RUNNING) k_next++;
+                have_a = have_b = 0;
+            }
+        }
+        if (c->node.state != MEHAS_NODE_RUNNING) k_next = 0;
+        mehas_node_poll(&c->node, mono_us(), &out);
+        flush(c, &out);
+        report_state(c, &last_state, &last_fault);
+    }
+    if (!c->quiet)
+        fprintf(stderr, "mehas-node %u: stopped after %u periods; field rx: %u ok, %u crc, %u repeated, %u lost, %u other; io rx: %u ok, %u crc; %u sequence errors, %u tx errors\n",
+                c->node.node_id, c->node.periods_run, c->node.rx_field.accepted, c->node.rx_field.crc_errors,
+                c->node.rx_field.repeated, c->node.rx_field.lost,
+                c->node.rx_field.bad_dlc + c->node.rx_field.unknown_id + c->node.rx_field.bad_counter,
+                c->node.rx_io.accepted, c->node.rx_io.crc_errors, seq_errors, c->tx_errors);
+    return 0;
+}
+
+static int run_realtime(ctx_t *c)
+{
+    mehas_node_out_t out = {0};
+    mehas_sensors_t s = {0, 0, 0}, pend = {0, 0, 0};
+    int have_a = 0, have_b = 0, have_sample = 0;
+    uint8_t ctr_a = 0, ctr_b = 0, sample_ctr = 0, last_state = c->node.state, last_fault = c->node.fault;
+    uint64_t sample_us = 0;
+    uint32_t period_us = 0, overruns = 0;
+    {
+        uint32_t bits;
+        float f;
+        (void)mehas_params_get(&c->node.params, MEHAS_PARAM_PERIOD_US, 0, &bits);
+        memcpy(&f, &bits, sizeof f);
+        period_us = (uint32_t)f;
+    }
+    mehas_node_poll(&c->node, mono_us() + 1000000000u, &out);
+    c->node.last_status_us = mono_us();
+    flush(c, &out);
+    {
+        uint64_t next = (mono_us() / period_us + 1u) * period_us;
+        while (!g_stop) {
+            struct timespec ts;
+            mehas_frame_t f;
+            uint64_t now, tick;
+            ts.tv_sec = (time_t)(next / 1000000u);
+            ts.tv_nsec = (long)((next % 1000000u) * 1000u);
+            while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
+            }
+            now = mono_us();
+            tick = next / period_us;
+            drain_field(c, &out, 0);
+            flush(c, &out);
+            while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
+                int which = mehas_node_on_io_frame(&c->node, &f, &pend);
+                if (which == 1) { have_a = 1; ctr_a = mehas_frame_counter(&f); }
+                if (which == 2) { have_b = 1; ctr_b = mehas_frame_counter(&f); }
+                if (have_a && have_b && ctr_a == ctr_b) {
+                    s = pend;
+                    sample_ctr = ctr_a;
+                    sample_us = now;
+                    have_sample = 1;
+                    have_a = have_b = 0;
+                }
+            }
+            if (c->node.state == MEHAS_NODE_RUNNING && tick >= c->node.t0_tick) {
+                if (!have_sample || now - sample_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
+                    mehas_node_fault(&c->node, MEHAS_FAULT_SENSOR_TIMEOUT, &out);
+                }
+                (void)mehas_node_period(&c->node, (uint32_t)(tick - c->node.t0_tick), &s, now, sample_ctr, &out);
+            } else if (have_sample) {
+                (void)mehas_node_period(&c->node, 0, &s, now, sample_ctr, &out); /* 0 V answer */
+            }
+            flush(c, &out);
+            mehas_node_poll(&c->node, now, &out);
+            flush(c, &out);
+            report_state(c, &last_state, &last_fault);
+            next += period_us;
+            if (mono_us() > next) { /* overrun: skip to the next boundary, count it */
+                overruns++;
+                next = (mono_us() / period_us + 1u) * period_us;
+            }
+        }
+    }
+    if (!c->quiet)
+        fprintf(stderr, "mehas-node %u: stopped after %u periods, %u overruns, %u tx errors\n", c->node.node_id,
+                c->node.periods_run, overruns, c->tx_errors);
+    return 0;
+}
+
+static const char *const usage =
+    "usage: mehas-node --bus BUS --node ID [--numeric float|fixed] [--scenario S.toml | --params FILE]\n"
+    "                  [--lockstep | --realtime] [--store FILE] [--sup-timeout-ms N] [--rt-prio P] [--mlockall] [--quiet]\n"
+    "  BUS: socketcan:IFACE[,io=IFACE] | udp[:GROUP[:PORT]][,io=GROUP:PORT]   (docs/node.md)\n"
+    "  --scenario    preload this node's parameters from a scenario (as if flashed and configured)\n"
+    "  --params      preload from a parameter file (also the SAVE/RESTORE store unless --store)\n"
+    "  --lockstep    periods driven by the emulator's sensor frames (default)\n"
+    "  --realtime    periods from CLOCK_MONOTONIC, absolute clock_nanosleep\n"
+    "  --rt-prio P   SCHED_FIFO priority P (needs CAP_SYS_NICE); --mlockall locks memory\n";
+
+int main(int argc, char **argv)
+{
+    const char *bus_spec = NULL, *numeric = "float", *scn_path = NULL, *params_path = NULL;
+    int node_id = -1, realtime = 0, rt_prio = 0, lock_mem = 0, a;
+    long sup_timeout = -1;
+    static ctx_t c;
+    static unsigned char ctl_mem[8192];
+    mehas_bus_addr_t fa, ia;
+    mehas_params_t params;
+    mehas_node_cfg_t cfg;
+    const mehas_core_vt_t *core;
+    char err[600];
+    struct sigaction sa;
+
+    memset(&c, 0, sizeof c);
+    for (a = 1; a < argc; a++) {
+        const char *s = argv[a];
+        int more = a + 1 < argc;
+        if (!strcmp(s, "-h") || !strcmp(s, "--help")) { fputs(usage, stdout); return 0; }
+        else if (!strcmp(s, "--bus") && more) bus_spec = argv[++a];
+        else if (!strcmp(s, "--node") && more) { char *e; long v = strtol(argv[++a], &e, 10); node_id = (*e || v < 1 || v > 127) ? -2 : (int)v; }
+        else if (!strcmp(s, "--numeric") && more) numeric = argv[++a];
+        else if (!strcmp(s, "--scenario") && more) scn_path = argv[++a];
+        else if (!strcmp(s, "--params") && more) params_path = argv[++a];
+        else if (!strcmp(s, "--store") && more) c.store_path = argv[++a];
+        else if (!strcmp(s, "--lockstep")) realtime = 0;
+        else if (!strcmp(s, "--realtime")) realtime = 1;
+        else if (!strcmp(s, "--sup-timeout-ms") && more) { char *e; sup_timeout = strtol(argv[++a], &e, 10); if (*e || sup_timeout < 0 || sup_timeout > 60000) { fprintf(stderr, "mehas-node: --sup-timeout-ms: an integer 0..60000\n"); return 2; } }
+        else if (!strcmp(s, "--rt-prio") && more) rt_prio = atoi(argv[++a]);
+        else if (!strcmp(s, "--mlockall")) lock_mem = 1;
+        else if (!strcmp(s, "--quiet")) c.quiet = 1;
+        else { fprintf(stderr, "mehas-node: %s: unknown option or missing value (see --help)\n", s); return 2; }
+    }
+    if (bus_spec == NULL || node_id == -1) { fputs(usage, stderr); return 2; }
+    if (node_id < 0) { fprintf(stderr, "mehas-node: --node: an integer 1..127\n"); return 2; }
+    if (scn_path && params_path) { fprintf(stderr, "mehas-node: --scenario and --params: give one of them\n"); return 2; }
+    core = mehas_core_by_name(numeric);
+    if (core == NULL) { fprintf(stderr, "mehas-node: --numeric: '%s' is not a numeric build (float | fixed)\n", numeric); return 2; }
+    if (mehas_bus_parse(bus_spec, &fa, &ia, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: --bus: %s\n", err); return 2; }
+
+    mehas_params_default(&params);
+    mehas_node_cfg_default(&cfg);
+    if (scn_path != NULL) {
+        static scenario_t scn;
+        char e2[512];
+        if (scenario_load(scn_path, &scn, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
+        if ((size_t)node_id > scn.n_nodes) { fprintf(stderr, "mehas-node: --node %d: the scenario has %zu nodes\n", node_id, scn.n_nodes); return 2; }
+        if (sil_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
+    } else if (params_path != NULL) {
+        if (mehas_param_file_load(params_path, &params, &cfg, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
+        if (c.store_path == NULL) c.store_path = params_path;
+    }
+    if (sup_timeout >= 0) cfg.sup_timeout_ms = (uint32_t)sup_timeout;
+
+    if (rt_prio > 0) {
+        struct sched_param sp;
+        memset(&sp, 0, sizeof sp);
+        sp.sched_priority = rt_prio;
+        if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0)
+            fprintf(stderr, "mehas-node: SCHED_FIFO priority %d not permitted (%s): needs root or CAP_SYS_NICE; continuing with the default scheduler\n", rt_prio, strerror(errno));
+    }
+    if (lock_mem && mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
+        fprintf(stderr, "mehas-node: mlockall not permitted (%s): needs CAP_IPC_LOCK or a higher RLIMIT_MEMLOCK; continuing unlocked\n", strerror(errno));
+
+    if (mehas_bus_open(&c.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: field bus: %s\n", err); return 1; }
+    {
+        /* the I/O bus carries only our own sensor frames for this node */
+        mehas_bus_filter_t fl[2];
+        fl[0].id = MEHAS_CAN_ID(MEHAS_FN_IO_SENS_A, node_id); fl[0].mask = 0x7FFu;
+        fl[1].id = MEHAS_CAN_ID(MEHAS_FN_IO_SENS_B, node_id); fl[1].mask = 0x7FFu;
+        if (mehas_bus_open(&c.io, &ia, fl, 2, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: I/O bus: %s\n", err); return 1; }
+    }
+    if (mehas_node_init(&c.node, core, ctl_mem, (uint8_t)node_id, &params, &cfg, mono_us()) != MEHAS_OK || core->ctl_size > sizeof ctl_mem) {
+        fprintf(stderr, "mehas-node: init failed\n");
+        return 1;
+    }
+    c.node.storage.save = store_save;
+    c.node.storage.load = store_load;
+    c.node.storage.user = &c;
+
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    if (!c.quiet) {
+        char fb[96], ib[96];
+        mehas_bus_format(&fa, fb, sizeof fb);
+        mehas_bus_format(&ia, ib, sizeof ib);
+        fprintf(stderr, "mehas-node %d: %s core, %s mode, field %s, I/O %s%s\n", node_id, core->name,
+                realtime ? "real-time" : "lockstep", fb, ib, cfg.sup_timeout_ms ? ", supervisor heartbeat required" : "");
+    }
+    a = realtime ? run_realtime(&c) : run_lockstep(&c);
+    mehas_bus_close(&c.field);
+    mehas_bus_close(&c.io);
+    return a;
+}

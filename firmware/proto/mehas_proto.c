@@ -1,0 +1,462 @@
+/* mehas_proto.c - the mehas CAN protocol codec (docs/protocol.md, firmware/proto/mehas.dbc).
+ *
+ * Portable C99: no OS headers, no dynamic memory, no floating-point code (linked into the
+ * fixed-point Cortex-M0+ build; PARAM values cross as IEEE-754 binary32 bit patterns).
+ *
+ * Signals are little endian (Intel): a signal of length L at start bit s occupies bits
+ * s..s+L-1 of the frame's 64-bit little-endian word. Core Q formats are converted to the wire
+ * formats by a right shift with round-to-nearest (ties toward +infinity, i.e. (v + h) >> k) and
+ * saturation at the signal's range; unpacking sign-extends and scales back by 2^k (exact).
+ */
+#include "mehas_proto.h"
+
+/* ---- bit fields ----------------------------------------------------------------------------- */
+static void put_bits(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)
+{
+    uint32_t i = 0u;
+    while (i < len) {
+        uint32_t pos = start + i;
+        uint32_t byte = pos >> 3;
+        uint32_t bit = pos & 7u;
+        uint32_t n = 8u - bit;
+        uint32_t mask;
+        if (n > len - i) {
+            n = len - i;
+        }
+        mask = ((1u << n) - 1u) << bit;
+        d[byte] = (uint8_t)(((uint32_t)d[byte] & ~mask) | (((v >> i) << bit) & mask));
+        i += n;
+    }
+}
+
+static uint32_t get_bits(const uint8_t d[8], uint32_t start, uint32_t len)
+{
+    uint32_t v = 0u;
+    uint32_t i = 0u;
+    while (i < len) {
+        uint32_t pos = start + i;
+        uint32_t byte = pos >> 3;
+        uint32_t bit = pos & 7u;
+        uint32_t n = 8u - bit;
+        if (n > len - i) {
+            n = len - i;
+        }
+        v |= (((uint32_t)d[byte] >> bit) & ((1u << n) - 1u)) << i;
+        i += n;
+    }
+    return v;
+}
+
+/* Two's complement field of len bits (1..32) -> int32, without implementation-defined casts. */
+static int32_t sign_extend(uint32_t raw, uint32_t len)
+{
+    if (len < 32u) {
+        raw &= (1u << len) - 1u;
+        if ((raw >> (len - 1u)) & 1u) {
+            raw |= ~((1u << len) - 1u);
+        }
+    }
+    if (raw & 0x80000000u) {
+        return -(int32_t)(~raw) - 1;
+    }
+    return (int32_t)raw;
+}
+
+static void put_signed(uint8_t d[8], uint32_t start, uint32_t len, int32_t v)
+{
+    put_bits(d, start, len, (uint32_t)v); /* conversion to unsigned is modulo 2^32 */
+}
+
+static int32_t get_signed(const uint8_t d[8], uint32_t start, uint32_t len)
+{
+    return sign_extend(get_bits(d, start, len), len);
+}
+
+/* Unsigned field: saturates at 2^len - 1. */
+static void put_unsigned_sat(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)
+{
+    uint32_t max = (len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u);
+    put_bits(d, start, len, (v > max) ? max : v);
+}
+
+/* ---- Q conversions -------------------------------------------------------------------------- */
+/* floor(x / 2^k) for any sign (>> of a negative value is implementation-defined in C99). */
+static int64_t floor_shr(int64_t x, uint32_t k)
+{
+    return (x >= 0) ? (x >> k) : ~((~x) >> k);
+}
+
+/* Core value v (Q_core) -> wire value (Q_core - k) in a signed field of len bits, k >= 1:
+ * round to nearest, saturate at [-2^(len-1), 2^(len-1) - 1]. */
+static int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
+{
+    int64_t hi = ((int64_t)1 << (len - 1u)) - 1;
+    int64_t lo = -hi - 1;
+    int64_t w = floor_shr((int64_t)v + ((int64_t)1 << (k - 1u)), k);
+    if (w > hi) {
+        w = hi;
+    } else if (w < lo) {
+        w = lo;
+    }
+    return (int32_t)w;
+}
+
+/* Wire value -> core value (exact: every wire range times 2^k fits int32). */
+static int32_t q_from_wire(int32_t w, uint32_t k)
+{
+    return w * (int32_t)(1u << k);
+}
+
+/* The wire formats of the scaled signals: shift from the core's Q and field length. */
+#define Z1_SHIFT 4u   /* Q24 -> Q20 */
+#define Z1_LEN 21u
+#define Z2_SHIFT 11u  /* Q24 -> Q13 */
+#define Z2_LEN 16u
+#define Z3_SHIFT 13u  /* Q16 -> Q3 */
+#define Z3_LEN 15u
+#define S_SHIFT 4u    /* Q8 -> Q4 */
+#define S_LEN 24u
+#define DHAT_SHIFT 6u /* Q16 -> Q10 */
+#define DHAT_LEN 20u
+#define X12_SHIFT 2u  /* Q24 -> Q22 */
+#define X12_LEN 26u
+#define U_SHIFT 6u    /* Q24 -> Q18 */
+#define U_LEN 24u
+
+static int32_t quant(int32_t v, uint32_t k, uint32_t len)
+{
+    return q_from_wire(q_to_wire(v, k, len), k);
+}
+
+/* ---- end-to-end protection ------------------------------------------------------------------ */
+static uint8_t crc8_update(uint8_t crc, uint8_t b)
+{
+    uint32_t c = (uint32_t)crc ^ (uint32_t)b;
+    uint32_t i;
+    for (i = 0u; i < 8u; i++) {
+        c = (c & 0x80u) ? ((c << 1) ^ 0x1Du) : (c << 1);
+    }
+    return (uint8_t)(c & 0xFFu);
+}
+
+uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n)
+{
+    uint8_t crc = 0xFFu;
+    uint32_t i;
+    for (i = 0u; i < n; i++) {
+        crc = crc8_update(crc, p[i]);
+    }
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
+uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8])
+{
+    uint8_t crc = 0xFFu;
+    uint32_t i;
+    crc = crc8_update(crc, (uint8_t)(id & 0xFFu));
+    crc = crc8_update(crc, (uint8_t)((id >> 8) & 0xFFu));
+    for (i = 1u; i < 8u; i++) {
+        crc = crc8_update(crc, data[i]);
+    }
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
+void mehas_e2e_protect(mehas_frame_t *f, uint8_t counter)
+{
+    uint32_t c = (uint32_t)counter % MEHAS_COUNTER_MOD; /* 15 is never sent */
+    f->data[1] = (uint8_t)(((uint32_t)f->data[1] & 0xF0u) | c);
+    f->data[0] = mehas_e2e_crc(f->id, f->data);
+}
+
+uint8_t mehas_frame_counter(const mehas_frame_t *f)
+{
+    return (uint8_t)(f->data[1] & 0x0Fu);
+}
+
+static void sat_inc(uint32_t *c, uint32_t n)
+{
+    *c = (*c > 0xFFFFFFFFu - n) ? 0xFFFFFFFFu : (*c + n);
+}
+
+int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+{
+    uint8_t counter;
+    if (f == 0 || f->dlc != 8u) {
+        if (stats != 0) {
+            sat_inc(&stats->bad_dlc, 1u);
+        }
+        return MEHAS_RX_BAD_DLC;
+    }
+    if (mehas_e2e_crc(f->id, f->data) != f->data[0]) {
+        if (stats != 0) {
+            sat_inc(&stats->crc_errors, 1u);
+        }
+        return MEHAS_RX_CRC;
+    }
+    counter = mehas_frame_counter(f);
+    if (counter >= MEHAS_COUNTER_MOD) {
+        if (stats != 0) {
+            sat_inc(&stats->bad_counter, 1u);
+        }
+        return MEHAS_RX_BAD_COUNTER;
+    }
+    if (track != 0) {
+        if (track->valid != 0u && track->last_counter < MEHAS_COUNTER_MOD) {
+            uint32_t jump;
+            if (counter == track->last_counter) {
+                if (stats != 0) {
+                    sat_inc(&stats->repeated, 1u);
+                }
+                return MEHAS_RX_REPEATED;
+            }
+            jump = ((uint32_t)counter + MEHAS_COUNTER_MOD - (uint32_t)track->last_counter) %
+                   MEHAS_COUNTER_MOD; /* 1..14 */
+            if (stats != 0) {
+                sat_inc(&stats->lost, jump - 1u);
+            }
+        }
+        track->valid = 1u;
+        track->last_counter = counter;
+    }
+    if (stats != 0) {
+        sat_inc(&stats->accepted, 1u);
+    }
+    return MEHAS_RX_OK;
+}
+
+/* ---- frames --------------------------------------------------------------------------------- */
+static void frame_begin(mehas_frame_t *f, uint32_t fn, uint32_t node)
+{
+    uint32_t i;
+    f->id = MEHAS_CAN_ID(fn, node);
+    f->dlc = 8u;
+    for (i = 0u; i < 8u; i++) {
+        f->data[i] = 0u;
+    }
+}
+
+/* STATE: z1 12|21 Q20, z2 33|16 Q13, z3 49|15 Q3 */
+void mehas_pack_state(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_STATE, node);
+    put_signed(f->data, 12u, Z1_LEN, q_to_wire(v->z1_m_q24, Z1_SHIFT, Z1_LEN));
+    put_signed(f->data, 33u, Z2_LEN, q_to_wire(v->z2_m_s_q24, Z2_SHIFT, Z2_LEN));
+    put_signed(f->data, 49u, Z3_LEN, q_to_wire(v->z3_m_s2_q16, Z3_SHIFT, Z3_LEN));
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v)
+{
+    v->z1_m_q24 = q_from_wire(get_signed(f->data, 12u, Z1_LEN), Z1_SHIFT);
+    v->z2_m_s_q24 = q_from_wire(get_signed(f->data, 33u, Z2_LEN), Z2_SHIFT);
+    v->z3_m_s2_q16 = q_from_wire(get_signed(f->data, 49u, Z3_LEN), Z3_SHIFT);
+}
+
+/* STATE_S: s 12|24 Q4, dhat 36|20 Q10, limit_flags 56|8 */
+void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_STATE_S, node);
+    put_signed(f->data, 12u, S_LEN, q_to_wire(v->s_m_s3_q8, S_SHIFT, S_LEN));
+    put_signed(f->data, 36u, DHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN));
+    put_bits(f->data, 56u, 8u, v->limit_flags);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
+{
+    v->s_m_s3_q8 = q_from_wire(get_signed(f->data, 12u, S_LEN), S_SHIFT);
+    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 36u, DHAT_LEN), DHAT_SHIFT);
+    v->limit_flags = (uint8_t)get_bits(f->data, 56u, 8u);
+}
+
+void mehas_state_msg_quantize(mehas_state_msg_t *msg)
+{
+    msg->z1_m_q24 = quant(msg->z1_m_q24, Z1_SHIFT, Z1_LEN);
+    msg->z2_m_s_q24 = quant(msg->z2_m_s_q24, Z2_SHIFT, Z2_LEN);
+    msg->z3_m_s2_q16 = quant(msg->z3_m_s2_q16, Z3_SHIFT, Z3_LEN);
+    msg->s_m_s3_q8 = quant(msg->s_m_s3_q8, S_SHIFT, S_LEN);
+}
+
+uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus_divider)
+{
+    uint32_t div = (consensus_divider == 0u) ? 1u : consensus_divider;
+    uint32_t b_now = tick_now / div;
+    uint32_t c = (uint32_t)counter % MEHAS_COUNTER_MOD;
+    /* (b_now - c) mod 15 in 0..14, with no negative intermediate */
+    uint32_t age = (b_now % MEHAS_COUNTER_MOD + MEHAS_COUNTER_MOD - c) % MEHAS_COUNTER_MOD;
+    /* Modulo 2^32 like every tick: before period 0 the result wraps, and tick_now - result
+     * is still the frame's age in ticks. */
+    return (b_now - age) * div;
+}
+
+/* IO_SENS_A: x1 12|26 Q22, x2 38|26 Q22. IO_SENS_B: x3 12|32 Q11. */
+void mehas_pack_sens_a(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
+{
+    frame_begin(f, MEHAS_FN_IO_SENS_A, node);
+    put_signed(f->data, 12u, X12_LEN, q_to_wire(s->x1_m_q24, X12_SHIFT, X12_LEN));
+    put_signed(f->data, 38u, X12_LEN, q_to_wire(s->x2_m_s_q24, X12_SHIFT, X12_LEN));
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_pack_sens_b(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
+{
+    frame_begin(f, MEHAS_FN_IO_SENS_B, node);
+    put_signed(f->data, 12u, 32u, s->x3_N_q11);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_sens_a(const mehas_frame_t *f, mehas_sensors_t *s)
+{
+    s->x1_m_q24 = q_from_wire(get_signed(f->data, 12u, X12_LEN), X12_SHIFT);
+    s->x2_m_s_q24 = q_from_wire(get_signed(f->data, 38u, X12_LEN), X12_SHIFT);
+}
+
+void mehas_unpack_sens_b(const mehas_frame_t *f, mehas_sensors_t *s)
+{
+    s->x3_N_q11 = get_signed(f->data, 12u, 32u);
+}
+
+void mehas_sensors_quantize(mehas_sensors_t *s)
+{
+    s->x1_m_q24 = quant(s->x1_m_q24, X12_SHIFT, X12_LEN);
+    s->x2_m_s_q24 = quant(s->x2_m_s_q24, X12_SHIFT, X12_LEN);
+    /* x3 crosses as int32 Q11 as is */
+}
+
+/* IO_VALVE: u 12|24 Q18, dhat 36|20 Q10, limit_flags 56|4, node_state 60|4 */
+void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_IO_VALVE, node);
+    put_signed(f->data, 12u, U_LEN, q_to_wire(v->u_V_q24, U_SHIFT, U_LEN));
+    put_signed(f->data, 36u, DHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN));
+    put_bits(f->data, 56u, 4u, (uint32_t)v->limit_flags & 0x0Fu);
+    put_unsigned_sat(f->data, 60u, 4u, v->node_state);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v)
+{
+    v->u_V_q24 = q_from_wire(get_signed(f->data, 12u, U_LEN), U_SHIFT);
+    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 36u, DHAT_LEN), DHAT_SHIFT);
+    v->limit_flags = (uint8_t)get_bits(f->data, 56u, 4u);
+    v->node_state = (uint8_t)get_bits(f->data, 60u, 4u);
+}
+
+void mehas_valve_quantize(mehas_valve_wire_t *v)
+{
+    v->u_V_q24 = quant(v->u_V_q24, U_SHIFT, U_LEN);
+    v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN);
+}
+
+/* STATUS: state 12|4, fault 16|8, numeric 24|1, n_active 25|5, n_stale 30|5, crc_errors 35|8,
+ * counter_errors 43|8, other_drops 51|8, run_id_lsb 59|5 (low 5 bits: masked, by definition). */
+void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_STATUS, node);
+    put_unsigned_sat(f->data, 12u, 4u, v->state);
+    put_bits(f->data, 16u, 8u, v->fault);
+    put_unsigned_sat(f->data, 24u, 1u, v->numeric_fixed);
+    put_unsigned_sat(f->data, 25u, 5u, v->n_active);
+    put_unsigned_sat(f->data, 30u, 5u, v->n_stale);
+    put_bits(f->data, 35u, 8u, v->crc_errors);
+    put_bits(f->data, 43u, 8u, v->counter_errors);
+    put_bits(f->data, 51u, 8u, v->other_drops);
+    put_bits(f->data, 59u, 5u, v->run_id_lsb & 0x1Fu);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v)
+{
+    v->state = (uint8_t)get_bits(f->data, 12u, 4u);
+    v->fault = (uint8_t)get_bits(f->data, 16u, 8u);
+    v->numeric_fixed = (uint8_t)get_bits(f->data, 24u, 1u);
+    v->n_active = (uint8_t)get_bits(f->data, 25u, 5u);
+    v->n_stale = (uint8_t)get_bits(f->data, 30u, 5u);
+    v->crc_errors = (uint8_t)get_bits(f->data, 35u, 8u);
+    v->counter_errors = (uint8_t)get_bits(f->data, 43u, 8u);
+    v->other_drops = (uint8_t)get_bits(f->data, 51u, 8u);
+    v->run_id_lsb = (uint8_t)get_bits(f->data, 59u, 5u);
+}
+
+/* SUP_HEARTBEAT: run_id 12|16, sup_state 28|4 */
+void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_STATUS, 0u);
+    put_bits(f->data, 12u, 16u, v->run_id);
+    put_unsigned_sat(f->data, 28u, 4u, v->sup_state);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v)
+{
+    v->run_id = (uint16_t)get_bits(f->data, 12u, 16u);
+    v->sup_state = (uint8_t)get_bits(f->data, 28u, 4u);
+}
+
+/* RUN_CMD: cmd 12|4, run_id 16|16, t0_tick 32|32 */
+void mehas_pack_run_cmd(mehas_frame_t *f, uint8_t target, uint8_t counter, const mehas_run_cmd_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_RUN_CMD, target);
+    put_unsigned_sat(f->data, 12u, 4u, v->cmd);
+    put_bits(f->data, 16u, 16u, v->run_id);
+    put_bits(f->data, 32u, 32u, v->t0_tick);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_run_cmd(const mehas_frame_t *f, mehas_run_cmd_wire_t *v)
+{
+    v->cmd = (uint8_t)get_bits(f->data, 12u, 4u);
+    v->run_id = (uint16_t)get_bits(f->data, 16u, 16u);
+    v->t0_tick = get_bits(f->data, 32u, 32u);
+}
+
+/* ESTOP: reason 12|8 */
+void mehas_pack_estop(mehas_frame_t *f, uint8_t counter, uint8_t reason)
+{
+    frame_begin(f, MEHAS_FN_ESTOP, 0u);
+    put_bits(f->data, 12u, 8u, reason);
+    mehas_e2e_protect(f, counter);
+}
+
+uint8_t mehas_unpack_estop(const mehas_frame_t *f)
+{
+    return (uint8_t)get_bits(f->data, 12u, 8u);
+}
+
+/* PARAM_REQ: op 12|4, param_id 16|8, param_index 24|8, value 32|32 (binary32 bits) */
+void mehas_pack_param_req(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_req_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_PARAM_REQ, node);
+    put_unsigned_sat(f->data, 12u, 4u, v->op);
+    put_bits(f->data, 16u, 8u, v->param_id);
+    put_bits(f->data, 24u, 8u, v->param_index);
+    put_bits(f->data, 32u, 32u, v->value_f32);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_param_req(const mehas_frame_t *f, mehas_param_req_wire_t *v)
+{
+    v->op = (uint8_t)get_bits(f->data, 12u, 4u);
+    v->param_id = (uint8_t)get_bits(f->data, 16u, 8u);
+    v->param_index = (uint8_t)get_bits(f->data, 24u, 8u);
+    v->value_f32 = get_bits(f->data, 32u, 32u);
+}
+
+/* PARAM_RSP: op 12|4, status 16|8 signed, param_id 24|8, value 32|32 (binary32 bits) */
+void mehas_pack_param_rsp(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_rsp_wire_t *v)
+{
+    frame_begin(f, MEHAS_FN_PARAM_RSP, node);
+    put_unsigned_sat(f->data, 12u, 4u, v->op);
+    put_signed(f->data, 16u, 8u, v->status);
+    put_bits(f->data, 24u, 8u, v->param_id);
+    put_bits(f->data, 32u, 32u, v->value_f32);
+    mehas_e2e_protect(f, counter);
+}
+
+void mehas_unpack_param_rsp(const mehas_frame_t *f, mehas_param_rsp_wire_t *v)
+{
+    v->op = (uint8_t)get_bits(f->data, 12u, 4u);
+    v->status = (int8_t)get_signed(f->data, 16u, 8u);
+    v->param_id = (uint8_t)get_bits(f->data, 24u, 8u);
+    v->value_f32 = get_bits(f->data, 32u, 32u);
+}

@@ -1,0 +1,211 @@
+/* mehas_proto.h - the mehas CAN protocol (docs/protocol.md, firmware/proto/mehas.dbc): frame
+ * identifiers, end-to-end protection and the pack/unpack functions for every frame.
+ *
+ * Portable C99 like the core: no OS headers, no dynamic memory, no floating-point code (it is
+ * linked into the fixed-point Cortex-M0+ build). Physical values cross as the core's int32 Q
+ * formats; packing rounds to the wire format and saturates at the signal's range, never wraps.
+ */
+#ifndef MEHAS_PROTO_H
+#define MEHAS_PROTO_H
+
+#include <stdint.h>
+#include "mehas/mehas.h"
+
+/* ---- identifiers: ID = function << 7 | node ---------------------------------------------- */
+#define MEHAS_FN_ESTOP 0x0u
+#define MEHAS_FN_RUN_CMD 0x1u
+#define MEHAS_FN_STATE 0x2u
+#define MEHAS_FN_STATE_S 0x3u
+#define MEHAS_FN_IO_SENS_A 0x4u
+#define MEHAS_FN_IO_SENS_B 0x5u
+#define MEHAS_FN_IO_VALVE 0x6u
+#define MEHAS_FN_PARAM_RSP 0xBu
+#define MEHAS_FN_PARAM_REQ 0xCu
+#define MEHAS_FN_STATUS 0xEu /* node 0: SUP_HEARTBEAT */
+
+#define MEHAS_CAN_ID(fn, node) ((uint32_t)(((uint32_t)(fn) << 7) | ((uint32_t)(node) & 0x7Fu)))
+#define MEHAS_CAN_FN(id) (((uint32_t)(id) >> 7) & 0xFu)
+#define MEHAS_CAN_NODE(id) ((uint32_t)(id) & 0x7Fu)
+#define MEHAS_ID_ESTOP MEHAS_CAN_ID(MEHAS_FN_ESTOP, 0u)
+#define MEHAS_ID_SUP_HEARTBEAT MEHAS_CAN_ID(MEHAS_FN_STATUS, 0u)
+
+#define MEHAS_COUNTER_MOD 15u /* alive counter 0..14 */
+
+typedef struct {
+    uint32_t id;      /* 11-bit */
+    uint8_t dlc;      /* always 8 for valid mehas frames */
+    uint8_t data[8];
+} mehas_frame_t;
+
+/* ---- end-to-end protection ---------------------------------------------------------------- */
+/* CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF, not reflected) over n bytes at p.
+ * Check value: "123456789" -> 0x4B. */
+uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n);
+
+/* CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over id low byte, id high byte, data[1..7]. */
+uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8]);
+
+/* Sets the counter nibble (low nibble of byte 1) and then the CRC (byte 0). counter < 15
+ * (a larger value is reduced modulo 15: 15 is never sent). */
+void mehas_e2e_protect(mehas_frame_t *f, uint8_t counter);
+
+/* Receive-side counters for one bus. All saturate at UINT32_MAX. */
+typedef struct {
+    uint32_t accepted;
+    uint32_t bad_dlc;        /* DLC != 8 */
+    uint32_t unknown_id;     /* not a mehas ID, or not for this receiver */
+    uint32_t crc_errors;
+    uint32_t bad_counter;    /* counter value 15 */
+    uint32_t repeated;       /* counter equal to the last accepted of that ID */
+    uint32_t lost;           /* frames missing by counter jumps */
+} mehas_rx_stats_t;
+
+/* Per-ID receive state: last accepted counter. */
+typedef struct {
+    uint8_t valid;
+    uint8_t last_counter;
+} mehas_rx_track_t;
+
+typedef enum {
+    MEHAS_RX_OK = 0,
+    MEHAS_RX_BAD_DLC = -1,
+    MEHAS_RX_CRC = -2,
+    MEHAS_RX_BAD_COUNTER = -3,
+    MEHAS_RX_REPEATED = -4
+} mehas_rx_result_t;
+
+/* Checks DLC, CRC and counter of f against track (updated on accept) and counts the outcome in
+ * stats. Returns MEHAS_RX_OK when the frame is to be used. track may be NULL (no counter check
+ * beyond the value 15). */
+int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats);
+
+/* Counter of a frame (low nibble of byte 1). */
+uint8_t mehas_frame_counter(const mehas_frame_t *f);
+
+/* ---- frames ------------------------------------------------------------------------------
+ * pack_*: fills id, dlc = 8 and the payload, then protects it with `counter`.
+ * unpack_*: reads the payload (call mehas_e2e_check first). */
+
+typedef struct {                /* STATE + STATE_S, in the core's formats */
+    int32_t z1_m_q24, z2_m_s_q24, z3_m_s2_q16;   /* STATE */
+    int32_t s_m_s3_q8, dhat_m_s2_q16;            /* STATE_S */
+    uint8_t limit_flags;                         /* STATE_S */
+} mehas_state_wire_t;
+
+void mehas_pack_state(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v);
+void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v);      /* z1..z3 only */
+void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v);
+void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v);    /* s, dhat, flags */
+
+/* The wire quantization as a function: msg -> pack -> unpack -> msg (z1..z3 and s). The SIL
+ * runner applies it so that SIL and HIL exchange exactly the same values. */
+void mehas_state_msg_quantize(mehas_state_msg_t *msg);
+
+/* Recovers the broadcast period from a STATE/STATE_S counter (docs/protocol.md): returns
+ * b * consensus_divider with b_now = tick_now / consensus_divider and
+ * b = b_now - ((b_now - counter) mod 15), valid while the frame is less than 15 consensus
+ * periods old. Arithmetic is modulo 2^32 like every tick: if b would be negative (tick_now
+ * near 0) the result wraps, and tick_now - result is still the frame's age in ticks.
+ * consensus_divider 0 is taken as 1. */
+uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus_divider);
+
+/* IO_SENS_A/B: x1, x2 in Q24 (wire Q22, +-8), x3 in Q11 (wire int32). */
+void mehas_pack_sens_a(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s);
+void mehas_pack_sens_b(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s);
+void mehas_unpack_sens_a(const mehas_frame_t *f, mehas_sensors_t *s);  /* x1, x2 */
+void mehas_unpack_sens_b(const mehas_frame_t *f, mehas_sensors_t *s);  /* x3 */
+/* The I/O quantization as a function (for SIL). */
+void mehas_sensors_quantize(mehas_sensors_t *s);
+
+typedef struct {
+    int32_t u_V_q24;          /* wire Q18 in 24 bits: +-32 V */
+    int32_t dhat_m_s2_q16;    /* wire Q10 in 20 bits: +-512 m/s^2 */
+    uint8_t limit_flags;      /* low 4 bits */
+    uint8_t node_state;
+} mehas_valve_wire_t;
+void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v);
+void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v);
+/* The valve-frame quantization of u and dhat as a function (for SIL). */
+void mehas_valve_quantize(mehas_valve_wire_t *v);
+
+typedef enum {
+    MEHAS_NODE_BOOT = 0,
+    MEHAS_NODE_IDLE = 1,
+    MEHAS_NODE_ARMED = 2,
+    MEHAS_NODE_RUNNING = 3,
+    MEHAS_NODE_FAULT = 4
+} mehas_node_state_t;
+
+typedef enum {
+    MEHAS_FAULT_NONE = 0,
+    MEHAS_FAULT_SUP_HEARTBEAT = 1,
+    MEHAS_FAULT_SENSOR_TIMEOUT = 2,
+    MEHAS_FAULT_ESTOP = 3,
+    MEHAS_FAULT_CORE = 4,
+    MEHAS_FAULT_CONFIG = 5,
+    MEHAS_FAULT_IO_TIMEOUT = 6
+} mehas_fault_t;
+
+typedef struct {
+    uint8_t state, fault, numeric_fixed, n_active, n_stale;
+    uint8_t crc_errors, counter_errors, other_drops; /* saturating */
+    uint8_t run_id_lsb;
+} mehas_status_wire_t;
+/* pack: state, numeric_fixed, n_active, n_stale saturate at their field's range; run_id_lsb
+ * is masked to its low 5 bits (the signal is defined as the low 5 bits of the run id). */
+void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v);
+void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v);
+
+typedef struct {
+    uint16_t run_id;
+    uint8_t sup_state;
+} mehas_sup_hb_wire_t;
+void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v);
+void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v);
+
+#define MEHAS_CMD_ARM 1u
+#define MEHAS_CMD_START 2u
+#define MEHAS_CMD_STOP 3u
+#define MEHAS_CMD_RESET_FAULT 4u
+typedef struct {
+    uint8_t cmd;
+    uint16_t run_id;
+    uint32_t t0_tick;
+} mehas_run_cmd_wire_t;
+void mehas_pack_run_cmd(mehas_frame_t *f, uint8_t target, uint8_t counter, const mehas_run_cmd_wire_t *v);
+void mehas_unpack_run_cmd(const mehas_frame_t *f, mehas_run_cmd_wire_t *v);
+
+void mehas_pack_estop(mehas_frame_t *f, uint8_t counter, uint8_t reason);
+uint8_t mehas_unpack_estop(const mehas_frame_t *f);
+
+#define MEHAS_OP_READ 1u
+#define MEHAS_OP_WRITE 2u
+#define MEHAS_OP_SAVE 3u
+#define MEHAS_OP_RESTORE 4u
+#define MEHAS_OP_DEFAULTS 5u
+typedef struct {
+    uint8_t op;
+    uint8_t param_id;
+    uint8_t param_index;
+    uint32_t value_f32;
+} mehas_param_req_wire_t;
+typedef struct {
+    uint8_t op;
+    int8_t status;
+    uint8_t param_id;
+    uint32_t value_f32;
+} mehas_param_rsp_wire_t;
+void mehas_pack_param_req(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_req_wire_t *v);
+void mehas_unpack_param_req(const mehas_frame_t *f, mehas_param_req_wire_t *v);
+void mehas_pack_param_rsp(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_rsp_wire_t *v);
+void mehas_unpack_param_rsp(const mehas_frame_t *f, mehas_param_rsp_wire_t *v);
+
+/* Alive counter for one transmitted ID: returns the value to send and advances (0..14). */
+static inline uint8_t mehas_counter_next(uint8_t *c)
+{
+    uint8_t v = *c;
+    *c = (uint8_t)((v + 1u) % MEHAS_COUNTER_MOD);
+    return v;
+}
+
+#endif /* MEHAS_PROTO_H */

@@ -1,0 +1,498 @@
+/* mehas-emu - the plant emulator: the real plant model (sim/plant) on the same CAN protocol as a
+ * real bench. It sends each node's sensor samples on the I/O bus, receives the valve commands,
+ * integrates, and publishes the truth over LCM (docs/emulator.md).
+ *
+ *   mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv]
+ *             [--lcm URL|none] [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS]
+ *             [--start-timeout-s S] [--duration-s S] [--quiet]
+ *
+ * Without --wait-start the emulator starts the run itself once every node of the scenario has
+ * sent a heartbeat (ARM, then START at period 0); with it, it waits until a supervisor has
+ * started every node. Start order of the processes does not matter.
+ * Exit: 0 ok, 1 run-time failure (no heartbeat, a node refused to arm), 2 bad input.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/time.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <lcm/lcm.h>
+#include "mehas_truth_t.h"
+
+#include "eha_plant.h"
+#include "mehas_bus.h"
+#include "mehas_proto.h"
+#include "scenario.h"
+
+static volatile sig_atomic_t g_stop;
+static void on_signal(int sig) { (void)sig; g_stop = 1; }
+
+static uint64_t mono_us(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (uint64_t)t.tv_sec * 1000000u + (uint64_t)t.tv_nsec / 1000u;
+}
+
+static int64_t wall_us(void)
+{
+    struct timeval tv;
+    gettimeofday(&tv, NULL);
+    return (int64_t)tv.tv_sec * 1000000 + tv.tv_usec;
+}
+
+#define MAXN SCN_MAX_NODES
+
+typedef struct {
+    scenario_t scn;
+    eha_plant_t plant;
+    mehas_bus_t field, io;
+    int quiet;
+    /* node bookkeeping, index i = node id - 1 */
+    uint8_t state[MAXN], fault[MAXN], seen[MAXN], dead[MAXN];
+    mehas_rx_track_t trk_status[MAXN], trk_valve[MAXN];
+    mehas_rx_stats_t rx_field, rx_io;
+    uint8_t ctr_run, ctr_sens_a[MAXN], ctr_sens_b[MAXN];
+    uint16_t run_id;
+    uint32_t t0_tick;
+    int start_seen;
+    /* sensor model */
+    uint64_t rng;
+    uint32_t tx_errors, dropped_nodes;
+} emu_t;
+
+static double gauss(emu_t *e)
+{
+    /* xorshift64* + Box-Muller: deterministic for a given seed */
+    double u1, u2;
+    e->rng ^= e->rng >> 12;
+    e->rng ^= e->rng << 25;
+    e->rng ^= e->rng >> 27;
+    u1 = ((double)((e->rng * 0x2545F4914F6CDD1Dull) >> 11) + 1.0) / 9007199254740993.0;
+    e->rng ^= e->rng >> 12;
+    e->rng ^= e->rng << 25;
+    e->rng ^= e->rng >> 27;
+    u2 = (double)((e->rng * 0x2545F4914F6CDD1Dull) >> 11) / 9007199254740992.0;
+    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
+}
+
+static double sensor_model(emu_t *e, double x, int ch)
+{
+    if (e->scn.sensor_noise[ch] > 0.0) x += e->scn.sensor_noise[ch] * gauss(e);
+    if (e->scn.sensor_quantum[ch] > 0.0) x = e->scn.sensor_quantum[ch] * floor(x / e->scn.sensor_quantum[ch] + 0.5);
+    return x;
+}
+
+static int32_t q(double v, int qf)
+{
+    double s = ldexp(v, qf);
+    if (!(s == s)) return 0;
+    if (s >= 2147483647.0) return INT32_MAX;
+    if (s <= -2147483648.0) return INT32_MIN;
+    return (int32_t)lround(s);
+}
+
+static void send(emu_t *e, mehas_bus_t *b, const mehas_frame_t *f)
+{
+    int rc, tries = 0;
+    while ((rc = mehas_bus_send(b, f)) == -ENOBUFS && tries++ < 200) {
+        struct timespec ts = {0, 20000};
+        nanosleep(&ts, NULL);
+    }
+    if (rc != 0) e->tx_errors++;
+}
+
+/* Field bus: node heartbeats and run commands (to learn a supervisor's START). */
+static void handle_field(emu_t *e, const mehas_frame_t *f)
+{
+    uint32_t fn = MEHAS_CAN_FN(f->id), node = MEHAS_CAN_NODE(f->id);
+    if (fn == MEHAS_FN_STATUS && node >= 1 && node <= e->scn.n_nodes) {
+        mehas_status_wire_t s;
+        if (mehas_e2e_check(f, &e->trk_status[node - 1], &e->rx_field) != MEHAS_RX_OK) return;
+        mehas_unpack_status(f, &s);
+        e->state[node - 1] = s.state;
+        e->fault[node - 1] = s.fault;
+        e->seen[node - 1] = 1;
+    } else if (fn == MEHAS_FN_RUN_CMD) {
+        mehas_run_cmd_wire_t c;
+        if (mehas_e2e_check(f, NULL, &e->rx_field) != MEHAS_RX_OK) return;
+        mehas_unpack_run_cmd(f, &c);
+        if (c.cmd == MEHAS_CMD_START) {
+            e->run_id = c.run_id;
+            e->t0_tick = c.t0_tick;
+            e->start_seen = 1;
+        }
+    }
+}
+
+static void drain_field(emu_t *e, int timeout_ms)
+{
+    mehas_frame_t f;
+    int first = 1;
+    while (mehas_bus_recv(&e->field, &f, first ? timeout_ms : 0, NULL) > 0) {
+        first = 0;
+        handle_field(e, &f);
+    }
+}
+
+static const char *state_name(uint8_t s)
+{
+    static const char *const n[] = {"BOOT", "IDLE", "ARMED", "RUNNING", "FAULT"};
+    return s < 5 ? n[s] : "?";
+}
+
+/* Waits until every node satisfies pred; resends `resend` every second. Returns 0, or -1 on
+ * timeout/stop with the missing nodes listed. */
+static void send_run_cmd(emu_t *e, uint8_t cmd);
+
+static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, double timeout_s, uint8_t resend_cmd)
+{
+    uint64_t t_end = mono_us() + (uint64_t)(timeout_s * 1e6), t_resend = mono_us() + 1000000u;
+    for (;;) {
+        size_t i, missing = 0;
+        for (i = 0; i < e->scn.n_nodes; i++) {
+            if (e->state[i] == MEHAS_NODE_FAULT && e->seen[i] && pred != NULL) {
+                fprintf(stderr, "mehas-emu: node %zu is in FAULT (fault code %u) while waiting for %s\n", i + 1,
+                        e->fault[i], what);
+                return -1;
+            }
+            if (!pred(e, i)) missing++;
+        }
+        if (missing == 0) return 0;
+        if (g_stop || mono_us() > t_end) {
+            char list[512];
+            size_t off = 0;
+            for (i = 0; i < e->scn.n_nodes; i++)
+                if (!pred(e, i) && off < sizeof list - 16)
+                    off += (size_t)snprintf(list + off, sizeof list - off, "%s%zu (%s)", off ? ", " : "", i + 1,
+                                            e->seen[i] ? state_name(e->state[i]) : "silent");
+            fprintf(stderr, "mehas-emu: timed out after %.0f s waiting for %s: node %s\n", timeout_s, what, list);
+            return -1;
+        }
+        if (resend_cmd != 0u && mono_us() > t_resend) {
+            send_run_cmd(e, resend_cmd); /* idempotent: nodes already past it ignore it */
+            t_resend = mono_us() + 1000000u;
+        }
+        drain_field(e, 20);
+    }
+}
+
+static int p_seen(emu_t *e, size_t i) { return e->seen[i]; }
+static int p_armed(emu_t *e, size_t i) { return e->state[i] == MEHAS_NODE_ARMED || e->state[i] == MEHAS_NODE_RUNNING; }
+static int p_running(emu_t *e, size_t i) { return e->state[i] == MEHAS_NODE_RUNNING; }
+
+static void send_run_cmd(emu_t *e, uint8_t cmd)
+{
+    mehas_frame_t f;
+    mehas_run_cmd_wire_t c;
+    c.cmd = cmd;
+    c.run_id = e->run_id;
+    c.t0_tick = e->t0_tick;
+    mehas_pack_run_cmd(&f, 0u, mehas_counter_next(&e->ctr_run), &c);
+    send(e, &e->field, &f);
+}
+
+typedef struct {
+    FILE *csv;
+    char csv_tmp[4096];
+    const char *csv_path;
+    lcm_t *lcm;
+    unsigned lcm_every;
+    uint64_t published;
+} out_t;
+
+static void emit_row(emu_t *e, out_t *o, uint64_t k, const double *u, const double *dh, const uint8_t *st)
+{
+    size_t i, n = e->scn.n_nodes;
+    double t = (double)k / e->scn.rate_hz;
+    if (o->csv) {
+        fprintf(o->csv, "%.10g", t);
+        for (i = 0; i < n; i++)
+            fprintf(o->csv, ",%.10g,%.10g,%.10g,%.10g,%.10g", e->plant.x[i][0], e->plant.x[i][1], e->plant.x[i][2], u[i],
+                    dh[i]);
+        fputc('\n', o->csv);
+    }
+    if (o->lcm && k % o->lcm_every == 0) {
+        static double x1[MAXN], x2[MAXN], x3[MAXN], uu[MAXN], dd[MAXN], ld[MAXN];
+        static int8_t ns[MAXN];
+        mehas_truth_t m;
+        for (i = 0; i < n; i++) {
+            x1[i] = e->plant.x[i][0];
+            x2[i] = e->plant.x[i][1];
+            x3[i] = e->plant.x[i][2];
+            uu[i] = u[i];
+            dd[i] = dh[i];
+            ld[i] = eha_plant_load_N(&e->plant, i, e->plant.t_s);
+            ns[i] = (int8_t)st[i];
+        }
+        m.utime = wall_us();
+        m.run_id = e->run_id;
+        m.tick = (int64_t)k;
+        m.t_s = t;
+        m.n_nodes = (int16_t)n;
+        m.x1_m = x1;
+        m.x2_m_s = x2;
+        m.x3_N = x3;
+        m.u_V = uu;
+        m.dhat_m_s2 = dd;
+        m.load_N = ld;
+        m.node_state = ns;
+        if (mehas_truth_t_publish(o->lcm, "MEHAS_TRUTH", &m) == 0) o->published++;
+    }
+}
+
+static void send_sensors(emu_t *e, size_t i, uint8_t ctr)
+{
+    mehas_sensors_t s;
+    mehas_frame_t f;
+    s.x1_m_q24 = q(sensor_model(e, e->plant.x[i][0], 0), MEHAS_Q_X1);
+    s.x2_m_s_q24 = q(sensor_model(e, e->plant.x[i][1], 1), MEHAS_Q_X2);
+    s.x3_N_q11 = q(sensor_model(e, e->plant.x[i][2], 2), MEHAS_Q_X3);
+    mehas_pack_sens_b(&f, (uint8_t)(i + 1), ctr, &s);
+    send(e, &e->io, &f);
+    mehas_pack_sens_a(&f, (uint8_t)(i + 1), ctr, &s);
+    send(e, &e->io, &f);
+}
+
+/* Receives IO_VALVE frames; returns the node index answered for counter ctr, -1 otherwise. */
+static int recv_valve(emu_t *e, int timeout_ms, uint8_t ctr, double *u, double *dh, uint8_t *st)
+{
+    mehas_frame_t f;
+    int rc = mehas_bus_recv(&e->io, &f, timeout_ms, NULL);
+    uint32_t node;
+    mehas_valve_wire_t v;
+    if (rc <= 0) return -2;
+    node = MEHAS_CAN_NODE(f.id);
+    if (MEHAS_CAN_FN(f.id) != MEHAS_FN_IO_VALVE) return -1; /* our own sensor frames are filtered */
+    if (node < 1 || node > e->scn.n_nodes) {
+        e->rx_io.unknown_id++;
+        return -1;
+    }
+    if (mehas_e2e_check(&f, &e->trk_valve[node - 1], &e->rx_io) != MEHAS_RX_OK) return -1;
+    mehas_unpack_valve(&f, &v);
+    if (mehas_frame_counter(&f) != ctr) return -1; /* an answer to another period */
+    u[node - 1] = ldexp((double)v.u_V_q24, -MEHAS_Q_U);
+    dh[node - 1] = ldexp((double)v.dhat_m_s2_q16, -MEHAS_Q_Z3);
+    st[node - 1] = v.node_state;
+    return (int)node - 1;
+}
+
+static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout_ms)
+{
+    const size_t n = e->scn.n_nodes;
+    const double T = 1.0 / e->scn.rate_hz;
+    static double u[MAXN], dh[MAXN];
+    static uint8_t st[MAXN], got[MAXN];
+    uint64_t k, t_start = mono_us();
+    size_t i;
+    for (k = 0; k < n_periods && !g_stop; k++) {
+        const uint8_t ctr = (uint8_t)(k % MEHAS_COUNTER_MOD);
+        size_t answered = 0, alive = 0;
+        uint64_t deadline;
+        for (i = 0; i < n; i++) {
+            got[i] = 0;
+            if (!e->dead[i]) alive++;
+            send_sensors(e, i, ctr);
+        }
+        deadline = mono_us() + (uint64_t)node_timeout_ms * 1000u;
+        while (answered < alive && !g_stop) {
+            uint64_t now = mono_us();
+            int who;
+            if (now >= deadline) {
+                for (i = 0; i < n; i++) {
+                    if (!got[i] && !e->dead[i]) {
+                        fprintf(stderr,
+                                "mehas-emu: node %zu sent no valve command for period %llu within %d ms: dropping it "
+                                "(its valve is held at 0 V)\n",
+                                i + 1, (unsigned long long)k, node_timeout_ms);
+                        e->dead[i] = 1;
+                        e->dropped_nodes++;
+                        u[i] = 0.0;
+                        dh[i] = 0.0;
+                        st[i] = MEHAS_NODE_FAULT;
+                    }
+                }
+                break;
+            }
+            who = recv_valve(e, (int)((deadline - now) / 1000u) + 1, ctr, u, dh, st);
+            if (who >= 0 && !got[who]) {
+                got[who] = 1;
+                if (e->dead[who]) {
+                    fprintf(stderr, "mehas-emu: node %d answers again at period %llu\n", who + 1, (unsigned long long)k);
+                    e->dead[who] = 0;
+                } else {
+                    answered++;
+                }
+            }
+        }
+        /* dead nodes that answered late this period are already back; others stay at 0 V */
+        emit_row(e, o, k, u, dh, st);
+        for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, e->dead[i] ? 0.0 : u[i]);
+        eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
+        if ((k & 255u) == 0u) drain_field(e, 0);
+        if (!e->quiet && k > 0 && k % (uint64_t)(e->scn.rate_hz) == 0)
+            fprintf(stderr, "mehas-emu: %.0f s simulated (%.0f %%), %.0f periods/s\n", (double)k * T,
+                    100.0 * (double)k / (double)n_periods, (double)k / ((double)(mono_us() - t_start) * 1e-6));
+    }
+    return (int)k;
+}
+
+static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
+{
+    const size_t n = e->scn.n_nodes;
+    const double T = 1.0 / e->scn.rate_hz;
+    const uint64_t period_us = (uint64_t)llround(1e6 / e->scn.rate_hz);
+    static double u[MAXN], dh[MAXN];
+    static uint8_t st[MAXN];
+    uint64_t k = 0, next = (uint64_t)e->t0_tick * period_us, late = 0;
+    size_t i;
+    while (k < n_periods && !g_stop) {
+        struct timespec ts;
+        const uint8_t ctr = (uint8_t)(k % MEHAS_COUNTER_MOD);
+        ts.tv_sec = (time_t)(next / 1000000u);
+        ts.tv_nsec = (long)((next % 1000000u) * 1000u);
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
+        }
+        /* the latest valve command of each node holds (answers to the previous sample) */
+        while (recv_valve(e, 0, (uint8_t)((k + MEHAS_COUNTER_MOD - 1u) % MEHAS_COUNTER_MOD), u, dh, st) != -2) {
+        }
+        emit_row(e, o, k, u, dh, st);
+        for (i = 0; i < n; i++) send_sensors(e, i, ctr);
+        for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, u[i]);
+        eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
+        if ((k & 255u) == 0u) drain_field(e, 0);
+        k++;
+        next += period_us;
+        if (mono_us() > next + period_us) late++;
+    }
+    if (!e->quiet) fprintf(stderr, "mehas-emu: real time: %llu periods late\n", (unsigned long long)late);
+    return (int)k;
+}
+
+static const char *const usage =
+    "usage: mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv] [--lcm URL|none]\n"
+    "                 [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS] [--start-timeout-s S]\n"
+    "                 [--duration-s S] [--quiet]\n"
+    "  BUS as for mehas-node (docs/node.md). --lcm default: udpm://239.255.76.67:7667?ttl=0\n"
+    "  --wait-start   wait for a supervisor's ARM/START instead of starting the run itself\n";
+
+int main(int argc, char **argv)
+{
+    const char *bus_spec = NULL, *scn_path = NULL, *lcm_url = "udpm://239.255.76.67:7667?ttl=0";
+    int mode = -1, wait_start = 0, node_timeout_ms = 2000, a;
+    double start_timeout_s = 30.0, duration = -1.0;
+    static emu_t e;
+    static out_t o;
+    mehas_bus_addr_t fa, ia;
+    char err[600];
+    uint64_t n_periods, t0;
+    int done;
+    struct sigaction sa;
+    memset(&e, 0, sizeof e);
+    memset(&o, 0, sizeof o);
+    o.lcm_every = 1;
+    e.run_id = 1;
+    for (a = 1; a < argc; a++) {
+        const char *s = argv[a];
+        int more = a + 1 < argc;
+        if (!strcmp(s, "-h") || !strcmp(s, "--help")) { fputs(usage, stdout); return 0; }
+        else if (!strcmp(s, "--bus") && more) bus_spec = argv[++a];
+        else if (!strcmp(s, "--scenario") && more) scn_path = argv[++a];
+        else if (!strcmp(s, "--lockstep")) mode = 0;
+        else if (!strcmp(s, "--realtime")) mode = 1;
+        else if (!strcmp(s, "--csv") && more) o.csv_path = argv[++a];
+        else if (!strcmp(s, "--lcm") && more) lcm_url = argv[++a];
+        else if (!strcmp(s, "--lcm-every") && more) { long v = atol(argv[++a]); if (v < 1) { fprintf(stderr, "mehas-emu: --lcm-every: a positive integer\n"); return 2; } o.lcm_every = (unsigned)v; }
+        else if (!strcmp(s, "--wait-start")) wait_start = 1;
+        else if (!strcmp(s, "--run-id") && more) { long v = atol(argv[++a]); if (v < 1 || v > 65535) { fprintf(stderr, "mehas-emu: --run-id: 1..65535\n"); return 2; } e.run_id = (uint16_t)v; }
+        else if (!strcmp(s, "--node-timeout-ms") && more) { node_timeout_ms = atoi(argv[++a]); if (node_timeout_ms < 1) { fprintf(stderr, "mehas-emu: --node-timeout-ms: a positive integer\n"); return 2; } }
+        else if (!strcmp(s, "--start-timeout-s") && more) { start_timeout_s = atof(argv[++a]); if (!(start_timeout_s > 0)) { fprintf(stderr, "mehas-emu: --start-timeout-s: positive\n"); return 2; } }
+        else if (!strcmp(s, "--duration-s") && more) { duration = atof(argv[++a]); if (!(duration > 0)) { fprintf(stderr, "mehas-emu: --duration-s: positive\n"); return 2; } }
+        else if (!strcmp(s, "--quiet")) e.quiet = 1;
+        else { fprintf(stderr, "mehas-emu: %s: unknown option or missing value (see --help)\n", s); return 2; }
+    }
+    if (bus_spec == NULL || scn_path == NULL || mode < 0) { fputs(usage, stderr); return 2; }
+    if (mehas_bus_parse(bus_spec, &fa, &ia, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: --bus: %s\n", err); return 2; }
+    if (scenario_load(scn_path, &e.scn, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: %s\n", err); return 2; }
+    if (duration > 0) e.scn.duration_s = duration;
+    if (eha_plant_init(&e.plant, e.scn.n_nodes, &e.scn.plant, &e.scn.load, (const double(*)[3])e.scn.x0) != 0) {
+        fprintf(stderr, "mehas-emu: %s: initial.x: a state is outside the plant's physical bounds\n", scn_path);
+        return 2;
+    }
+    e.rng = 0x9E3779B97F4A7C15ull ^ (uint64_t)e.scn.sensor_seed;
+    n_periods = (uint64_t)llround(e.scn.duration_s * e.scn.rate_hz);
+
+    if (strcmp(lcm_url, "none") != 0) {
+        o.lcm = lcm_create(lcm_url);
+        if (o.lcm == NULL) {
+            fprintf(stderr, "mehas-emu: --lcm %s: cannot create the LCM instance (no multicast route? see docs/emulator.md)\n", lcm_url);
+            return 1;
+        }
+    }
+    if (mehas_bus_open(&e.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: field bus: %s\n", err); return 1; }
+    {
+        mehas_bus_filter_t fl[1];
+        fl[0].id = MEHAS_CAN_ID(MEHAS_FN_IO_VALVE, 0u);
+        fl[0].mask = 0x780u; /* all IO_VALVE frames */
+        if (mehas_bus_open(&e.io, &ia, fl, 1, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: I/O bus: %s\n", err); return 1; }
+    }
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+
+    if (!e.quiet) fprintf(stderr, "mehas-emu: %zu nodes, %s, waiting for their heartbeats\n", e.scn.n_nodes, mode ? "real time" : "lockstep");
+    if (wait_nodes(&e, p_seen, "heartbeats", start_timeout_s, 0u) != 0) return 1;
+    if (!wait_start) {
+        uint64_t period_us = (uint64_t)llround(1e6 / e.scn.rate_hz);
+        send_run_cmd(&e, MEHAS_CMD_ARM);
+        if (wait_nodes(&e, p_armed, "ARMED", 10.0, MEHAS_CMD_ARM) != 0) return 1;
+        /* lockstep: period 0 is the first sensor pair; real time: 200 ms from now */
+        e.t0_tick = mode ? (uint32_t)((mono_us() + 200000u) / period_us) : 0u;
+        send_run_cmd(&e, MEHAS_CMD_START);
+        if (wait_nodes(&e, p_running, "RUNNING", 10.0, MEHAS_CMD_START) != 0) return 1;
+    } else {
+        if (!e.quiet) fprintf(stderr, "mehas-emu: waiting for the supervisor to start the run\n");
+        if (wait_nodes(&e, p_running, "RUNNING (the supervisor's START)", start_timeout_s, 0u) != 0) return 1;
+        if (mode == 1 && !e.start_seen) { fprintf(stderr, "mehas-emu: nodes are running but the START frame was not seen\n"); return 1; }
+    }
+    if (o.csv_path) {
+        size_t i;
+        snprintf(o.csv_tmp, sizeof o.csv_tmp, "%s.tmp.%ld", o.csv_path, (long)getpid());
+        o.csv = fopen(o.csv_tmp, "w");
+        if (o.csv == NULL) { fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno)); return 1; }
+        fputs("t", o.csv);
+        for (i = 0; i < e.scn.n_nodes; i++) fprintf(o.csv, ",x1_%zu,x2_%zu,x3_%zu,u_%zu,dhat_%zu", i + 1, i + 1, i + 1, i + 1, i + 1);
+        fputc('\n', o.csv);
+    }
+    if (!e.quiet) fprintf(stderr, "mehas-emu: run %u started, %llu periods\n", e.run_id, (unsigned long long)n_periods);
+    t0 = mono_us();
+    done = mode ? run_realtime(&e, &o, n_periods) : run_lockstep(&e, &o, n_periods, node_timeout_ms);
+    if (!wait_start) send_run_cmd(&e, MEHAS_CMD_STOP);
+    if (o.csv) {
+        if (fclose(o.csv) != 0 || rename(o.csv_tmp, o.csv_path) != 0) {
+            fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno));
+            return 1;
+        }
+    }
+    {
+        double wall = (double)(mono_us() - t0) * 1e-6;
+        fprintf(stderr,
+                "mehas-emu: %d periods in %.2f s (%.0f periods/s); I/O rx: %u ok, %u crc, %u repeated, %u lost, %u other; "
+                "%u nodes dropped; %llu LCM messages; %u tx errors\n",
+                done, wall, wall > 0 ? done / wall : 0.0, e.rx_io.accepted, e.rx_io.crc_errors, e.rx_io.repeated,
+                e.rx_io.lost, e.rx_io.bad_dlc + e.rx_io.unknown_id + e.rx_io.bad_counter, e.dropped_nodes,
+                (unsigned long long)o.published, e.tx_errors);
+    }
+    if (o.lcm) lcm_destroy(o.lcm);
+    mehas_bus_close(&e.field);
+    mehas_bus_close(&e.io);
+    return g_stop ? 1 : 0;
+}
