@@ -171,7 +171,7 @@ $(BIN)/test_fixed_prims: tests/c/test_fixed_prims.c firmware/core/src/mehas_gain
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) -DMEHAS_NUMERIC_FIXED $(INC) -Ifirmware/core/src tests/c/test_fixed_prims.c firmware/core/src/mehas_gain.c -lm -o $@
 
-test: all test-cross test-c test-py ## run every test
+test: all test-cross test-c test-py test-vcan ## run every test
 
 test-c: $(C_TESTS) $(C_TESTS_NETNS) ## C unit tests (UBSan/ASan)
 	@set -e; for t in $(C_TESTS); do $$t; done
@@ -190,8 +190,19 @@ test-cross: cross ## check the cross objects: no float code in the M0+ fixed bui
 test-py: bins venv ## Python tests (oracle, SIL, protocol, HIL over the user-space bus)
 	@PYTHONPATH=$(GEN)/py tools/netns-run.sh $(PY) -m pytest -q tests/py
 
-bench: bins ## print measured figures (not a test)
+# SocketCAN needs a kernel that has it: the bench runs in a micro-VM (tools/vm). A VM that cannot
+# start makes the tests SKIP, with the reason printed (-rs); they never pass without running.
+test-vcan: bins venv ## HIL over SocketCAN vcan, inside a micro-VM
+	@bash tools/vm/setup-vm.sh >/dev/null || echo "test-vcan: VM setup failed; the vcan tests will report SKIP"
+	@PYTHONPATH=$(GEN)/py $(PY) -m pytest -q -rs -p no:cacheprovider tests/vcan
+
+bench: bins venv ## print measured figures (not a test): core step, SIL, HIL on each bus, bus load
 	@$(BIN)/mehas-bench
+	@echo
+	@tools/netns-run.sh $(PY) tools/bench/hil_bench.py --bus udp --nodes 2 8
+	@echo
+	@tools/vm/vm-run.sh build/vm/bench -- python3 tools/bench/hil_bench.py --bus socketcan:vcan0 --nodes 2 8 \
+	  | grep -v '^vm-run: guest' || echo "bench: vcan figures not measured (micro-VM unavailable, see above)"
 
 clean: ## remove build products
 	rm -rf $(BUILD)

@@ -85,9 +85,9 @@ FRAMES = [
         Sig("z3", 49, 15, signed=True, q=3, unit="m/s^2"),
     ], "node state in control coordinates, every consensus period (field bus)"),
     ("STATE_S", 0x3, True, [NODE], [NODE], [
-        Sig("s", 12, 24, signed=True, q=4, unit="m/s^3"),
-        Sig("dhat", 36, 20, signed=True, q=10, unit="m/s^2"),
-        Sig("limit_flags", 56, 8, comment="MEHAS_LIMIT_* bits"),
+        Sig("s", 12, 28, signed=True, q=8, unit="m/s^3"),
+        Sig("dhat", 40, 20, signed=True, q=10, unit="m/s^2"),
+        Sig("limit_flags", 60, 4, comment="MEHAS_LIMIT_VALVE, _SQRT, _NUMERIC, _NBR_STALE bits"),
     ], "s_j and dhat, every consensus period, just before STATE, same counter (field bus)"),
     ("IO_SENS_A", 0x4, True, [EMULATOR], [NODE], [
         Sig("x1", 12, 26, signed=True, q=22, unit="m"),
@@ -97,10 +97,9 @@ FRAMES = [
         Sig("x3", 12, 32, signed=True, q=11, unit="N"),
     ], "sensor sample x3 = Ap*pL, one per control period, counter = tick mod 15 (I/O bus)"),
     ("IO_VALVE", 0x6, True, [NODE], [EMULATOR], [
-        Sig("u", 12, 24, signed=True, q=18, unit="V"),
-        Sig("dhat", 36, 20, signed=True, q=10, unit="m/s^2"),
-        Sig("limit_flags", 56, 4, comment="MEHAS_LIMIT_VALVE, _SQRT, _NUMERIC, _NBR_STALE bits"),
-        Sig("node_state", 60, 4, choices=NODE_STATE),
+        Sig("u", 12, 32, signed=True, q=24, unit="V"),
+        Sig("dhat", 44, 16, signed=True, q=10, unit="m/s^2"),
+        Sig("limit_flags", 60, 4, comment="MEHAS_LIMIT_VALVE, _SQRT, _NUMERIC, _NBR_STALE bits"),
     ], "valve command, one per control period, echoes the sensor counter (I/O bus)"),
     ("PARAM_RSP", 0xB, True, [NODE], [SUPERVISOR], [
         Sig("op", 12, 4, choices=OP),

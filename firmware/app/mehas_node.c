@@ -484,7 +484,6 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
     vw.u_V_q24 = u;
     vw.dhat_m_s2_q16 = (n->state == MEHAS_NODE_RUNNING) ? n->last_out.dhat_m_s2_q16 : 0;
     vw.limit_flags = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? (n->last_out.limit_flags & 0x0Fu) : 0u);
-    vw.node_state = n->state;
     mehas_pack_valve(&f, n->node_id, io_counter, &vw);
     out_push(out, MEHAS_NODE_BUS_IO, &f);
     (void)now_us;

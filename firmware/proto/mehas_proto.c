@@ -86,13 +86,13 @@ static int64_t floor_shr(int64_t x, uint32_t k)
     return (x >= 0) ? (x >> k) : ~((~x) >> k);
 }
 
-/* Core value v (Q_core) -> wire value (Q_core - k) in a signed field of len bits, k >= 1:
+/* Core value v (Q_core) -> wire value (Q_core - k) in a signed field of len bits, k >= 0:
  * round to nearest, saturate at [-2^(len-1), 2^(len-1) - 1]. */
 static int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
 {
     int64_t hi = ((int64_t)1 << (len - 1u)) - 1;
     int64_t lo = -hi - 1;
-    int64_t w = floor_shr((int64_t)v + ((int64_t)1 << (k - 1u)), k);
+    int64_t w = (k == 0u) ? (int64_t)v : floor_shr((int64_t)v + ((int64_t)1 << (k - 1u)), k);
     if (w > hi) {
         w = hi;
     } else if (w < lo) {
@@ -114,14 +114,13 @@ static int32_t q_from_wire(int32_t w, uint32_t k)
 #define Z2_LEN 16u
 #define Z3_SHIFT 13u  /* Q16 -> Q3 */
 #define Z3_LEN 15u
-#define S_SHIFT 4u    /* Q8 -> Q4 */
-#define S_LEN 24u
+#define S_SHIFT 0u    /* Q8 as is, 28 bits: +-524288 m/s^3 */
+#define S_LEN 28u
 #define DHAT_SHIFT 6u /* Q16 -> Q10 */
 #define DHAT_LEN 20u
 #define X12_SHIFT 2u  /* Q24 -> Q22 */
 #define X12_LEN 26u
-#define U_SHIFT 6u    /* Q24 -> Q18 */
-#define U_LEN 24u
+#define VDHAT_LEN 16u /* IO_VALVE dhat: Q10 in 16 bits, +-32 m/s^2 (diagnostics) */
 
 static int32_t quant(int32_t v, uint32_t k, uint32_t len)
 {
@@ -252,21 +251,21 @@ void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v)
     v->z3_m_s2_q16 = q_from_wire(get_signed(f->data, 49u, Z3_LEN), Z3_SHIFT);
 }
 
-/* STATE_S: s 12|24 Q4, dhat 36|20 Q10, limit_flags 56|8 */
+/* STATE_S: s 12|28 Q8, dhat 40|20 Q10, limit_flags 60|4 */
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
     frame_begin(f, MEHAS_FN_STATE_S, node);
     put_signed(f->data, 12u, S_LEN, q_to_wire(v->s_m_s3_q8, S_SHIFT, S_LEN));
-    put_signed(f->data, 36u, DHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN));
-    put_bits(f->data, 56u, 8u, v->limit_flags);
+    put_signed(f->data, 40u, DHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN));
+    put_bits(f->data, 60u, 4u, (uint32_t)v->limit_flags & 0x0Fu);
     mehas_e2e_protect(f, counter);
 }
 
 void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
     v->s_m_s3_q8 = q_from_wire(get_signed(f->data, 12u, S_LEN), S_SHIFT);
-    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 36u, DHAT_LEN), DHAT_SHIFT);
-    v->limit_flags = (uint8_t)get_bits(f->data, 56u, 8u);
+    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 40u, DHAT_LEN), DHAT_SHIFT);
+    v->limit_flags = (uint8_t)get_bits(f->data, 60u, 4u);
 }
 
 void mehas_state_msg_quantize(mehas_state_msg_t *msg)
@@ -323,29 +322,27 @@ void mehas_sensors_quantize(mehas_sensors_t *s)
     /* x3 crosses as int32 Q11 as is */
 }
 
-/* IO_VALVE: u 12|24 Q18, dhat 36|20 Q10, limit_flags 56|4, node_state 60|4 */
+/* IO_VALVE: u 12|32 Q24 (as is: the actuator gain makes every microvolt count), dhat 44|16 Q10,
+ * limit_flags 60|4 */
 void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v)
 {
     frame_begin(f, MEHAS_FN_IO_VALVE, node);
-    put_signed(f->data, 12u, U_LEN, q_to_wire(v->u_V_q24, U_SHIFT, U_LEN));
-    put_signed(f->data, 36u, DHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN));
-    put_bits(f->data, 56u, 4u, (uint32_t)v->limit_flags & 0x0Fu);
-    put_unsigned_sat(f->data, 60u, 4u, v->node_state);
+    put_signed(f->data, 12u, 32u, v->u_V_q24);
+    put_signed(f->data, 44u, VDHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, VDHAT_LEN));
+    put_bits(f->data, 60u, 4u, (uint32_t)v->limit_flags & 0x0Fu);
     mehas_e2e_protect(f, counter);
 }
 
 void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v)
 {
-    v->u_V_q24 = q_from_wire(get_signed(f->data, 12u, U_LEN), U_SHIFT);
-    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 36u, DHAT_LEN), DHAT_SHIFT);
-    v->limit_flags = (uint8_t)get_bits(f->data, 56u, 4u);
-    v->node_state = (uint8_t)get_bits(f->data, 60u, 4u);
+    v->u_V_q24 = get_signed(f->data, 12u, 32u);
+    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 44u, VDHAT_LEN), DHAT_SHIFT);
+    v->limit_flags = (uint8_t)get_bits(f->data, 60u, 4u);
 }
 
 void mehas_valve_quantize(mehas_valve_wire_t *v)
 {
-    v->u_V_q24 = quant(v->u_V_q24, U_SHIFT, U_LEN);
-    v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN);
+    v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, DHAT_SHIFT, VDHAT_LEN);
 }
 
 /* STATUS: state 12|4, fault 16|8, numeric 24|1, n_active 25|5, n_stale 30|5, crc_errors 35|8,

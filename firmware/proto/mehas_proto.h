@@ -118,14 +118,13 @@ void mehas_unpack_sens_b(const mehas_frame_t *f, mehas_sensors_t *s);  /* x3 */
 void mehas_sensors_quantize(mehas_sensors_t *s);
 
 typedef struct {
-    int32_t u_V_q24;          /* wire Q18 in 24 bits: +-32 V */
-    int32_t dhat_m_s2_q16;    /* wire Q10 in 20 bits: +-512 m/s^2 */
+    int32_t u_V_q24;          /* int32 as is */
+    int32_t dhat_m_s2_q16;    /* wire Q10 in 16 bits: +-32 m/s^2 (diagnostics) */
     uint8_t limit_flags;      /* low 4 bits */
-    uint8_t node_state;
 } mehas_valve_wire_t;
 void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v);
 void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v);
-/* The valve-frame quantization of u and dhat as a function (for SIL). */
+/* The valve-frame quantization (dhat; u crosses exactly) as a function (for SIL). */
 void mehas_valve_quantize(mehas_valve_wire_t *v);
 
 typedef enum {

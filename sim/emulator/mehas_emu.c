@@ -280,7 +280,7 @@ static int recv_valve(emu_t *e, int timeout_ms, uint8_t ctr, double *u, double *
     if (mehas_frame_counter(&f) != ctr) return -1; /* an answer to another period */
     u[node - 1] = ldexp((double)v.u_V_q24, -MEHAS_Q_U);
     dh[node - 1] = ldexp((double)v.dhat_m_s2_q16, -MEHAS_Q_Z3);
-    st[node - 1] = v.node_state;
+    st[node - 1] = e->state[node - 1]; /* from its latest heartbeat */
     return (int)node - 1;
 }
 

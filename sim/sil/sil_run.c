@@ -207,7 +207,6 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
                 vw.u_V_q24 = out.u_V_q24;
                 vw.dhat_m_s2_q16 = out.dhat_m_s2_q16;
                 vw.limit_flags = 0u;
-                vw.node_state = 0u;
                 mehas_valve_quantize(&vw); /* and the I/O bus's valve command */
                 u[i] = sil_unq(vw.u_V_q24, MEHAS_Q_U);
                 dh[i] = sil_unq(vw.dhat_m_s2_q16, MEHAS_Q_Z3);

@@ -86,7 +86,7 @@ static int64_t ref_wire(int64_t v, unsigned k, unsigned len)
 {
     int64_t hi = ((int64_t)1 << (len - 1u)) - 1;
     int64_t lo = -hi - 1;
-    int64_t n = v + ((int64_t)1 << (k - 1u));
+    int64_t n = (k == 0u) ? v : v + ((int64_t)1 << (k - 1u));
     int64_t d = (int64_t)1 << k;
     int64_t q = n / d;
     if ((n % d) != 0 && n < 0) {
@@ -173,7 +173,7 @@ static int32_t edge_value(unsigned k, unsigned len, unsigned i)
 {
     int64_t hi = (((int64_t)1 << (len - 1u)) - 1) << k;
     int64_t lo = -(((int64_t)1 << (len - 1u)) << k);
-    int64_t half = (int64_t)1 << (k - 1u);
+    int64_t half = (k == 0u) ? 0 : (int64_t)1 << (k - 1u);
     int64_t c[] = {INT32_MIN, INT32_MAX, 0, 1, -1, half, -half, half - 1, -half - 1,
                    hi, hi + half - 1, hi + half, hi + 1000, lo, lo - half, lo - half - 1,
                    lo - 1000, hi - 1, lo + 1, INT32_MAX - 1, INT32_MIN + 1};
@@ -201,7 +201,7 @@ static void test_state(void)
         v.z1_m_q24 = pick(it, 4u, 21u);
         v.z2_m_s_q24 = pick((it + 5u) % 3000u, 11u, 16u);
         v.z3_m_s2_q16 = pick((it + 11u) % 3000u, 13u, 15u);
-        v.s_m_s3_q8 = pick((it + 3u) % 3000u, 4u, 24u);
+        v.s_m_s3_q8 = pick((it + 3u) % 3000u, 0u, 28u);
         v.dhat_m_s2_q16 = pick((it + 7u) % 3000u, 6u, 20u);
         v.limit_flags = rnd_u8();
 
@@ -218,16 +218,16 @@ static void test_state(void)
         CHECK(o.z3_m_s2_q16 == ref_core(v.z3_m_s2_q16, 13u, 15u));
 
         mehas_pack_state_s(&f, node, c, &v);
-        check_header(&f, MEHAS_FN_STATE_S, node, c, span(12u, 24u) | span(36u, 20u) | span(56u, 8u), "STATE_S");
+        check_header(&f, MEHAS_FN_STATE_S, node, c, span(12u, 28u) | span(40u, 20u) | span(60u, 4u), "STATE_S");
         w = frame_word(&f);
-        CHECK(field_s(w, 12u, 24u) == ref_wire(v.s_m_s3_q8, 4u, 24u));
-        CHECK(field_s(w, 36u, 20u) == ref_wire(v.dhat_m_s2_q16, 6u, 20u));
-        CHECK(field_u(w, 56u, 8u) == v.limit_flags);
+        CHECK(field_s(w, 12u, 28u) == ref_wire(v.s_m_s3_q8, 0u, 28u));
+        CHECK(field_s(w, 40u, 20u) == ref_wire(v.dhat_m_s2_q16, 6u, 20u));
+        CHECK(field_u(w, 60u, 4u) == (uint32_t)(v.limit_flags & 0x0Fu));
         memset(&o, 0x55, sizeof o);
         mehas_unpack_state_s(&f, &o);
-        CHECK(o.s_m_s3_q8 == ref_core(v.s_m_s3_q8, 4u, 24u));
+        CHECK(o.s_m_s3_q8 == ref_core(v.s_m_s3_q8, 0u, 28u));
         CHECK(o.dhat_m_s2_q16 == ref_core(v.dhat_m_s2_q16, 6u, 20u));
-        CHECK(o.limit_flags == v.limit_flags);
+        CHECK(o.limit_flags == (v.limit_flags & 0x0Fu));
     }
 }
 
@@ -252,7 +252,7 @@ static void test_saturation(void)
     CHECK(o.z1_m_q24 == ((1 << 20) - 1) * 16);           /* 1 m - 2^-20 */
     CHECK(o.z2_m_s_q24 == ((1 << 15) - 1) * (1 << 11));  /* 4 m/s - 2^-13 */
     CHECK(o.z3_m_s2_q16 == ((1 << 14) - 1) * (1 << 13)); /* 2048 - 2^-3 */
-    CHECK(o.s_m_s3_q8 == ((1 << 23) - 1) * 16);
+    CHECK(o.s_m_s3_q8 == (1 << 27) - 1);
     CHECK(o.dhat_m_s2_q16 == ((1 << 19) - 1) * 64);
     v.z1_m_q24 = INT32_MIN; v.z2_m_s_q24 = INT32_MIN; v.z3_m_s2_q16 = INT32_MIN;
     v.s_m_s3_q8 = INT32_MIN; v.dhat_m_s2_q16 = INT32_MIN;
@@ -356,20 +356,16 @@ static void test_valve(void)
         v.u_V_q24 = pick(it, 1u, 32u);
         v.dhat_m_s2_q16 = pick(it + 7u, 1u, 32u);
         v.limit_flags = rnd_u8();
-        v.node_state = (it < 256u) ? (uint8_t)it : rnd_u8();
         mehas_pack_valve(&f, node, c, &v);
-        check_header(&f, MEHAS_FN_IO_VALVE, node, c, span(12u, 24u) | span(36u, 20u) | span(56u, 4u) | span(60u, 4u),
-                     "IO_VALVE");
+        check_header(&f, MEHAS_FN_IO_VALVE, node, c, span(12u, 32u) | span(44u, 16u) | span(60u, 4u), "IO_VALVE");
         w = frame_word(&f);
-        CHECK(field_s(w, 12u, 24u) == ref_wire(v.u_V_q24, 6u, 24u));
-        CHECK(field_s(w, 36u, 20u) == ref_wire(v.dhat_m_s2_q16, 6u, 20u));
-        CHECK(field_u(w, 56u, 4u) == (uint32_t)(v.limit_flags & 0x0Fu));
-        CHECK(field_u(w, 60u, 4u) == sat_u(v.node_state, 4u));
+        CHECK(field_s(w, 12u, 32u) == v.u_V_q24);
+        CHECK(field_s(w, 44u, 16u) == ref_wire(v.dhat_m_s2_q16, 6u, 16u));
+        CHECK(field_u(w, 60u, 4u) == (uint32_t)(v.limit_flags & 0x0Fu));
         mehas_unpack_valve(&f, &o);
-        CHECK(o.u_V_q24 == ref_core(v.u_V_q24, 6u, 24u));
-        CHECK(o.dhat_m_s2_q16 == ref_core(v.dhat_m_s2_q16, 6u, 20u));
+        CHECK(o.u_V_q24 == v.u_V_q24);
+        CHECK(o.dhat_m_s2_q16 == ref_core(v.dhat_m_s2_q16, 6u, 16u));
         CHECK(o.limit_flags == (v.limit_flags & 0x0Fu));
-        CHECK(o.node_state == sat_u(v.node_state, 4u));
         qv = v;
         mehas_valve_quantize(&qv);
         CHECK(qv.u_V_q24 == o.u_V_q24 && qv.dhat_m_s2_q16 == o.dhat_m_s2_q16);
@@ -533,7 +529,7 @@ static unsigned make_frames(mehas_frame_t *fr, uint8_t node, uint8_t c)
     sw.z1_m_q24 = rnd_i32(); sw.z2_m_s_q24 = rnd_i32(); sw.z3_m_s2_q16 = rnd_i32();
     sw.s_m_s3_q8 = rnd_i32(); sw.dhat_m_s2_q16 = rnd_i32(); sw.limit_flags = rnd_u8();
     s.x1_m_q24 = rnd_i32(); s.x2_m_s_q24 = rnd_i32(); s.x3_N_q11 = rnd_i32();
-    v.u_V_q24 = rnd_i32(); v.dhat_m_s2_q16 = rnd_i32(); v.limit_flags = rnd_u8(); v.node_state = 3u;
+    v.u_V_q24 = rnd_i32(); v.dhat_m_s2_q16 = rnd_i32(); v.limit_flags = rnd_u8();
     r.t0_tick = rnd(); q.value_f32 = rnd(); p.value_f32 = rnd();
     mehas_pack_state(&fr[n++], node, c, &sw);
     mehas_pack_state_s(&fr[n++], node, c, &sw);

@@ -83,19 +83,18 @@ KINDS = [
         Sig("z2", 33, 16, True, 13, "z2_m_s_q24", I32, 11),
         Sig("z3", 49, 15, True, 3, "z3_m_s2_q16", I32, 13))),
     Kind("state_s", "STATE_S", 0x3, (
-        Sig("s", 12, 24, True, 4, "s_m_s3_q8", I32, 4),
-        Sig("dhat", 36, 20, True, 10, "dhat_m_s2_q16", I32, 6),
-        Sig("limit_flags", 56, 8))),
+        Sig("s", 12, 28, True, 8, "s_m_s3_q8", I32, 0),
+        Sig("dhat", 40, 20, True, 10, "dhat_m_s2_q16", I32, 6),
+        Sig("limit_flags", 60, 4, mask=True))),
     Kind("sens_a", "IO_SENS_A", 0x4, (
         Sig("x1", 12, 26, True, 22, "x1_m_q24", I32, 2),
         Sig("x2", 38, 26, True, 22, "x2_m_s_q24", I32, 2))),
     Kind("sens_b", "IO_SENS_B", 0x5, (
         Sig("x3", 12, 32, True, 11, "x3_N_q11", I32, 0),)),
     Kind("valve", "IO_VALVE", 0x6, (
-        Sig("u", 12, 24, True, 18, "u_V_q24", I32, 6),
-        Sig("dhat", 36, 20, True, 10, "dhat_m_s2_q16", I32, 6),
-        Sig("limit_flags", 56, 4, mask=True),
-        Sig("node_state", 60, 4))),
+        Sig("u", 12, 32, True, 24, "u_V_q24", I32, 0),
+        Sig("dhat", 44, 16, True, 10, "dhat_m_s2_q16", I32, 6),
+        Sig("limit_flags", 60, 4, mask=True))),
     Kind("status", "STATUS", 0xE, (
         Sig("state", 12, 4), Sig("fault", 16, 8), Sig("numeric", 24, 1, key="numeric_fixed"),
         Sig("n_active", 25, 5), Sig("n_stale", 30, 5), Sig("crc_errors", 35, 8),

@@ -114,7 +114,6 @@ static void pk_valve(mehas_frame_t *f, uint8_t n, uint8_t c, const long long *v)
     w.u_V_q24 = (int32_t)v[0];
     w.dhat_m_s2_q16 = (int32_t)v[1];
     w.limit_flags = (uint8_t)v[2];
-    w.node_state = (uint8_t)v[3];
     mehas_pack_valve(f, n, c, &w);
 }
 static void uk_valve(const mehas_frame_t *f, long long *v)
@@ -124,7 +123,6 @@ static void uk_valve(const mehas_frame_t *f, long long *v)
     v[0] = w.u_V_q24;
     v[1] = w.dhat_m_s2_q16;
     v[2] = w.limit_flags;
-    v[3] = w.node_state;
 }
 static void pk_status(mehas_frame_t *f, uint8_t n, uint8_t c, const long long *v)
 {
@@ -239,7 +237,7 @@ static const kind_t KINDS[] = {
     {"sens_a", MEHAS_FN_IO_SENS_A, 0, {{"x1_m_q24", I32}, {"x2_m_s_q24", I32}}, pk_sens_a, uk_sens_a},
     {"sens_b", MEHAS_FN_IO_SENS_B, 0, {{"x3_N_q11", I32}}, pk_sens_b, uk_sens_b},
     {"valve", MEHAS_FN_IO_VALVE, 0,
-     {{"u_V_q24", I32}, {"dhat_m_s2_q16", I32}, {"limit_flags", U8}, {"node_state", U8}}, pk_valve, uk_valve},
+     {{"u_V_q24", I32}, {"dhat_m_s2_q16", I32}, {"limit_flags", U8}}, pk_valve, uk_valve},
     {"status", MEHAS_FN_STATUS, 0,
      {{"state", U8}, {"fault", U8}, {"numeric_fixed", U8}, {"n_active", U8}, {"n_stale", U8},
       {"crc_errors", U8}, {"counter_errors", U8}, {"other_drops", U8}, {"run_id_lsb", U8}},

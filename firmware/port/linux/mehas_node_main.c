@@ -44,6 +44,7 @@ typedef struct {
     int quiet;
     const char *store_path;
     uint32_t tx_errors;
+    uint32_t field_tx;      /* frames sent on the field bus (bus-load figures) */
 } ctx_t;
 
 static void flush(ctx_t *c, mehas_node_out_t *out)
@@ -60,6 +61,8 @@ static void flush(ctx_t *c, mehas_node_out_t *out)
         }
         if (rc != 0) {
             c->tx_errors++;
+        } else if (b == &c->field) {
+            c->field_tx++;
         }
     }
     out->n = 0;
@@ -224,8 +227,8 @@ static int run_lockstep(ctx_t *c)
         report_state(c, &last_state, &last_fault);
     }
     if (!c->quiet)
-        fprintf(stderr, "mehas-node %u: stopped after %u periods; field rx: %u ok, %u crc, %u repeated, %u lost, %u other; io rx: %u ok, %u crc; %u sequence errors, %u tx errors\n",
-                c->node.node_id, c->node.periods_run, c->node.rx_field.accepted, c->node.rx_field.crc_errors,
+        fprintf(stderr, "mehas-node %u: stopped after %u periods; field tx: %u frames; field rx: %u ok, %u crc, %u repeated, %u lost, %u other; io rx: %u ok, %u crc; %u sequence errors, %u tx errors\n",
+                c->node.node_id, c->node.periods_run, c->field_tx, c->node.rx_field.accepted, c->node.rx_field.crc_errors,
                 c->node.rx_field.repeated, c->node.rx_field.lost,
                 c->node.rx_field.bad_dlc + c->node.rx_field.unknown_id + c->node.rx_field.bad_counter,
                 c->node.rx_io.accepted, c->node.rx_io.crc_errors, seq_errors, c->tx_errors);

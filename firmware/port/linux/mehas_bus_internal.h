@@ -1,0 +1,49 @@
+/* mehas_bus_internal.h - internals of mehas_bus.c exposed for its tests: python-can's
+ * udp_multicast wire format (one msgpack map per frame), encoder and bounded decoder.
+ * Not an API for programs; use mehas_bus.h. */
+#ifndef MEHAS_BUS_INTERNAL_H
+#define MEHAS_BUS_INTERNAL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "mehas_bus.h"
+
+/* Largest datagram we read; python-can reads at most 4096 bytes (its max_buffer). */
+#define MEHAS_UDP_MAX_DATAGRAM 4096
+/* An encoded classic frame is 149..157 bytes; this always suffices. */
+#define MEHAS_UDP_ENCODED_MAX 192
+
+/* One decoded python-can message (all fields, before the "is it a classic 11-bit data frame?"
+ * decision). data points into the decoded buffer when it came as bin, else into array_data. */
+typedef struct {
+    double timestamp;           /* 0 when absent or nil */
+    uint32_t arbitration_id;
+    int is_extended_id, is_remote_frame, is_error_frame;
+    int is_fd, bitrate_switch, error_state_indicator;
+    uint64_t dlc;               /* == data_len when the key was absent */
+    size_t data_len;            /* <= 64 */
+    uint8_t data[64];
+} mehas_udp_msg_t;
+
+/* Encodes a classic frame exactly like python-can's pack_message (msgpack map of 11 entries in
+ * python-can's key order, timestamp float64, channel nil, data bin8, flags false).
+ * timestamp: CLOCK_REALTIME seconds. Returns the length, or 0 when f is not a classic frame
+ * (id > 0x7FF, dlc > 8) or cap is too small. */
+size_t mehas_udp_encode(const mehas_frame_t *f, double timestamp, uint8_t *buf, size_t cap);
+
+/* Decodes one datagram. Accepts a map (fix/16/32) with string keys in any order; values nil,
+ * bool, (u)int8..64, fixints, float32/64, str, bin, and for "data" also an array of ints
+ * 0..255. Unknown keys with such simple values are skipped. Returns 0, or -1 when the datagram
+ * is not a valid python-can message (wrong types, truncated, trailing bytes, arbitration_id
+ * missing or out of range, dlc != data length for data frames, more than 64 data bytes). */
+int mehas_udp_decode(const uint8_t *buf, size_t len, mehas_udp_msg_t *m);
+
+/* Returns 1 and fills f when m is a classic 11-bit data frame (not extended, remote, error or
+ * FD, dlc <= 8), else 0. */
+int mehas_udp_to_frame(const mehas_udp_msg_t *m, mehas_frame_t *f);
+
+/* 1 when id passes the filters (n == 0: everything passes). */
+int mehas_bus_filter_pass(const mehas_bus_filter_t *filters, size_t n, uint32_t id);
+
+#endif

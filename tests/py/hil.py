@@ -1,0 +1,116 @@
+"""Hardware-in-the-loop bench for tests: the emulator plus one mehas-node per node, as separate
+processes on a real bus (python-can's UDP multicast inside a private network namespace, or
+SocketCAN vcan inside the micro-VM)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import harness
+from scenario import write_scenario
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "supervisor"))
+
+
+def require_netns() -> None:
+    """UDP/LCM multicast tests only run in a private network namespace (make test-py sets it)."""
+    if os.environ.get("MEHAS_NETNS") != "1":
+        raise AssertionError("this test sends multicast traffic: run it through tools/netns-run.sh "
+                             "(make test-py does), never on the host network")
+
+
+def require_bins(*names: str) -> dict[str, Path]:
+    out = {}
+    for n in names:
+        p = harness.bin_dir() / n
+        if not p.exists():
+            raise AssertionError(f"{p} is missing: run `make` first")
+        out[n] = p
+    return out
+
+
+@dataclass
+class HilResult:
+    run: harness.SilRun | None
+    emu_rc: int
+    emu_log: str
+    node_logs: dict[int, str]
+    wall_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def run_bench(scn: Mapping[str, Any], workdir: Path, *, bus: str = "udp", numeric: str = "float",
+              node_args: Sequence[str] = (), emu_args: Sequence[str] = (), nodes: Sequence[int] | None = None,
+              during: Callable[[dict[int, subprocess.Popen], subprocess.Popen], None] | None = None,
+              timeout_s: float = 240.0, csv: bool = True) -> HilResult:
+    """Starts the nodes first, then the emulator (start order must not matter), waits for the
+    emulator, then stops the nodes with SIGTERM. `during` runs in a thread once all started."""
+    bins = require_bins("mehas-node", "mehas-emu")
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    spath = write_scenario(workdir / "scenario.toml", scn)
+    n = len(scn["initial"]["x"])
+    ids = list(nodes) if nodes is not None else list(range(1, n + 1))
+    procs: dict[int, subprocess.Popen] = {}
+    logs = {}
+    t0 = time.monotonic()
+    for i in ids:
+        logs[i] = open(workdir / f"node{i}.log", "w+")
+        procs[i] = subprocess.Popen([str(bins["mehas-node"]), "--bus", bus, "--node", str(i), "--numeric", numeric,
+                                     "--scenario", str(spath), *node_args],
+                                    stdout=logs[i], stderr=subprocess.STDOUT)
+    csv_path = workdir / "hil.csv"
+    emu_log = open(workdir / "emu.log", "w+")
+    emu = subprocess.Popen([str(bins["mehas-emu"]), "--bus", bus, "--scenario", str(spath), "--lockstep",
+                            *(["--csv", str(csv_path)] if csv else []), *emu_args],
+                           stdout=emu_log, stderr=subprocess.STDOUT)
+    th = None
+    if during is not None:
+        th = threading.Thread(target=during, args=(procs, emu), daemon=True)
+        th.start()
+    try:
+        rc = emu.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        emu.kill()
+        rc = -999
+    wall = time.monotonic() - t0
+    if th is not None:
+        th.join(timeout=30)
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs.values():
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    node_logs = {}
+    for i, fh in logs.items():
+        fh.seek(0)
+        node_logs[i] = fh.read()
+        fh.close()
+    emu_log.seek(0)
+    elog = emu_log.read()
+    emu_log.close()
+    run = None
+    if csv and rc == 0 and csv_path.exists():
+        header, data = harness.load_csv(csv_path)
+        t, x, u, dhat = harness.split_columns(header, data)
+        run = harness.SilRun(header=header, data=data, t=t, x=x, u=u, dhat=dhat, csv_path=csv_path,
+                             proc=None, wall_s=wall)  # type: ignore[arg-type]
+    return HilResult(run=run, emu_rc=rc, emu_log=elog, node_logs=node_logs, wall_s=wall)
+
+
+def describe(res: HilResult) -> str:
+    parts = [f"emulator rc={res.emu_rc}\n{res.emu_log[-3000:]}"]
+    for i, log in res.node_logs.items():
+        parts.append(f"--- node {i}\n{log[-1500:]}")
+    return "\n".join(parts)

@@ -1,0 +1,203 @@
+"""HIL over the user-space bus (python-can udp_multicast wire format) in a private network
+namespace: the emulator plus one mehas-node process per node, lockstep.
+
+- the truth matches SIL (same scenario, same numeric build) to <= 0.2 % of the initial spread;
+- it matches the exact oracle to the same bound as SIL (1 % float, 1.5 % fixed);
+- faults: a node killed mid-run is dropped by its neighbours, which run on; a lost supervisor
+  heartbeat stops every node safely (u = 0, FAULT, reason given).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+
+import harness
+import hil
+from scenario import paper_scenario, weighted4_scenario
+
+from mehas_supervisor import protocol
+
+BOUND = {"float": 0.01, "fixed": 0.015}
+SIL_HIL_BOUND = 0.002
+
+CASES = {
+    # paper's 2-node case with its observer; weighted 4-node graph with the default observer
+    "paper2": lambda: paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0,
+                                     duration_s=3.0, load_kind="none"),
+    "weighted4": lambda: weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0,
+                                            duration_s=3.0, load_kind="none"),
+}
+
+
+@pytest.mark.parametrize("numeric", ["float", "fixed"])
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_hil_matches_sil_and_oracle(case, numeric, sil, tmp_path, metric):
+    hil.require_netns()
+    scn = CASES[case]()
+    res = hil.run_bench(scn, tmp_path, numeric=numeric)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    assert "0 nodes dropped" in res.emu_log and " 0 crc" in res.emu_log, res.emu_log
+    ref = sil.run(scn, numeric=numeric)
+    assert res.run.x.shape == ref.x.shape
+    spread = harness.initial_spread(scn)
+    d_sil = float(np.abs(res.run.x1 - ref.x1).max() / spread)
+    fid = harness.fidelity(scn, res.run)
+    metric(f"{case}/{numeric} HIL vs SIL", 100 * d_sil, "% of spread")
+    metric(f"{case}/{numeric} HIL vs oracle", 100 * fid.value, "% of spread")
+    metric(f"{case}/{numeric} lockstep rate", res.run.t.size / res.wall_s, "periods/s (incl. start-up)")
+    assert d_sil <= SIL_HIL_BOUND
+    assert fid.value <= BOUND[numeric]
+
+
+def _status_listener(stop: threading.Event, seen: list):
+    bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
+    try:
+        while not stop.is_set():
+            m = bus.recv(timeout=0.1)
+            if m is None:
+                continue
+            d = protocol.decode(m)
+            if d.ok and d.kind == "STATUS":
+                seen.append((time.monotonic(), d.node, d.signals))
+    finally:
+        bus.shutdown()
+
+
+def test_killed_node_is_dropped_and_the_rest_run_on(tmp_path):
+    """Node 3 of the weighted 4-node graph is killed mid-run (SIGKILL). The emulator names it and
+    holds its valve at 0 V; nodes 2 and 4 (its neighbours) stop waiting for it, drop it from the
+    consensus sum once its data is older than the timeout, and the survivors still agree."""
+    hil.require_netns()
+    scn = weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=30.0,
+                             load_kind="none")
+    scn["control"]["neighbour_timeout_s"] = 0.02
+    seen: list = []
+    stop = threading.Event()
+    killed_at = {}
+
+    def during(procs, emu):
+        lt = threading.Thread(target=_status_listener, args=(stop, seen), daemon=True)
+        lt.start()
+        # wait until the run is well under way (the emulator prints its start), then kill node 3
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not (tmp_path / "emu.log").read_text().count("run 1 started"):
+            time.sleep(0.05)
+        time.sleep(0.7)
+        procs[3].send_signal(signal.SIGKILL)
+        killed_at["t"] = time.monotonic()
+        emu.wait()
+        stop.set()
+        lt.join(timeout=5)
+
+    # the emulator waits longer for a node (1.5 s) than a node waits for a neighbour (0.5 s)
+    res = hil.run_bench(scn, tmp_path, emu_args=["--node-timeout-ms", "1500"], during=during)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    assert "node 3 sent no valve command" in res.emu_log and "1 nodes dropped" in res.emu_log, res.emu_log
+    for nb in (2, 4):
+        assert "neighbour 3 sent no state" in res.node_logs[nb], res.node_logs[nb]
+    # the dead node's valve is 0 from some row on, to the end
+    u3 = res.run.u[:, 2]
+    k_dead = int(np.flatnonzero(u3 != 0.0)[-1]) + 1
+    assert k_dead < len(u3) - 1000
+    # its neighbours report it stale in their heartbeats within a short wall time of the kill
+    t_kill = killed_at["t"]
+    stale = {nb: [t for (t, node, s) in seen if node == nb and s["n_stale"] >= 1 and t > t_kill] for nb in (2, 4)}
+    for nb in (2, 4):
+        assert stale[nb], f"node {nb} never reported a stale neighbour"
+        assert stale[nb][0] - t_kill < 3.0
+    # the survivors still reach consensus among themselves
+    x1 = res.run.x1[:, [0, 1, 3]]
+    assert np.ptp(x1[-1]) < 0.02 * harness.initial_spread(scn), x1[-1]
+
+
+def test_supervisor_heartbeat_loss_stops_every_node(tmp_path):
+    """Nodes configured to require the supervisor heartbeat (300 ms) run while a python-can
+    sender emits it; when it stops, every node enters FAULT (reason 1) and holds u = 0."""
+    hil.require_netns()
+    scn = paper_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=60.0,
+                         load_kind="none")
+    stop_hb = threading.Event()
+    stop_listen = threading.Event()
+    seen: list = []
+    marks = {}
+
+    def heartbeat():
+        bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
+        ctr = protocol.Counter()
+        try:
+            while not stop_hb.is_set():
+                bus.send(protocol.encode("STATUS", 0, ctr.next(), run_id=1, sup_state=1))
+                time.sleep(0.05)
+        finally:
+            bus.shutdown()
+
+    hb = threading.Thread(target=heartbeat, daemon=True)
+    hb.start()
+
+    def during(procs, emu):
+        lt = threading.Thread(target=_status_listener, args=(stop_listen, seen), daemon=True)
+        lt.start()
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not (tmp_path / "emu.log").read_text().count("run 1 started"):
+            time.sleep(0.05)
+        time.sleep(1.0)
+        stop_hb.set()
+        marks["stop"] = time.monotonic()
+        time.sleep(1.5)
+        emu.send_signal(signal.SIGTERM)   # enough seen; end the long run early
+        emu.wait()
+        stop_listen.set()
+        lt.join(timeout=5)
+
+    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "300"], during=during)
+    hb.join(timeout=5)
+    assert res.emu_rc in (0, 1), hil.describe(res)  # SIGTERM ends it early with 1
+    for i in (1, 2):
+        assert "FAULT: supervisor heartbeat lost; valve at 0 V" in res.node_logs[i], res.node_logs[i]
+        faults = [t for (t, node, s) in seen if node == i and s["state"] == 4 and s["fault"] == 1]
+        assert faults, f"node {i} never reported FAULT(supervisor heartbeat lost)"
+        dt = faults[0] - marks["stop"]
+        assert 0.2 < dt < 1.0, dt
+        running_before = [t for (t, node, s) in seen if node == i and s["state"] == 3 and t < marks["stop"]]
+        assert running_before, "the node was not running while the heartbeat was present"
+
+
+def test_emulator_waits_for_late_nodes(tmp_path):
+    """Start order must not matter: the emulator starts first and the nodes 1.5 s later."""
+    hil.require_netns()
+    bins = hil.require_bins("mehas-node", "mehas-emu")
+    import subprocess
+    from scenario import write_scenario
+    scn = paper_scenario(observer="local", duration_s=0.5, load_kind="none")
+    p = write_scenario(tmp_path / "s.toml", scn)
+    emu = subprocess.Popen([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--lockstep",
+                            "--csv", str(tmp_path / "o.csv"), "--lcm", "none"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(1.5)
+    nodes = [subprocess.Popen([str(bins["mehas-node"]), "--bus", "udp", "--node", str(i), "--scenario", str(p),
+                               "--quiet"]) for i in (1, 2)]
+    out, _ = emu.communicate(timeout=60)
+    for n in nodes:
+        n.send_signal(signal.SIGTERM)
+        n.wait(timeout=10)
+    assert emu.returncode == 0, out
+    header, data = harness.load_csv(tmp_path / "o.csv")
+    assert data.shape[0] == 5000
+
+
+def test_emulator_names_missing_nodes(tmp_path):
+    hil.require_netns()
+    bins = hil.require_bins("mehas-emu")
+    import subprocess
+    from scenario import write_scenario
+    p = write_scenario(tmp_path / "s.toml", paper_scenario(duration_s=0.5))
+    r = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--lockstep",
+                        "--start-timeout-s", "1", "--lcm", "none"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 1
+    assert "waiting for heartbeats: node 1 (silent), 2 (silent)" in r.stderr, r.stderr

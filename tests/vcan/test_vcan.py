@@ -1,0 +1,133 @@
+"""HIL over SocketCAN (vcan), `make test-vcan`.
+
+This host's kernel has no SocketCAN, so the bench runs inside a micro-VM (tools/vm/vm-run.sh,
+virtme-ng + a Debian kernel under TCG) with vcan0 (field bus) and vcan1 (I/O bus). Where the VM
+cannot start, every test here is SKIPPED with the reason; nothing passes without running.
+
+Checks:
+- the truth over vcan matches SIL (same scenario, same numeric build) to <= 0.2 % of the spread,
+  with frames injected by cansend during the run (so the injections change nothing);
+- the `candump -L` capture of the field bus decodes with cantools and the DBC, every node's
+  STATE frames are all there, in counter order, with valid CRCs;
+- the injected frames (bad CRC, repeated counter, unknown id, wrong length) were counted and
+  dropped by every node.
+"""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests" / "py"))
+sys.path.insert(0, str(REPO / "supervisor"))
+
+import harness  # noqa: E402
+from scenario import paper_scenario, write_scenario  # noqa: E402
+
+import can  # noqa: E402
+from mehas_supervisor import protocol  # noqa: E402
+
+NUMERIC = "fixed"
+N_NODES = 2
+SCN = paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=1.0,
+                     load_kind="sine", load_amplitude_N=[0.5, 0.3], load_omega_rad_s=1.5707963)
+
+
+@pytest.fixture(scope="module")
+def vm_run():
+    res = REPO / "build" / "vm" / "vcan-hil"
+    if res.exists():
+        for f in res.iterdir():
+            if f.is_file():
+                f.unlink()
+    res.mkdir(parents=True, exist_ok=True)
+    scn_path = write_scenario(res / "scenario.toml", SCN)
+    for b in ("mehas-node", "mehas-emu", "mehas-canframe", "mehas-sil"):
+        assert (REPO / "build" / "bin" / b).exists(), f"build/bin/{b} missing: run make"
+    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "900", str(res), "--",
+                         "bash", "tests/vcan/guest_hil.sh", str(res), str(scn_path), NUMERIC, str(N_NODES)],
+                        capture_output=True, text=True, cwd=REPO, timeout=1200)
+    out = cp.stdout + cp.stderr
+    (res / "vm-run.out").write_text(out)
+    if cp.returncode == 77:
+        reason = next((l for l in out.splitlines() if "SKIP" in l), "the VM could not start")
+        pytest.skip(f"vcan micro-VM unavailable: {reason}")
+    assert cp.returncode == 0, out[-4000:]
+    return res, scn_path
+
+
+def test_vcan_truth_matches_sil_despite_injected_frames(vm_run, tmp_path):
+    res, scn_path = vm_run
+    assert (res / "emu.rc").read_text().strip() == "emulator rc 0", (res / "emu.log").read_text()
+    header, data = harness.load_csv(res / "hil.csv")
+    t, x, u, dhat = harness.split_columns(header, data)
+    sil_csv = tmp_path / "sil.csv"
+    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(scn_path), "--numeric", NUMERIC, "-o",
+                    str(sil_csv), "--quiet"], check=True)
+    h2, d2 = harness.load_csv(sil_csv)
+    t2, x2, u2, dh2 = harness.split_columns(h2, d2)
+    assert x.shape == x2.shape
+    spread = harness.initial_spread(SCN)
+    dev = float(np.abs(x[:, :, 0] - x2[:, :, 0]).max() / spread)
+    print(f"[metric] vcan HIL vs SIL: {100 * dev:.3g} % of spread over {len(t)} periods")
+    assert dev <= 0.002
+
+
+def _candump_frames(path: Path):
+    pat = re.compile(r"^\((\d+\.\d+)\)\s+(\S+)\s+([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]*)$")
+    for line in path.read_text().splitlines():
+        m = pat.match(line.strip())
+        assert m, f"not a candump -L line: {line!r}"
+        yield float(m.group(1)), int(m.group(3), 16), bytes.fromhex(m.group(4))
+
+
+def test_candump_capture_decodes_with_cantools(vm_run):
+    res, _ = vm_run
+    db = protocol.database()
+    periods = int(SCN["run"]["duration_s"] * SCN["control"]["rate_hz"])
+    divider = int(SCN["control"]["rate_hz"] / SCN["control"]["consensus_rate_hz"])
+    states = {i: [] for i in range(1, N_NODES + 1)}
+    kinds = {}
+    bad = 0
+    for ts, fid, data in _candump_frames(res / "field.candump"):
+        d = protocol.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        kinds[d.kind] = kinds.get(d.kind, 0) + 1
+        if not d.ok:
+            bad += 1
+            continue
+        if d.kind == "STATE":
+            # decode again straight from the DBC's own message for that node (1..8 are defined)
+            msg = db.get_message_by_frame_id(fid)
+            sig = msg.decode(data)
+            assert abs(sig["z1"] - d.signals["z1"]) == 0
+            states[d.node].append(d.counter)
+    print(f"[metric] vcan field capture: {kinds}")
+    for i, ctrs in states.items():
+        assert len(ctrs) == periods // divider, (i, len(ctrs))
+        assert all((b - a) % 15 == 1 for a, b in zip(ctrs, ctrs[1:])), f"node {i}: counter sequence broken"
+    assert kinds.get("STATUS", 0) >= 2 * N_NODES
+    assert kinds.get("RUN_CMD", 0) >= 3  # ARM, START, STOP
+    # the injections are in the capture, and are exactly the frames that do not check out
+    assert bad >= 5 * 3  # bad CRC, wrong length, unknown id (the repetition has a valid CRC)
+
+
+def test_injected_frames_are_counted_and_dropped(vm_run):
+    res, _ = vm_run
+    for i in range(1, N_NODES + 1):
+        log = (res / f"node{i}.log").read_text()
+        m = re.search(r"field rx: (\d+) ok, (\d+) crc, (\d+) repeated, (\d+) lost, (\d+) other", log)
+        assert m, log
+        ok, crc, rep, lost, other = map(int, m.groups())
+        print(f"[metric] vcan node {i}: {ok} ok, {crc} crc, {rep} repeated, {lost} lost, {other} other")
+        # node 1 sees node 2's bad-CRC STATE; node 2 does not check its own id's frames
+        if i == 1:
+            assert crc >= 5
+        assert rep >= 5
+        assert other >= 5  # unknown id (+ wrong length where it is a neighbour's id)
+        if i == 2:
+            assert other >= 10
