@@ -121,19 +121,20 @@ $(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC)
 ARM_WARN := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic -Os -ffunction-sections -fdata-sections
 M0_FLAGS := -mcpu=cortex-m0plus -mthumb -DMEHAS_NUMERIC_FIXED
 M4_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -fno-math-errno -Wdouble-promotion
-CROSS_SRC := $(CORE_SRC) firmware/port/blank/mehas_port_blank.c
+CROSS_SRC := $(CORE_SRC) $(PROTO_SRC) $(APP_SRC) firmware/port/host/mehas_core_vt_impl.c firmware/port/blank/mehas_port_blank.c
+CROSS_INC := -Ifirmware/core/include -Ifirmware/port -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app
 
 cross: $(BUILD)/arm/m0plus-fixed.elf $(BUILD)/arm/m4f-float.elf ## cross-build the core + blank port for Cortex-M0+ (fixed) and M4F (float)
 
-$(BUILD)/arm/m0plus-fixed.elf: $(CROSS_SRC) $(CORE_HDR) firmware/port/port.h
+$(BUILD)/arm/m0plus-fixed.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h
 	@mkdir -p $(BUILD)/arm/m0plus
-	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -Ifirmware/core/include -Ifirmware/port -c $$f -o $(BUILD)/arm/m0plus/$$(basename $$f .c).o || exit 1; done
+	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) -c $$f -o $(BUILD)/arm/m0plus/$$(basename $$f .c).o || exit 1; done
 	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BUILD)/arm/m0plus/*.o -o $@
 	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
 
-$(BUILD)/arm/m4f-float.elf: $(CROSS_SRC) $(CORE_HDR) firmware/port/port.h
+$(BUILD)/arm/m4f-float.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h
 	@mkdir -p $(BUILD)/arm/m4f
-	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M4_FLAGS) -Ifirmware/core/include -Ifirmware/port -c $$f -o $(BUILD)/arm/m4f/$$(basename $$f .c).o || exit 1; done
+	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M4_FLAGS) -DMEHAS_VT_NAME=mehas_core_float $(CROSS_INC) -c $$f -o $(BUILD)/arm/m4f/$$(basename $$f .c).o || exit 1; done
 	$(ARM_CC) $(M4_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BUILD)/arm/m4f/*.o -lm -o $@
 	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
 
@@ -178,7 +179,7 @@ test-c: $(C_TESTS) $(C_TESTS_NETNS) ## C unit tests (UBSan/ASan)
 	@set -e; for t in $(C_TESTS_NETNS); do tools/netns-run.sh $$t; done
 
 # The fixed build must carry no floating-point code: no soft-float helper may be referenced.
-test-cross: cross ## check the cross objects: no float code in the M0+ fixed build
+test-cross: cross ## check the cross objects (core, protocol, node app): no float code in the M0+ fixed build
 	@if $(ARM_NM) $(BUILD)/arm/m0plus/mehas_*.o | grep -E ' U (__aeabi_[fd]|__aeabi_[ui]2[fd]|__aeabi_[fd]2|__(add|sub|mul|div)[sd]f3|__float|__fix|__extend|__trunc|sqrtf?|fabs)' ; then \
 	  echo "test-cross: FAIL: floating-point symbols in the fixed Cortex-M0+ core"; exit 1; fi
 	@if arm-none-eabi-objdump -d $(BUILD)/arm/m0plus/mehas_*.o | grep -qE '\bv(add|mul|div|sqrt|mov)\.f'; then \

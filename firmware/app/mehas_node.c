@@ -305,7 +305,10 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
                 n->trk_state_s[i].valid = 0u;
                 n->nbr_seen_k[i] = 0u;
                 n->nbr_s[i] = 0;
-                n->pending_valid[i] = 0u;
+            }
+            n->n_nbr_ids = (uint8_t)mehas_node_neighbours(n, n->nbr_ids);
+            for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) {
+                n->pending_n[i] = 0u;
             }
         }
         n->t0_tick = c.t0_tick;
@@ -398,8 +401,16 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
         /* A state sampled at or after the period we are about to step is held back until the
          * next one: every neighbour's data is at least one period old, on any transport. */
         if (m.tick >= (n->stepped ? n->k + 1u : 0u)) {
-            n->pending[src] = m;
-            n->pending_valid[src] = 1u;
+            uint32_t slot;
+            for (slot = 0; slot < n->n_nbr_ids && n->nbr_ids[slot] != src; slot++) {
+            }
+            if (slot < n->n_nbr_ids) {
+                if (n->pending_n[slot] == 2u) { /* keep the two newest */
+                    n->pending[slot][0] = n->pending[slot][1];
+                    n->pending_n[slot] = 1u;
+                }
+                n->pending[slot][n->pending_n[slot]++] = m;
+            }
         } else if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
             n->state_frames_rx++;
         }
@@ -444,14 +455,19 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
     if (n->state == MEHAS_NODE_RUNNING) {
         mehas_output_t o;
         mehas_state_msg_t st;
-        uint32_t i;
-        for (i = 1; i < 128u; i++) {
-            if (n->pending_valid[i] != 0u && n->pending[i].tick < k_run) {
-                if (n->core->nbr_update(n->ctl, &n->pending[i]) == MEHAS_OK) {
-                    n->state_frames_rx++;
+        uint32_t i, j;
+        for (i = 0; i < n->n_nbr_ids; i++) {
+            uint8_t keep = 0u;
+            for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
+                if (n->pending[i][j].tick < k_run) {
+                    if (n->core->nbr_update(n->ctl, &n->pending[i][j]) == MEHAS_OK) {
+                        n->state_frames_rx++;
+                    }
+                } else {
+                    n->pending[i][keep++] = n->pending[i][j];
                 }
-                n->pending_valid[i] = 0u;
             }
+            n->pending_n[i] = keep;
         }
         if (n->core->step(n->ctl, k_run, s, &o, &st) != MEHAS_OK) {
             mehas_node_fault(n, MEHAS_FAULT_CORE, out);

@@ -78,8 +78,12 @@ typedef struct {
     int32_t nbr_s[128];             /* latest s_j per node id, and its counter */
     uint8_t nbr_s_ctr[128];
     uint32_t nbr_seen_k[128];       /* run tick of the latest STATE per node id (+1; 0 = none) */
-    mehas_state_msg_t pending[128]; /* states not yet old enough to use */
-    uint8_t pending_valid[128];
+    /* States not yet old enough to use, per configured neighbour slot: two deep, because in
+     * lockstep a neighbour can be one period ahead of us when its frames arrive. */
+    uint8_t n_nbr_ids;
+    uint8_t nbr_ids[MEHAS_MAX_NEIGHBOURS];
+    mehas_state_msg_t pending[MEHAS_MAX_NEIGHBOURS][2];
+    uint8_t pending_n[MEHAS_MAX_NEIGHBOURS];
     uint64_t last_sup_hb_us, last_status_us, armed_us;
     uint8_t sup_hb_seen;
     mehas_output_t last_out;

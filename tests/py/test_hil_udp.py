@@ -32,6 +32,9 @@ CASES = {
                                      duration_s=3.0, load_kind="none"),
     "weighted4": lambda: weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0,
                                             duration_s=3.0, load_kind="none"),
+    # exchange every period: a neighbour is often one period ahead when its frame arrives
+    "paper2_fullrate": lambda: paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=10000.0,
+                                              duration_s=3.0, load_kind="none"),
 }
 
 
@@ -201,3 +204,53 @@ def test_emulator_names_missing_nodes(tmp_path):
                         "--start-timeout-s", "1", "--lcm", "none"], capture_output=True, text=True, timeout=30)
     assert r.returncode == 1
     assert "waiting for heartbeats: node 1 (silent), 2 (silent)" in r.stderr, r.stderr
+
+
+def test_emulator_publishes_truth_over_lcm(tmp_path):
+    """The truth goes out over real LCM (udpm, TTL 0) as mehas.truth_t, one message per period,
+    equal to the CSV rows."""
+    hil.require_netns()
+    import lcm
+    from mehas import truth_t
+
+    scn = paper_scenario(observer="local", duration_s=0.3, load_kind="sine", load_amplitude_N=[0.5, 0.3],
+                         load_omega_rad_s=1.5707963)
+    got = []
+    lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
+    lc.subscribe("MEHAS_TRUTH", lambda ch, data: got.append(truth_t.decode(data)))
+    stop = threading.Event()
+
+    def pump():
+        while not stop.is_set():
+            lc.handle_timeout(50)
+
+    th = threading.Thread(target=pump, daemon=True)
+    th.start()
+    res = hil.run_bench(scn, tmp_path)
+    time.sleep(0.3)
+    stop.set()
+    th.join(timeout=5)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    n = res.run.t.size
+    assert len(got) == n, (len(got), n)
+    last = got[-1]
+    assert last.tick == n - 1 and last.n_nodes == 2
+    assert abs(last.t_s - res.run.t[-1]) < 1e-9
+    np.testing.assert_allclose(last.x1_m, res.run.x1[-1], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(last.u_V, res.run.u[-1], rtol=1e-9, atol=1e-12)
+    assert abs(last.load_N[0]) > 0 and all(s == 3 for s in last.node_state)  # RUNNING
+
+
+def test_sensor_model_is_applied_and_reproducible(tmp_path, sil):
+    """[sensors] noise makes the HIL truth differ from ideal-sensor SIL, a little, and the same
+    seed gives the same run."""
+    hil.require_netns()
+    scn = paper_scenario(observer="local", duration_s=0.5, load_kind="none")
+    scn["sensors"] = {"position_noise_m": 2e-6, "velocity_noise_m_s": 1e-4, "position_quantum_m": 1e-6, "seed": 7}
+    a = hil.run_bench(scn, tmp_path / "a", emu_args=["--lcm", "none"])
+    b = hil.run_bench(scn, tmp_path / "b", emu_args=["--lcm", "none"])
+    assert a.emu_rc == 0 and b.emu_rc == 0, hil.describe(a)
+    ideal = sil.run({k: v for k, v in scn.items() if k != "sensors"})
+    d = float(np.abs(a.run.x1 - ideal.x1).max())
+    assert 1e-7 < d < 1e-3, d
+    assert np.array_equal(a.run.data, b.run.data)

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-import tomli
+import tomllib as tomli  # standard library since Python 3.11
 
 from oracle import AC, BC, LinearOracle, assert_oracle_valid, oracle_trajectory, x_to_z, z_to_x
 from reference import NonlinearReference
