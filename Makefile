@@ -38,7 +38,7 @@ LCM_LIBS   = -L$(PYSITE)/lib -llcm -Wl,-rpath,$(PYSITE)/lib
 LCM_TYPES := $(wildcard lcmtypes/*.lcm)
 LCM_C     := $(patsubst lcmtypes/%.lcm,$(GEN)/c/mehas_%.c,$(LCM_TYPES))
 
-.PHONY: all setup venv debs bins cross test test-c test-py test-cross bench help clean
+.PHONY: all setup venv debs bins cross test test-c test-py test-cross test-vcan bench demo help clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | sort | expand -t 14
@@ -51,10 +51,15 @@ setup: debs venv ## install what the build needs: Debian packages and the pinned
 debs:
 	@bash tools/setup-debian.sh
 
-venv: $(VENV)/.stamp
+venv: $(VENV)/.stamp $(VENV)/.stamp-sup
 $(VENV)/.stamp: requirements.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
+	@echo "setup: installing the pinned Python packages into $(VENV)"
 	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	@touch $@
+# the supervisor package and its `mehas` console command, editable (dependencies pinned above)
+$(VENV)/.stamp-sup: supervisor/pyproject.toml $(VENV)/.stamp
+	@$(PY) -m pip install -q --disable-pip-version-check --no-deps -e supervisor
 	@touch $@
 
 # ---- core bundles: each numeric build of the real core, with only its table global -----------
@@ -204,6 +209,9 @@ bench: bins venv ## print measured figures (not a test): core step, SIL, HIL on 
 	@echo
 	@tools/vm/vm-run.sh build/vm/bench -- python3 tools/bench/hil_bench.py --bus socketcan:vcan0 --nodes 2 8 \
 	  | grep -v '^vm-run: guest' || echo "bench: vcan figures not measured (micro-VM unavailable, see above)"
+
+demo: all ## the paper's Section 4 experiment end to end on the default bus; results in out/demo
+	@bash tools/demo.sh
 
 clean: ## remove build products
 	rm -rf $(BUILD)

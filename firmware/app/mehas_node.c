@@ -311,6 +311,8 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
                 n->pending_n[i] = 0u;
             }
         }
+        n->trk_sens_a.valid = 0u; /* a new run restarts the I/O counters at 0 */
+        n->trk_sens_b.valid = 0u;
         n->t0_tick = c.t0_tick;
         n->k = 0u;
         n->stepped = 0u;

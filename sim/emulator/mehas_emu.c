@@ -24,6 +24,7 @@
 #include <unistd.h>
 
 #include <lcm/lcm.h>
+#include "mehas_io_sample_t.h"
 #include "mehas_truth_t.h"
 
 #include "eha_plant.h"
@@ -66,7 +67,17 @@ typedef struct {
     /* sensor model */
     uint64_t rng;
     uint32_t tx_errors, dropped_nodes;
+    int follow_stop;        /* --wait-start: a STOP from the supervisor ends the run */
+    double meas[MAXN][3];   /* the sensor samples sent this period (after the sensor model) */
 } emu_t;
+
+static int any_running(emu_t *e)
+{
+    size_t i;
+    for (i = 0; i < e->scn.n_nodes; i++)
+        if (e->state[i] == MEHAS_NODE_RUNNING && !e->dead[i]) return 1;
+    return 0;
+}
 
 static double gauss(emu_t *e)
 {
@@ -245,6 +256,24 @@ static void emit_row(emu_t *e, out_t *o, uint64_t k, const double *u, const doub
         m.load_N = ld;
         m.node_state = ns;
         if (mehas_truth_t_publish(o->lcm, "MEHAS_TRUTH", &m) == 0) o->published++;
+        {
+            static double m1[MAXN], m2[MAXN], m3[MAXN];
+            mehas_io_sample_t io;
+            for (i = 0; i < n; i++) {
+                m1[i] = e->meas[i][0];
+                m2[i] = e->meas[i][1];
+                m3[i] = e->meas[i][2];
+            }
+            io.utime = m.utime;
+            io.run_id = m.run_id;
+            io.tick = m.tick;
+            io.n_nodes = m.n_nodes;
+            io.x1_meas_m = m1;
+            io.x2_meas_m_s = m2;
+            io.x3_meas_N = m3;
+            io.u_V = uu;
+            (void)mehas_io_sample_t_publish(o->lcm, "MEHAS_IO", &io);
+        }
     }
 }
 
@@ -252,9 +281,12 @@ static void send_sensors(emu_t *e, size_t i, uint8_t ctr)
 {
     mehas_sensors_t s;
     mehas_frame_t f;
-    s.x1_m_q24 = q(sensor_model(e, e->plant.x[i][0], 0), MEHAS_Q_X1);
-    s.x2_m_s_q24 = q(sensor_model(e, e->plant.x[i][1], 1), MEHAS_Q_X2);
-    s.x3_N_q11 = q(sensor_model(e, e->plant.x[i][2], 2), MEHAS_Q_X3);
+    e->meas[i][0] = sensor_model(e, e->plant.x[i][0], 0);
+    e->meas[i][1] = sensor_model(e, e->plant.x[i][1], 1);
+    e->meas[i][2] = sensor_model(e, e->plant.x[i][2], 2);
+    s.x1_m_q24 = q(e->meas[i][0], MEHAS_Q_X1);
+    s.x2_m_s_q24 = q(e->meas[i][1], MEHAS_Q_X2);
+    s.x3_N_q11 = q(e->meas[i][2], MEHAS_Q_X3);
     mehas_pack_sens_b(&f, (uint8_t)(i + 1), ctr, &s);
     send(e, &e->io, &f);
     mehas_pack_sens_a(&f, (uint8_t)(i + 1), ctr, &s);
@@ -336,7 +368,14 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
         emit_row(e, o, k, u, dh, st);
         for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, e->dead[i] ? 0.0 : u[i]);
         eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
-        if ((k & 255u) == 0u) drain_field(e, 0);
+        if ((k & 255u) == 0u) {
+            drain_field(e, 0);
+            if (e->follow_stop && !any_running(e)) {
+                if (!e->quiet) fprintf(stderr, "mehas-emu: the nodes left RUNNING at period %llu: run ended\n", (unsigned long long)k);
+                k++;
+                break;
+            }
+        }
         if (!e->quiet && k > 0 && k % (uint64_t)(e->scn.rate_hz) == 0)
             fprintf(stderr, "mehas-emu: %.0f s simulated (%.0f %%), %.0f periods/s\n", (double)k * T,
                     100.0 * (double)k / (double)n_periods, (double)k / ((double)(mono_us() - t_start) * 1e-6));
@@ -381,12 +420,13 @@ static const char *const usage =
     "                 [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS] [--start-timeout-s S]\n"
     "                 [--duration-s S] [--quiet]\n"
     "  BUS as for mehas-node (docs/node.md). --lcm default: udpm://239.255.76.67:7667?ttl=0\n"
-    "  --wait-start   wait for a supervisor's ARM/START instead of starting the run itself\n";
+    "  --wait-start   wait for a supervisor's ARM/START instead of starting the run itself; a STOP ends the run\n"
+    "  --serve        with --wait-start: after each run, reset the plant and wait for the next START\n";
 
 int main(int argc, char **argv)
 {
     const char *bus_spec = NULL, *scn_path = NULL, *lcm_url = "udpm://239.255.76.67:7667?ttl=0";
-    int mode = -1, wait_start = 0, node_timeout_ms = 2000, a;
+    int mode = -1, wait_start = 0, serve = 0, node_timeout_ms = 2000, a, rc = 0;
     double start_timeout_s = 30.0, duration = -1.0;
     static emu_t e;
     static out_t o;
@@ -411,6 +451,7 @@ int main(int argc, char **argv)
         else if (!strcmp(s, "--lcm") && more) lcm_url = argv[++a];
         else if (!strcmp(s, "--lcm-every") && more) { long v = atol(argv[++a]); if (v < 1) { fprintf(stderr, "mehas-emu: --lcm-every: a positive integer\n"); return 2; } o.lcm_every = (unsigned)v; }
         else if (!strcmp(s, "--wait-start")) wait_start = 1;
+        else if (!strcmp(s, "--serve")) serve = 1;
         else if (!strcmp(s, "--run-id") && more) { long v = atol(argv[++a]); if (v < 1 || v > 65535) { fprintf(stderr, "mehas-emu: --run-id: 1..65535\n"); return 2; } e.run_id = (uint16_t)v; }
         else if (!strcmp(s, "--node-timeout-ms") && more) { node_timeout_ms = atoi(argv[++a]); if (node_timeout_ms < 1) { fprintf(stderr, "mehas-emu: --node-timeout-ms: a positive integer\n"); return 2; } }
         else if (!strcmp(s, "--start-timeout-s") && more) { start_timeout_s = atof(argv[++a]); if (!(start_timeout_s > 0)) { fprintf(stderr, "mehas-emu: --start-timeout-s: positive\n"); return 2; } }
@@ -448,51 +489,71 @@ int main(int argc, char **argv)
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
 
+    if (serve && !wait_start) { fprintf(stderr, "mehas-emu: --serve needs --wait-start\n"); return 2; }
+    e.follow_stop = wait_start;
     if (!e.quiet) fprintf(stderr, "mehas-emu: %zu nodes, %s, waiting for their heartbeats\n", e.scn.n_nodes, mode ? "real time" : "lockstep");
     if (wait_nodes(&e, p_seen, "heartbeats", start_timeout_s, 0u) != 0) return 1;
-    if (!wait_start) {
-        uint64_t period_us = (uint64_t)llround(1e6 / e.scn.rate_hz);
-        send_run_cmd(&e, MEHAS_CMD_ARM);
-        if (wait_nodes(&e, p_armed, "ARMED", 10.0, MEHAS_CMD_ARM) != 0) return 1;
-        /* lockstep: period 0 is the first sensor pair; real time: 200 ms from now */
-        e.t0_tick = mode ? (uint32_t)((mono_us() + 200000u) / period_us) : 0u;
-        send_run_cmd(&e, MEHAS_CMD_START);
-        if (wait_nodes(&e, p_running, "RUNNING", 10.0, MEHAS_CMD_START) != 0) return 1;
-    } else {
-        if (!e.quiet) fprintf(stderr, "mehas-emu: waiting for the supervisor to start the run\n");
-        if (wait_nodes(&e, p_running, "RUNNING (the supervisor's START)", start_timeout_s, 0u) != 0) return 1;
-        if (mode == 1 && !e.start_seen) { fprintf(stderr, "mehas-emu: nodes are running but the START frame was not seen\n"); return 1; }
-    }
-    if (o.csv_path) {
+    do {
         size_t i;
-        snprintf(o.csv_tmp, sizeof o.csv_tmp, "%s.tmp.%ld", o.csv_path, (long)getpid());
-        o.csv = fopen(o.csv_tmp, "w");
-        if (o.csv == NULL) { fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno)); return 1; }
-        fputs("t", o.csv);
-        for (i = 0; i < e.scn.n_nodes; i++) fprintf(o.csv, ",x1_%zu,x2_%zu,x3_%zu,u_%zu,dhat_%zu", i + 1, i + 1, i + 1, i + 1, i + 1);
-        fputc('\n', o.csv);
-    }
-    if (!e.quiet) fprintf(stderr, "mehas-emu: run %u started, %llu periods\n", e.run_id, (unsigned long long)n_periods);
-    t0 = mono_us();
-    done = mode ? run_realtime(&e, &o, n_periods) : run_lockstep(&e, &o, n_periods, node_timeout_ms);
-    if (!wait_start) send_run_cmd(&e, MEHAS_CMD_STOP);
-    if (o.csv) {
-        if (fclose(o.csv) != 0 || rename(o.csv_tmp, o.csv_path) != 0) {
-            fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno));
-            return 1;
+        if (!wait_start) {
+            uint64_t period_us = (uint64_t)llround(1e6 / e.scn.rate_hz);
+            send_run_cmd(&e, MEHAS_CMD_ARM);
+            if (wait_nodes(&e, p_armed, "ARMED", 10.0, MEHAS_CMD_ARM) != 0) return 1;
+            /* lockstep: period 0 is the first sensor pair; real time: 200 ms from now */
+            e.t0_tick = mode ? (uint32_t)((mono_us() + 200000u) / period_us) : 0u;
+            send_run_cmd(&e, MEHAS_CMD_START);
+            if (wait_nodes(&e, p_running, "RUNNING", 10.0, MEHAS_CMD_START) != 0) return 1;
+        } else {
+            e.start_seen = 0;
+            if (!e.quiet) fprintf(stderr, "mehas-emu: waiting for the supervisor to start the run\n");
+            if (wait_nodes(&e, p_running, "RUNNING (the supervisor's START)", serve ? 1e9 : start_timeout_s, 0u) != 0)
+                return g_stop ? 0 : 1;
+            if (mode == 1 && !e.start_seen) { fprintf(stderr, "mehas-emu: nodes are running but the START frame was not seen\n"); return 1; }
         }
-    }
-    {
-        double wall = (double)(mono_us() - t0) * 1e-6;
-        fprintf(stderr,
-                "mehas-emu: %d periods in %.2f s (%.0f periods/s); I/O rx: %u ok, %u crc, %u repeated, %u lost, %u other; "
-                "%u nodes dropped; %llu LCM messages; %u tx errors\n",
-                done, wall, wall > 0 ? done / wall : 0.0, e.rx_io.accepted, e.rx_io.crc_errors, e.rx_io.repeated,
-                e.rx_io.lost, e.rx_io.bad_dlc + e.rx_io.unknown_id + e.rx_io.bad_counter, e.dropped_nodes,
-                (unsigned long long)o.published, e.tx_errors);
-    }
+        for (i = 0; i < e.scn.n_nodes; i++) {
+            e.trk_valve[i].valid = 0u; /* counters restart with the run */
+            e.dead[i] = 0;
+        }
+        if (o.csv_path && o.csv == NULL) {
+            snprintf(o.csv_tmp, sizeof o.csv_tmp, "%s.tmp.%ld", o.csv_path, (long)getpid());
+            o.csv = fopen(o.csv_tmp, "w");
+            if (o.csv == NULL) { fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno)); return 1; }
+            fputs("t", o.csv);
+            for (i = 0; i < e.scn.n_nodes; i++) fprintf(o.csv, ",x1_%zu,x2_%zu,x3_%zu,u_%zu,dhat_%zu", i + 1, i + 1, i + 1, i + 1, i + 1);
+            fputc('\n', o.csv);
+        }
+        if (!e.quiet) fprintf(stderr, "mehas-emu: run %u started, %llu periods\n", e.run_id, (unsigned long long)n_periods);
+        t0 = mono_us();
+        done = mode ? run_realtime(&e, &o, n_periods) : run_lockstep(&e, &o, n_periods, node_timeout_ms);
+        if (!wait_start) send_run_cmd(&e, MEHAS_CMD_STOP);
+        if (o.csv) {
+            if (fclose(o.csv) != 0 || rename(o.csv_tmp, o.csv_path) != 0) {
+                fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno));
+                return 1;
+            }
+            o.csv = NULL;
+            o.csv_path = NULL; /* the first run only */
+        }
+        {
+            double wall = (double)(mono_us() - t0) * 1e-6;
+            fprintf(stderr,
+                    "mehas-emu: %d periods in %.2f s (%.0f periods/s); I/O rx: %u ok, %u crc, %u repeated, %u lost, %u other; "
+                    "%u nodes dropped; %llu LCM messages; %u tx errors\n",
+                    done, wall, wall > 0 ? done / wall : 0.0, e.rx_io.accepted, e.rx_io.crc_errors, e.rx_io.repeated,
+                    e.rx_io.lost, e.rx_io.bad_dlc + e.rx_io.unknown_id + e.rx_io.bad_counter, e.dropped_nodes,
+                    (unsigned long long)o.published, e.tx_errors);
+        }
+        if (serve && !g_stop) {
+            /* back to the initial state for the next run */
+            if (eha_plant_init(&e.plant, e.scn.n_nodes, &e.scn.plant, &e.scn.load, (const double(*)[3])e.scn.x0) != 0) return 1;
+            e.rng = 0x9E3779B97F4A7C15ull ^ (uint64_t)e.scn.sensor_seed;
+            /* wait until the nodes have left RUNNING before looking for the next START */
+            while (!g_stop && any_running(&e)) drain_field(&e, 20);
+        }
+    } while (serve && !g_stop);
+    rc = g_stop ? 1 : 0;
     if (o.lcm) lcm_destroy(o.lcm);
     mehas_bus_close(&e.field);
     mehas_bus_close(&e.io);
-    return g_stop ? 1 : 0;
+    return serve ? 0 : rc;
 }

@@ -26,7 +26,8 @@ static const char *const usage =
     "  -o FILE       output CSV (default sil.csv; '-' for stdout)\n"
     "  --duration-s  override [run] duration_s\n"
     "  --every N     write every N-th period only (default 1)\n"
-    "  --quiet       no summary line on stderr\n";
+    "  --quiet       no summary line on stderr\n"
+    "  --print-params  print each node's core parameter set (parameter-file format, docs/node.md) and exit\n";
 
 typedef struct {
     FILE *f;
@@ -74,7 +75,7 @@ int main(int argc, char **argv)
     const char *scn_path = NULL, *out_path = "sil.csv", *numeric = "float";
     double duration_override = -1.0;
     unsigned every = 1;
-    int quiet = 0, a;
+    int quiet = 0, print_params = 0, a;
     static scenario_t scn;
     char err[512], tmp_path[4096];
     const mehas_core_vt_t *core;
@@ -107,6 +108,8 @@ int main(int argc, char **argv)
             every = (unsigned)v;
         } else if (strcmp(s, "--quiet") == 0) {
             quiet = 1;
+        } else if (strcmp(s, "--print-params") == 0) {
+            print_params = 1;
         } else if (s[0] == '-' && s[1] != '\0') {
             snprintf(err, sizeof err, "%s: unknown option or missing value (see --help)", s);
             return bad_input(err);
@@ -131,6 +134,33 @@ int main(int argc, char **argv)
     }
     if (duration_override > 0.0) {
         scn.duration_s = duration_override;
+    }
+    if (print_params) {
+        size_t i;
+        for (i = 0; i < scn.n_nodes; i++) {
+            mehas_params_t p;
+            uint32_t id, k;
+            if (sil_node_params(&scn, i, &p, err, sizeof err) != MEHAS_OK) {
+                char e2[1024];
+                snprintf(e2, sizeof e2, "%s: %s", scn_path, err);
+                return bad_input(e2);
+            }
+            printf("# node %zu\n", i + 1);
+            for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
+                const mehas_param_info_t *info = mehas_param_info((mehas_param_id_t)id);
+                for (k = 0; k < info->count; k++) {
+                    uint32_t bits;
+                    float f;
+                    (void)mehas_params_get(&p, (mehas_param_id_t)id, k, &bits);
+                    memcpy(&f, &bits, sizeof f);
+                    if (info->count > 1)
+                        printf("%s[%u] = %.9g\n", info->name, k, (double)f);
+                    else
+                        printf("%s = %.9g\n", info->name, (double)f);
+                }
+            }
+        }
+        return 0;
     }
     /* A one-period dry run validates the parameter path, the core's configure and the plant's
      * bounds for every node before any output exists. */

@@ -207,8 +207,9 @@ def test_emulator_names_missing_nodes(tmp_path):
 
 
 def test_emulator_publishes_truth_over_lcm(tmp_path):
-    """The truth goes out over real LCM (udpm, TTL 0) as mehas.truth_t, one message per period,
-    equal to the CSV rows."""
+    """The truth goes out over real LCM (udpm, TTL 0) as mehas.truth_t, every 10th period here
+    (the lockstep emulator runs far faster than real time and UDP has no flow control), equal to
+    the CSV rows."""
     hil.require_netns()
     import lcm
     from mehas import truth_t
@@ -216,7 +217,7 @@ def test_emulator_publishes_truth_over_lcm(tmp_path):
     scn = paper_scenario(observer="local", duration_s=0.3, load_kind="sine", load_amplitude_N=[0.5, 0.3],
                          load_omega_rad_s=1.5707963)
     got = []
-    lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0")
+    lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0&recv_buf_size=8388608")
     lc.subscribe("MEHAS_TRUTH", lambda ch, data: got.append(truth_t.decode(data)))
     stop = threading.Event()
 
@@ -226,18 +227,20 @@ def test_emulator_publishes_truth_over_lcm(tmp_path):
 
     th = threading.Thread(target=pump, daemon=True)
     th.start()
-    res = hil.run_bench(scn, tmp_path)
+    res = hil.run_bench(scn, tmp_path, emu_args=["--lcm-every", "10"])
     time.sleep(0.3)
     stop.set()
     th.join(timeout=5)
     assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
     n = res.run.t.size
-    assert len(got) == n, (len(got), n)
+    assert len(got) == n // 10, (len(got), n)
+    assert [m.tick for m in got] == list(range(0, n, 10))
     last = got[-1]
-    assert last.tick == n - 1 and last.n_nodes == 2
-    assert abs(last.t_s - res.run.t[-1]) < 1e-9
-    np.testing.assert_allclose(last.x1_m, res.run.x1[-1], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(last.u_V, res.run.u[-1], rtol=1e-9, atol=1e-12)
+    k = int(last.tick)
+    assert last.n_nodes == 2
+    assert abs(last.t_s - res.run.t[k]) < 1e-9
+    np.testing.assert_allclose(last.x1_m, res.run.x1[k], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(last.u_V, res.run.u[k], rtol=1e-9, atol=1e-12)
     assert abs(last.load_N[0]) > 0 and all(s == 3 for s in last.node_state)  # RUNNING
 
 

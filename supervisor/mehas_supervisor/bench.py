@@ -1,0 +1,105 @@
+"""`mehas bench up|down`: a local HIL bench (the emulator plus one mehas-node per node) as
+background processes, with a state file so `down` finds them again."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+import tomllib
+from pathlib import Path
+
+from .link import Link, LinkError
+
+REPO = Path(__file__).resolve().parents[2]
+BIN = Path(os.environ.get("MEHAS_BIN_DIR", REPO / "build" / "bin"))
+DEFAULT_DIR = REPO / "out" / "bench"
+DEFAULT_LCM = "udpm://239.255.76.67:7667?ttl=0"
+
+
+def n_nodes(scenario: Path) -> int:
+    scn = tomllib.loads(Path(scenario).read_text())
+    return len(scn["initial"]["x"])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def down(state_dir: Path = DEFAULT_DIR, quiet: bool = False) -> int:
+    state = Path(state_dir) / "bench.json"
+    if not state.exists():
+        if not quiet:
+            print(f"bench down: no bench is up (no {state})")
+        return 0
+    info = json.loads(state.read_text())
+    pids = [p for p in info.get("pids", {}).values()]
+    for pid in pids:
+        if _alive(pid):
+            try:
+                os.killpg(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    t_end = time.monotonic() + 5
+    while time.monotonic() < t_end and any(_alive(p) for p in pids):
+        time.sleep(0.05)
+    for pid in pids:
+        if _alive(pid):
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    state.unlink()
+    if not quiet:
+        print(f"bench down: stopped {len(pids)} processes ({info.get('bus')})")
+    return 0
+
+
+def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAULT_DIR, lcm_url: str = DEFAULT_LCM,
+       lcm_every: int = 10, timeout_s: float = 15.0) -> int:
+    scenario = Path(scenario).resolve()
+    state_dir = Path(state_dir)
+    state_dir.mkdir(parents=True, exist_ok=True)
+    if (state_dir / "bench.json").exists():
+        down(state_dir, quiet=True)
+    for b in ("mehas-node", "mehas-emu"):
+        if not (BIN / b).exists():
+            raise SystemExit(f"mehas bench: {BIN / b} is missing: run make")
+    n = n_nodes(scenario)
+    pids = {}
+    procs = []
+    log = open(state_dir / "emu.log", "w")
+    emu = subprocess.Popen([str(BIN / "mehas-emu"), "--bus", bus, "--scenario", str(scenario), "--lockstep",
+                            "--wait-start", "--serve", "--lcm", lcm_url, "--lcm-every", str(lcm_every)],
+                           stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    pids["emulator"] = emu.pid
+    procs.append(emu)
+    for i in range(1, n + 1):
+        lg = open(state_dir / f"node{i}.log", "w")
+        p = subprocess.Popen([str(BIN / "mehas-node"), "--bus", bus, "--node", str(i), "--numeric", numeric,
+                              "--scenario", str(scenario)],
+                             stdout=lg, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        pids[f"node{i}"] = p.pid
+        procs.append(p)
+    (state_dir / "bench.json").write_text(json.dumps({"bus": bus, "scenario": str(scenario), "numeric": numeric,
+                                                      "n_nodes": n, "pids": pids, "lcm": lcm_url,
+                                                      "lcm_every": lcm_every, "started": time.time()}, indent=1))
+    try:
+        with Link(bus) as link:
+            link.wait_nodes(range(1, n + 1), lambda v: v.state == 1, "every node IDLE", timeout_s)
+    except (LinkError, OSError) as exc:
+        dead = [name for name, p in zip(pids, procs) if p.poll() is not None]
+        down(state_dir, quiet=True)
+        msg = f"mehas bench up: {exc}"
+        if dead:
+            msg += f"; exited early: {', '.join(dead)} (logs in {state_dir})"
+        raise SystemExit(msg) from None
+    print(f"bench up: emulator + {n} nodes ({numeric}) on {bus}; every node is IDLE; logs and state in {state_dir}")
+    return 0

@@ -1,0 +1,387 @@
+"""`mehas report LOG [--json]`: the metrics of one run log (docs/report.md).
+
+- consensus time: the first truth time after which the position spread
+  e(t) = max_i x1_i - min_i x1_i stays below 5 % of its initial value e(t_first) (None if never);
+- steady sync error: max e(t) over the last half of the run;
+- peak |u| per node and overall;
+- observer error: RMS and max of |dhat - d| over the last half, d = -theta3 F_L;
+- frame accounting (MEHAS_RUN_STATS), faults, node status, run id, duration, nodes, version.
+
+Exit 0 on success, 2 (one line on stderr) for a missing or unreadable file or one that is not a
+mehas run log. A log cut off mid-run is reported on what it holds, marked INCOMPLETE.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+from .logdata import NODE_STATES, STATUS_FAULTS, RunData, RunLogError, load_run
+
+CONSENSUS_FRAC = 0.05
+
+
+# ------------------------------------------------------------------------------------------------
+# metrics
+# ------------------------------------------------------------------------------------------------
+def spread(x: np.ndarray) -> np.ndarray:
+    """max_i - min_i over the node axis (axis 1) of (K, N) or (K, N, 3)."""
+    return x.max(axis=1) - x.min(axis=1)
+
+
+def consensus_time(t: np.ndarray, e: np.ndarray, frac: float = CONSENSUS_FRAC) -> float | None:
+    """First t_k after which e stays below frac * e[0] up to the last sample; None if e never
+    settles (the last sample is not below) or e[0] is zero."""
+    if e.size == 0 or not e[0] > 0:
+        return None
+    above = np.nonzero(~(e < frac * e[0]))[0]     # NaN counts as not below
+    if above.size == 0:
+        return float(t[0])
+    k = int(above[-1]) + 1
+    return float(t[k]) if k < t.size else None
+
+
+def steady_window(run: RunData) -> tuple[float, float, str]:
+    """(start, end, how) of the last half of the run. A complete run with a planned duration uses
+    [t_first + D/2, t_first + D] (5-10 s for a 10 s run); otherwise the last half of the truth
+    present, [(t_first + t_last)/2, t_last]."""
+    t0, t1 = float(run.t[0]), float(run.t[-1])
+    dur = float(run.meta.get("duration_s") or 0.0)
+    if run.complete and dur > 0:
+        return t0 + dur / 2, t0 + dur, "last half of the planned duration"
+    return t0 + (t1 - t0) / 2, t1, "last half of the truth present"
+
+
+def _f(v: Any) -> Any:
+    """JSON-safe number: NaN/inf -> None, numpy scalars -> python."""
+    if v is None:
+        return None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    return v
+
+
+def _lst(a) -> list:
+    return [_f(v) for v in np.asarray(a).tolist()]
+
+
+def _nanmax_or_none(a: np.ndarray) -> float | None:
+    a = np.asarray(a, dtype=float)
+    return None if a.size == 0 or np.all(np.isnan(a)) else float(np.nanmax(a))
+
+
+def metrics(run: RunData) -> dict[str, Any]:
+    """All report metrics of a run as a JSON-ready dict (None where a value is not available)."""
+    meta, n, K = run.meta, run.n_nodes, run.K
+    scn = meta.get("scenario") or {}
+    ctl = scn.get("control", {}) if isinstance(scn, dict) else {}
+    start_us, end_us = int(meta.get("start_utime") or 0), int(meta.get("end_utime") or 0)
+    incomplete = []
+    if not run.has_end_meta:
+        incomplete.append("no final MEHAS_RUN_META (end_utime unset)")
+    if run.stats is None:
+        incomplete.append("no MEHAS_RUN_STATS")
+    if K == 0:
+        incomplete.append("no MEHAS_TRUTH messages")
+
+    m: dict[str, Any] = {
+        "file": str(run.path),
+        "run_id": run.run_id,
+        "software_version": meta.get("software_version", ""),
+        "scenario_path": meta.get("scenario_path", ""),
+        "bus": meta.get("bus", ""),
+        "numeric": meta.get("numeric", ""),
+        "n_nodes": n,
+        "rate_hz": _f(meta.get("rate_hz")),
+        "consensus_rate_hz": _f(meta.get("consensus_rate_hz")),
+        "observer": ctl.get("observer") if isinstance(ctl, dict) else None,
+        "Kp": run.kp,
+        "duration_planned_s": _f(meta.get("duration_s")),
+        "wall_duration_s": _f((end_us - start_us) / 1e6) if start_us and end_us else None,
+        "truth_samples": K,
+        "t_first_s": _f(run.t[0]) if K else None,
+        "t_last_s": _f(run.t[-1]) if K else None,
+        "complete": run.complete and K > 0,
+        "incomplete_reasons": incomplete,
+        "consensus_frac": CONSENSUS_FRAC,
+        "initial_spread_m": None, "consensus_threshold_m": None, "consensus_time_s": None,
+        "final_spread_m": None,
+        "steady_window_s": None, "steady_window_rule": None,
+        "steady_sync_error_m": None, "steady_spread_x2_m_s": None, "steady_spread_x3_N": None,
+        "peak_abs_u_V": None, "peak_abs_u_overall_V": None, "peak_abs_u_node": None,
+        "peak_abs_u_t_s": None,
+        "observer_window_s": None,
+        "observer_rms_m_s2": None, "observer_max_m_s2": None,
+        "observer_rms_overall_m_s2": None, "observer_max_overall_m_s2": None,
+    }
+
+    if K:
+        e = spread(run.x[:, :, 0])
+        m["initial_spread_m"] = _f(e[0])
+        m["consensus_threshold_m"] = _f(CONSENSUS_FRAC * e[0])
+        m["consensus_time_s"] = _f(consensus_time(run.t, e))
+        m["final_spread_m"] = _f(e[-1])
+
+        a, b, rule = steady_window(run)
+        tol = 1e-9 * max(1.0, abs(b))
+        w = (run.t >= a - tol) & (run.t <= b + tol)
+        m["steady_window_s"] = [_f(a), _f(b)]
+        m["steady_window_rule"] = rule
+        if w.any():
+            sx = spread(run.x[w])
+            m["steady_sync_error_m"] = _f(np.nanmax(sx[:, 0]))
+            m["steady_spread_x2_m_s"] = _f(np.nanmax(sx[:, 1]))
+            m["steady_spread_x3_N"] = _f(np.nanmax(sx[:, 2]))
+
+        au = np.abs(run.u)
+        m["peak_abs_u_V"] = [_f(_nanmax_or_none(au[:, i])) for i in range(n)]
+        if not np.all(np.isnan(au)):
+            k, i = np.unravel_index(int(np.nanargmax(au)), au.shape)
+            m["peak_abs_u_overall_V"] = _f(au[k, i])
+            m["peak_abs_u_node"] = int(i) + 1
+            m["peak_abs_u_t_s"] = _f(run.t[k])
+
+        m["observer_window_s"] = m["steady_window_s"]
+        if w.any():
+            err = np.abs(run.dhat[w] - run.d[w])                  # (Kw, N); NaN without theta/dhat
+            rms, mx = [], []
+            for i in range(n):
+                ei = err[:, i][~np.isnan(err[:, i])]
+                rms.append(float(np.sqrt(np.mean(ei ** 2))) if ei.size else None)
+                mx.append(float(ei.max()) if ei.size else None)
+            m["observer_rms_m_s2"], m["observer_max_m_s2"] = rms, mx
+            ea = err[~np.isnan(err)]
+            if ea.size:
+                m["observer_rms_overall_m_s2"] = float(np.sqrt(np.mean(ea ** 2)))
+                m["observer_max_overall_m_s2"] = float(ea.max())
+
+    m["frames"] = _frames(run)
+    m["faults"] = [_fault(run, f) for f in run.faults]
+    m["node_status"] = _node_status(run)
+    m["channel_counts"] = dict(sorted(run.channel_counts.items()))
+    m["notes"] = list(run.notes)
+    return m
+
+
+def _frames(run: RunData) -> dict[str, Any] | None:
+    s = run.stats
+    truth_in_log = int(run.channel_counts.get("MEHAS_TRUTH", 0))
+    if s is None:
+        return {"available": False, "truth_messages_in_log": truth_in_log}
+    rx = [int(v) for v in s["state_frames"]]
+    exp = [int(v) for v in s["state_frames_expected"]]
+    return {
+        "available": True,
+        "state_frames": rx,
+        "state_frames_expected": exp,
+        "state_frames_missing": [e - r for r, e in zip(rx, exp)],
+        "state_frames_total": sum(rx),
+        "state_frames_expected_total": sum(exp),
+        "lost_frames": [int(v) for v in s["lost_frames"]],
+        "repeated_frames": [int(v) for v in s["repeated_frames"]],
+        "lost_frames_total": int(sum(s["lost_frames"])),
+        "repeated_frames_total": int(sum(s["repeated_frames"])),
+        "crc_failures": int(s["crc_failures"]),
+        "bad_dlc": int(s["bad_dlc"]),
+        "unknown_ids": int(s["unknown_ids"]),
+        "late_frames": int(s["late_frames"]),
+        "truth_messages": int(s["truth_messages"]),
+        "truth_messages_expected": int(s["truth_messages_expected"]),
+        "truth_messages_in_log": truth_in_log,
+    }
+
+
+def _rel_s(run: RunData, utime: int) -> float | None:
+    st = int(run.meta.get("start_utime") or 0)
+    return (utime - st) / 1e6 if st and utime else None
+
+
+def _fault(run: RunData, f: dict) -> dict[str, Any]:
+    code = int(f.get("fault", 0))
+    return {"utime": int(f.get("utime", 0)), "t_rel_s": _f(_rel_s(run, int(f.get("utime", 0)))),
+            "run_id": int(f.get("run_id", 0)), "node": int(f.get("node", 0)), "fault": code,
+            "fault_name": STATUS_FAULTS.get(code, f"code {code}"), "text": f.get("text", "")}
+
+
+def _node_status(run: RunData) -> list[dict[str, Any]]:
+    out = []
+    for node in sorted({int(s["node"]) for s in run.statuses}):
+        ss = [s for s in run.statuses if int(s["node"]) == node]
+        last = ss[-1]
+        out.append({
+            "node": node, "messages": len(ss),
+            "last_state": NODE_STATES.get(int(last["state"]), str(last["state"])),
+            "last_fault": STATUS_FAULTS.get(int(last["fault"]), str(last["fault"])),
+            "ever_fault": any(int(s["state"]) == 4 for s in ss),
+            "crc_errors": max(int(s["crc_errors"]) for s in ss),
+            "counter_errors": max(int(s["counter_errors"]) for s in ss),
+            "other_drops": max(int(s["other_drops"]) for s in ss),
+        })
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# text output
+# ------------------------------------------------------------------------------------------------
+def _num(v, scale=1.0, fmt="{:.3f}", none="-") -> str:
+    return none if v is None else fmt.format(v * scale)
+
+
+def format_text(m: dict[str, Any]) -> str:
+    L: list[str] = []
+    add = L.append
+    add(f"mehas report: {m['file']}")
+    kp = m["Kp"]
+    scen = m["scenario_path"] or "(no path)"
+    extra = []
+    if kp is not None:
+        extra.append("Kp = [" + ", ".join(f"{v:g}" for v in kp) + "]")
+    if m["observer"]:
+        extra.append(f"observer {m['observer']}")
+    rows = [
+        ("run id", str(m["run_id"])),
+        ("software", m["software_version"] or "-"),
+        ("scenario", scen + (f" ({', '.join(extra)})" if extra else "")),
+        ("nodes", f"{m['n_nodes']}   rate {_num(m['rate_hz'], fmt='{:g}')} Hz, consensus "
+                  f"{_num(m['consensus_rate_hz'], fmt='{:g}')} Hz, numeric {m['numeric'] or '-'}, "
+                  f"bus {m['bus'] or '-'}"),
+        ("duration", f"{_num(m['duration_planned_s'])} s planned; wall "
+                     f"{_num(m['wall_duration_s'])} s; truth {_num(m['t_first_s'])}-"
+                     f"{_num(m['t_last_s'])} s ({m['truth_samples']} samples)"),
+        ("run", "complete" if m["complete"] else
+                "INCOMPLETE: " + "; ".join(m["incomplete_reasons"])),
+    ]
+    for k, v in rows:
+        add(f"  {k:<10} {v}")
+
+    add("")
+    add("Synchronization  (position spread e(t) = max_i x1_i - min_i x1_i)")
+    win = m["steady_window_s"]
+    wtxt = f"{win[0]:.3f}-{win[1]:.3f} s" if win else "-"
+    ct = m["consensus_time_s"]
+    rows = [
+        ("initial spread", f"{_num(m['initial_spread_m'], 1e3)} mm at t = {_num(m['t_first_s'])} s"),
+        ("consensus time", (f"{ct:.4f} s" if ct is not None else "never (null)") +
+         f"  (first t after which e stays < {100 * m['consensus_frac']:g} % of the initial spread = "
+         f"{_num(m['consensus_threshold_m'], 1e3)} mm)"),
+        ("steady sync error", f"{_num(m['steady_sync_error_m'], 1e3, '{:.4f}')} mm  (max e over "
+                              f"{wtxt}, {m['steady_window_rule'] or '-'})"),
+        ("  velocity spread", f"{_num(m['steady_spread_x2_m_s'], 1e3, '{:.4f}')} mm/s  (same window)"),
+        ("  force spread", f"{_num(m['steady_spread_x3_N'], 1.0, '{:.3f}')} N  (same window)"),
+        ("final spread", f"{_num(m['final_spread_m'], 1e3, '{:.4f}')} mm"),
+        ("peak |u|", f"{_num(m['peak_abs_u_overall_V'], fmt='{:.4f}')} V"
+                     + (f"  (node {m['peak_abs_u_node']} at t = {m['peak_abs_u_t_s']:.4f} s)"
+                        if m["peak_abs_u_node"] else "")),
+        ("observer |dhat-d|", f"RMS {_num(m['observer_rms_overall_m_s2'], fmt='{:.4g}')} m/s^2, max "
+                              f"{_num(m['observer_max_overall_m_s2'], fmt='{:.4g}')} m/s^2  "
+                              f"(over {wtxt}; d = -theta3 F_L)"),
+    ]
+    for k, v in rows:
+        add(f"  {k:<18} {v}")
+
+    fr = m["frames"]
+    n = m["n_nodes"]
+    add("")
+    hdr = (f"  {'node':>4}  {'peak|u| [V]':>11}  {'dhat err RMS':>12}  {'dhat err max':>12}"
+           f"  {'STATE rx/expected':>19}  {'lost':>6}  {'repeated':>8}")
+    add("Per node  (dhat errors in m/s^2, over the steady window)")
+    add(hdr)
+    for i in range(n):
+        pu = m["peak_abs_u_V"][i] if m["peak_abs_u_V"] else None
+        rr = m["observer_rms_m_s2"][i] if m["observer_rms_m_s2"] else None
+        rm = m["observer_max_m_s2"][i] if m["observer_max_m_s2"] else None
+        if fr.get("available") and i < len(fr["state_frames"]):
+            rx = f"{fr['state_frames'][i]}/{fr['state_frames_expected'][i]}"
+            lost, rep = str(fr["lost_frames"][i]), str(fr["repeated_frames"][i])
+        else:
+            rx, lost, rep = "-", "-", "-"
+        add(f"  {i + 1:>4}  {_num(pu, fmt='{:.4f}'):>11}  {_num(rr, fmt='{:.4g}'):>12}  "
+            f"{_num(rm, fmt='{:.4g}'):>12}  {rx:>19}  {lost:>6}  {rep:>8}")
+    if fr.get("available"):
+        add(f"  {'all':>4}  {_num(m['peak_abs_u_overall_V'], fmt='{:.4f}'):>11}  "
+            f"{_num(m['observer_rms_overall_m_s2'], fmt='{:.4g}'):>12}  "
+            f"{_num(m['observer_max_overall_m_s2'], fmt='{:.4g}'):>12}  "
+            f"{str(fr['state_frames_total']) + '/' + str(fr['state_frames_expected_total']):>19}  "
+            f"{fr['lost_frames_total']:>6}  {fr['repeated_frames_total']:>8}")
+
+    add("")
+    if fr.get("available"):
+        add("Frame accounting  (MEHAS_RUN_STATS)")
+        rows = [
+            ("STATE frames", f"{fr['state_frames_total']} received / {fr['state_frames_expected_total']}"
+                             f" expected ({sum(fr['state_frames_missing'])} missing)"),
+            ("lost / repeated", f"{fr['lost_frames_total']} / {fr['repeated_frames_total']}"
+                                " (alive-counter gaps / repeats)"),
+            ("CRC failures", str(fr["crc_failures"])),
+            ("bad DLC", str(fr["bad_dlc"])),
+            ("unknown ids", str(fr["unknown_ids"])),
+            ("late frames", str(fr["late_frames"])),
+            ("truth messages", f"{fr['truth_messages']} / {fr['truth_messages_expected']} expected"
+                               f" ({fr['truth_messages_in_log']} in the log)"),
+        ]
+        for k, v in rows:
+            add(f"  {k:<16} {v}")
+    else:
+        add(f"Frame accounting: not available (no MEHAS_RUN_STATS); "
+            f"{fr['truth_messages_in_log']} truth messages in the log")
+
+    add("")
+    add(f"Faults ({len(m['faults'])})" + ("" if m["faults"] else ": none"))
+    for f in m["faults"]:
+        when = f"t = {f['t_rel_s']:+.3f} s" if f["t_rel_s"] is not None else f"utime {f['utime']}"
+        who = f"node {f['node']}" if f["node"] else "bench"
+        add(f"  {when}  {who}  fault {f['fault']} ({f['fault_name']}): {f['text']}")
+    if m["node_status"]:
+        add("")
+        add("Node status  (MEHAS_STATUS heartbeats; error counters are the nodes' maxima)")
+        add(f"  {'node':>4}  {'msgs':>6}  {'last state':<10}  {'last fault':<26}  {'crc':>4}  "
+            f"{'counter':>7}  {'other':>5}")
+        for s in m["node_status"]:
+            add(f"  {s['node']:>4}  {s['messages']:>6}  {s['last_state']:<10}  {s['last_fault']:<26}  "
+                f"{s['crc_errors']:>4}  {s['counter_errors']:>7}  {s['other_drops']:>5}")
+    if m["notes"]:
+        add("")
+        add("Notes")
+        for note in m["notes"]:
+            add(f"  - {note}")
+    return "\n".join(L) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------
+# CLI
+# ------------------------------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = _Parser(prog="mehas report", description="Metrics of a mehas run log (docs/report.md).")
+    ap.add_argument("log", help="run log written by `mehas run`")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    try:
+        args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    try:
+        run = load_run(args.log)
+    except (RunLogError, ImportError) as exc:
+        print(f"mehas report: {exc}", file=sys.stderr)
+        return 2
+    m = metrics(run)
+    if args.json:
+        sys.stdout.write(json.dumps(m, allow_nan=False) + "\n")
+    else:
+        sys.stdout.write(format_text(m))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
