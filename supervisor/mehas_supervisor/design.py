@@ -696,6 +696,11 @@ def predict_transient(s: dict, kv: Sequence[float], P: np.ndarray, horizon_s: fl
     }
 
 
+def _mm(v: float) -> str:
+    t = f"{v * 1e3:.1f}"
+    return "0.0" if t == "-0.0" else t
+
+
 def _fmt_complex(z: complex) -> str:
     if abs(z.imag) <= 1e-9 * max(1.0, abs(z)):
         return f"{z.real:.6g}"
@@ -866,6 +871,8 @@ def design(scn: dict, synthesize: bool = False) -> dict:
     if pred["closed_loop_max_real"] >= 0.0:
         warnings.append(f"the continuous closed loop (notes section 2) is not asymptotically stable: largest real "
                         f"part of its eigenvalues {pred['closed_loop_max_real']:+.4g}")
+    load_note = (f"; the prediction ignores the [load] (kind \"{s['load_kind']}\")" if s["load_kind"] != "none" else "")
+    pred["load_ignored"] = s["load_kind"] != "none"
     pk = pred["x1_peak"]
     lo_all, hi_all = min(pred["x1_min_m"]), max(pred["x1_max_m"])
     if s["end_stops_m"] is not None:
@@ -873,25 +880,25 @@ def design(scn: dict, synthesize: bool = False) -> dict:
         if lo_all < es[0] or hi_all > es[1]:
             i = int(np.argmax([max(es[0] - lo, hi - es[1]) for lo, hi in zip(pred["x1_min_m"], pred["x1_max_m"])]))
             warnings.append(f"predicted initial transient leaves plant.end_stops_m [{es[0] * 1e3:g}, {es[1] * 1e3:g}] mm: "
-                            f"node {i + 1} reaches x1 in [{pred['x1_min_m'][i] * 1e3:.1f}, "
-                            f"{pred['x1_max_m'][i] * 1e3:.1f}] mm (F_L = 0, first {pred['horizon_s']:g} s)")
+                            f"node {i + 1} reaches x1 in [{_mm(pred['x1_min_m'][i])}, {_mm(pred['x1_max_m'][i])}] mm "
+                            f"(F_L = 0, first {pred['horizon_s']:g} s){load_note}")
     elif pk["abs"] > PAPER_STROKE_M:
         warnings.append(f"predicted initial transient reaches x1 = {pk['value'] * 1e3:.1f} mm on node {pk['node']} at "
                         f"t = {pk['t_s']:.3f} s, beyond the paper's {PAPER_STROKE_M * 1e3:g} mm stroke "
-                        f"(|x1| > {PAPER_STROKE_M * 1e3:g} mm; no plant.end_stops_m given)")
+                        f"(|x1| > {PAPER_STROKE_M * 1e3:g} mm; no plant.end_stops_m given){load_note}")
     up = pred["u_peak"]
     if up["abs"] > s["valve_limit_V"]:
         warnings.append(f"predicted valve command reaches u = {up['value']:+.3g} V on node {up['node']} at "
                         f"t = {up['t_s']:.4f} s, beyond control.valve_limit_V = {s['valve_limit_V']:g} V "
-                        "(the command saturates and the linear prediction no longer holds)")
+                        "(the command saturates and the linear prediction no longer holds)" + load_note)
     fmax = s["piston_area_m2"] * (s["supply_pressure_Pa"] - s["return_pressure_Pa"])
     xp = pred["x3_peak"]
     if xp["abs"] > fmax:
         warnings.append(f"predicted force x3 = {xp['value']:+.4g} N on node {xp['node']} at t = {xp['t_s']:.4f} s "
-                        f"exceeds the pressure bound Ap*(ps - pr) = {fmax:.4g} N")
+                        f"exceeds the pressure bound Ap*(ps - pr) = {fmax:.4g} N" + load_note)
     elif pred["sqrt_arg_min_Pa"] < s["sqrt_margin_Pa"]:
         warnings.append(f"predicted ps - sgn(u) x3/Ap falls to {pred['sqrt_arg_min_Pa']:.4g} Pa, below "
-                        f"control.sqrt_margin_Pa = {s['sqrt_margin_Pa']:g} Pa (the linearization is guarded there)")
+                        f"control.sqrt_margin_Pa = {s['sqrt_margin_Pa']:g} Pa (the linearization is guarded there)" + load_note)
 
     res["observer"] = s["observer"]
     res["rate_hz"] = s["rate_hz"]
@@ -990,7 +997,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="find P by an SDP (cvxpy, CLARABEL then SCS) and use it for Kv and the files")
     ap.add_argument("-o", dest="outdir", metavar="OUTDIR", help="write OUTDIR/node<i>.params for every node")
     ap.add_argument("--strict", action="store_true", help="exit 1 when there is any warning (e.g. LMI violated)")
-    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:  # usage error (2, message already printed) or --help (0)
+        return exc.code if isinstance(exc.code, int) else 2
     path = args.scenario
     try:
         with open(path, "rb") as fh:

@@ -114,7 +114,9 @@ class Link:
         return v is not None and time.monotonic() - v.last_status_t < within_s
 
     def wait_nodes(self, nodes: Iterable[int], pred: Callable[[NodeView], bool], what: str,
-                   timeout_s: float = 3.0) -> None:
+                   timeout_s: float = 3.0, fail_on_fault: bool = True) -> None:
+        """Waits until pred holds for every node (from its heartbeats); a node in FAULT ends the
+        wait at once with the reason, unless fail_on_fault is False."""
         nodes = list(nodes)
         t_end = time.monotonic() + timeout_s
         while True:
@@ -122,7 +124,7 @@ class Link:
             if not bad:
                 return
             faulted = [n for n in nodes if self.present(n) and self.nodes[n].state == 4]
-            if faulted and what != "FAULT":
+            if faulted and fail_on_fault:
                 n = faulted[0]
                 raise LinkError(f"node {n} is in FAULT ({protocol.FAULT_NAMES.get(self.nodes[n].fault, '?')}) "
                                 f"while waiting for {what}")

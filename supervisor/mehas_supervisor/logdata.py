@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,7 +172,7 @@ def load_run(path: str | Path) -> RunData:
                 faults.append(lcm_to_dict(msg))
             elif ch == "MEHAS_RUN_STATS":
                 stats_msgs.append(lcm_to_dict(msg))
-    except (ValueError, KeyError, IndexError, OSError) as exc:
+    except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError, OSError) as exc:
         # a message that does not decode (wrong type fingerprint, short data): keep what came before
         if not metas:
             raise RunLogError(f"{path}: not a mehas run log ({exc})") from exc
@@ -219,7 +220,7 @@ def load_run(path: str | Path) -> RunData:
     # truth: this run's messages only, right node count, in tick order, no duplicates
     n = int(meta.get("n_nodes") or 0) or (int(truths[0].n_nodes) if truths else 0)
     if truths and run_id:
-        mine = [m for m in truths if m.run_id == run_id]
+        mine = [m for m in truths if m.run_id == run_id % 65536]     # the emulator's id is 16-bit
         if mine and len(mine) != len(truths):
             notes.append(f"{len(truths) - len(mine)} truth messages of other runs ignored")
             truths = mine

@@ -218,7 +218,7 @@ def fig_overlay(runs: Sequence[RunData], state: int, path: Path, what: str) -> P
             axes[i].set_ylabel(f"node {i + 1}: ${sym.format(i=i + 1)}$ [{unit}]")
     else:
         axes[0].set_ylabel(f"${sym.format(i='i')}$ [{unit}]\n(line style = node)")
-    axes[-1].set_ylabel(f"spread $\\max_i - \\min_i$ [{unit}]")
+    axes[-1].set_ylabel(f"spread (max - min\nover nodes) [{unit}]")
     axes[-1].set_xlabel("t [s]")
     for ax in axes:
         ax.grid(True, alpha=0.3)

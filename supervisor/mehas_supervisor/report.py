@@ -115,8 +115,8 @@ def metrics(run: RunData) -> dict[str, Any]:
         "final_spread_m": None,
         "steady_window_s": None, "steady_window_rule": None,
         "steady_sync_error_m": None, "steady_spread_x2_m_s": None, "steady_spread_x3_N": None,
-        "peak_abs_u_V": None, "peak_abs_u_overall_V": None, "peak_abs_u_node": None,
-        "peak_abs_u_t_s": None,
+        "peak_u_V": None, "peak_u_overall_V": None, "peak_u_node": None,
+        "peak_u_t_s": None,
         "observer_window_s": None,
         "observer_rms_m_s2": None, "observer_max_m_s2": None,
         "observer_rms_overall_m_s2": None, "observer_max_overall_m_s2": None,
@@ -141,12 +141,12 @@ def metrics(run: RunData) -> dict[str, Any]:
             m["steady_spread_x3_N"] = _f(np.nanmax(sx[:, 2]))
 
         au = np.abs(run.u)
-        m["peak_abs_u_V"] = [_f(_nanmax_or_none(au[:, i])) for i in range(n)]
+        m["peak_u_V"] = [_f(_nanmax_or_none(au[:, i])) for i in range(n)]
         if not np.all(np.isnan(au)):
             k, i = np.unravel_index(int(np.nanargmax(au)), au.shape)
-            m["peak_abs_u_overall_V"] = _f(au[k, i])
-            m["peak_abs_u_node"] = int(i) + 1
-            m["peak_abs_u_t_s"] = _f(run.t[k])
+            m["peak_u_overall_V"] = _f(au[k, i])
+            m["peak_u_node"] = int(i) + 1
+            m["peak_u_t_s"] = _f(run.t[k])
 
         m["observer_window_s"] = m["steady_window_s"]
         if w.any():
@@ -199,7 +199,8 @@ def _frames(run: RunData) -> dict[str, Any] | None:
 
 
 def _rel_s(run: RunData, utime: int) -> float | None:
-    st = int(run.meta.get("start_utime") or 0)
+    """Seconds since the run's start_utime (or, without one, since the first meta message)."""
+    st = int(run.meta.get("start_utime") or 0) or int(run.meta_first.get("utime") or 0)
     return (utime - st) / 1e6 if st and utime else None
 
 
@@ -276,9 +277,9 @@ def format_text(m: dict[str, Any]) -> str:
         ("  velocity spread", f"{_num(m['steady_spread_x2_m_s'], 1e3, '{:.4f}')} mm/s  (same window)"),
         ("  force spread", f"{_num(m['steady_spread_x3_N'], 1.0, '{:.3f}')} N  (same window)"),
         ("final spread", f"{_num(m['final_spread_m'], 1e3, '{:.4f}')} mm"),
-        ("peak |u|", f"{_num(m['peak_abs_u_overall_V'], fmt='{:.4f}')} V"
-                     + (f"  (node {m['peak_abs_u_node']} at t = {m['peak_abs_u_t_s']:.4f} s)"
-                        if m["peak_abs_u_node"] else "")),
+        ("peak |u|", f"{_num(m['peak_u_overall_V'], fmt='{:.4f}')} V"
+                     + (f"  (node {m['peak_u_node']} at t = {m['peak_u_t_s']:.4f} s)"
+                        if m["peak_u_node"] else "")),
         ("observer |dhat-d|", f"RMS {_num(m['observer_rms_overall_m_s2'], fmt='{:.4g}')} m/s^2, max "
                               f"{_num(m['observer_max_overall_m_s2'], fmt='{:.4g}')} m/s^2  "
                               f"(over {wtxt}; d = -theta3 F_L)"),
@@ -294,7 +295,7 @@ def format_text(m: dict[str, Any]) -> str:
     add("Per node  (dhat errors in m/s^2, over the steady window)")
     add(hdr)
     for i in range(n):
-        pu = m["peak_abs_u_V"][i] if m["peak_abs_u_V"] else None
+        pu = m["peak_u_V"][i] if m["peak_u_V"] else None
         rr = m["observer_rms_m_s2"][i] if m["observer_rms_m_s2"] else None
         rm = m["observer_max_m_s2"][i] if m["observer_max_m_s2"] else None
         if fr.get("available") and i < len(fr["state_frames"]):
@@ -305,7 +306,7 @@ def format_text(m: dict[str, Any]) -> str:
         add(f"  {i + 1:>4}  {_num(pu, fmt='{:.4f}'):>11}  {_num(rr, fmt='{:.4g}'):>12}  "
             f"{_num(rm, fmt='{:.4g}'):>12}  {rx:>19}  {lost:>6}  {rep:>8}")
     if fr.get("available"):
-        add(f"  {'all':>4}  {_num(m['peak_abs_u_overall_V'], fmt='{:.4f}'):>11}  "
+        add(f"  {'all':>4}  {_num(m['peak_u_overall_V'], fmt='{:.4f}'):>11}  "
             f"{_num(m['observer_rms_overall_m_s2'], fmt='{:.4g}'):>12}  "
             f"{_num(m['observer_max_overall_m_s2'], fmt='{:.4g}'):>12}  "
             f"{str(fr['state_frames_total']) + '/' + str(fr['state_frames_expected_total']):>19}  "
@@ -324,7 +325,7 @@ def format_text(m: dict[str, Any]) -> str:
             ("unknown ids", str(fr["unknown_ids"])),
             ("late frames", str(fr["late_frames"])),
             ("truth messages", f"{fr['truth_messages']} / {fr['truth_messages_expected']} expected"
-                               f" ({fr['truth_messages_in_log']} in the log)"),
+                               f" ({fr['truth_messages_in_log']} in the log, {m['truth_samples']} used)"),
         ]
         for k, v in rows:
             add(f"  {k:<16} {v}")
@@ -364,7 +365,7 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _Parser(prog="mehas report", description="Metrics of a mehas run log (docs/report.md).")
-    ap.add_argument("log", help="run log written by `mehas run`")
+    ap.add_argument("log", metavar="LOG", help="run log written by `mehas run`")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     try:
         args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))

@@ -22,7 +22,7 @@ sys.path.insert(0, str(REPO / "supervisor"))
 
 def require_netns() -> None:
     """UDP/LCM multicast tests only run in a private network namespace (make test-py sets it)."""
-    if os.environ.get("MEHAS_NETNS") != "1":
+    if os.environ.get("MEHAS_NETNS") != "1" and os.environ.get("MEHAS_IN_VM") != "1":
         raise AssertionError("this test sends multicast traffic: run it through tools/netns-run.sh "
                              "(make test-py does), never on the host network")
 

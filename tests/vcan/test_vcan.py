@@ -10,7 +10,10 @@ Checks:
 - the `candump -L` capture of the field bus decodes with cantools and the DBC, every node's
   STATE frames are all there, in counter order, with valid CRCs;
 - the injected frames (bad CRC, repeated counter, unknown id, wrong length) were counted and
-  dropped by every node.
+  dropped by every node;
+- the supervisor's suite (tests/py/test_supervisor.py: gains round trip, refusal while running,
+  absent and silent nodes, the run log read back with lcm's reader, a killed run, report
+  metrics against the truth CSV) passes on socketcan:vcan0 inside the VM.
 """
 from __future__ import annotations
 
@@ -49,9 +52,9 @@ def vm_run():
     scn_path = write_scenario(res / "scenario.toml", SCN)
     for b in ("mehas-node", "mehas-emu", "mehas-canframe", "mehas-sil"):
         assert (REPO / "build" / "bin" / b).exists(), f"build/bin/{b} missing: run make"
-    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "900", str(res), "--",
-                         "bash", "tests/vcan/guest_hil.sh", str(res), str(scn_path), NUMERIC, str(N_NODES)],
-                        capture_output=True, text=True, cwd=REPO, timeout=1200)
+    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "1500", str(res), "--",
+                         "bash", "tests/vcan/guest_all.sh", str(res), str(scn_path), NUMERIC, str(N_NODES)],
+                        capture_output=True, text=True, cwd=REPO, timeout=1800)
     out = cp.stdout + cp.stderr
     (res / "vm-run.out").write_text(out)
     if cp.returncode == 77:
@@ -131,3 +134,13 @@ def test_injected_frames_are_counted_and_dropped(vm_run):
         assert other >= 5  # unknown id (+ wrong length where it is a neighbour's id)
         if i == 2:
             assert other >= 10
+
+
+def test_supervisor_suite_on_socketcan(vm_run):
+    res, _ = vm_run
+    log = (res / "supervisor_pytest.log").read_text()
+    rc = (res / "supervisor_pytest.rc").read_text().strip()
+    summary = [l for l in log.splitlines() if " passed" in l or " failed" in l or " error" in l]
+    print(f"[metric] vcan supervisor suite: {summary[-1] if summary else 'no summary'}")
+    assert rc == "0", log[-6000:]
+    assert summary and "failed" not in summary[-1] and "skipped" not in summary[-1], summary

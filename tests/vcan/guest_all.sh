@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Inside the micro-VM: the HIL bench over vcan (guest_hil.sh), then the supervisor's test suite
+# (tests/py/test_supervisor.py) against a bench on socketcan:vcan0.
+#   guest_all.sh RESULTS_DIR SCENARIO.toml NUMERIC N_NODES
+set -u
+R=$1
+bash tests/vcan/guest_hil.sh "$@"
+echo "guest: HIL part done"
+# LCM (truth from the emulator) needs multicast on the guest's loopback
+ip link set lo up; ip link set lo multicast on; ip route add 224.0.0.0/4 dev lo 2>/dev/null || true
+export MEHAS_TEST_BUS=socketcan:vcan0 MEHAS_IN_VM=1
+export PYTHONPATH="$PWD/supervisor:$PWD/build/gen/py"
+timeout 900 .venv/bin/python -m pytest -q -p no:cacheprovider tests/py/test_supervisor.py > "$R/supervisor_pytest.log" 2>&1
+echo "$?" > "$R/supervisor_pytest.rc"
+tail -3 "$R/supervisor_pytest.log"
+exit 0
