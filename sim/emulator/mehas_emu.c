@@ -35,12 +35,6 @@
 static volatile sig_atomic_t g_stop;
 static void on_signal(int sig) { (void)sig; g_stop = 1; }
 
-static uint64_t mono_us(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (uint64_t)t.tv_sec * 1000000u + (uint64_t)t.tv_nsec / 1000u;
-}
 
 static int64_t wall_us(void)
 {
@@ -112,12 +106,7 @@ static int32_t q(double v, int qf)
 
 static void send(emu_t *e, mehas_bus_t *b, const mehas_frame_t *f)
 {
-    int rc, tries = 0;
-    while ((rc = mehas_bus_send(b, f)) == -ENOBUFS && tries++ < 200) {
-        struct timespec ts = {0, 20000};
-        nanosleep(&ts, NULL);
-    }
-    if (rc != 0) e->tx_errors++;
+    if (mehas_bus_send_wait(b, f) != 0) e->tx_errors++;
 }
 
 /* Field bus: node heartbeats and run commands (to learn a supervisor's START). */
@@ -165,7 +154,7 @@ static void send_run_cmd(emu_t *e, uint8_t cmd);
 
 static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, double timeout_s, uint8_t resend_cmd)
 {
-    uint64_t t_end = mono_us() + (uint64_t)(timeout_s * 1e6), t_resend = mono_us() + 1000000u;
+    uint64_t t_end = mehas_mono_us() + (uint64_t)(timeout_s * 1e6), t_resend = mehas_mono_us() + 1000000u;
     for (;;) {
         size_t i, missing = 0;
         for (i = 0; i < e->scn.n_nodes; i++) {
@@ -177,7 +166,7 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
             if (!pred(e, i)) missing++;
         }
         if (missing == 0) return 0;
-        if (g_stop || mono_us() > t_end) {
+        if (g_stop || mehas_mono_us() > t_end) {
             char list[512];
             size_t off = 0;
             for (i = 0; i < e->scn.n_nodes; i++)
@@ -187,9 +176,9 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
             fprintf(stderr, "mehas-emu: timed out after %.0f s waiting for %s: node %s\n", timeout_s, what, list);
             return -1;
         }
-        if (resend_cmd != 0u && mono_us() > t_resend) {
+        if (resend_cmd != 0u && mehas_mono_us() > t_resend) {
             send_run_cmd(e, resend_cmd); /* idempotent: nodes already past it ignore it */
-            t_resend = mono_us() + 1000000u;
+            t_resend = mehas_mono_us() + 1000000u;
         }
         drain_field(e, 20);
     }
@@ -322,7 +311,7 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
     const double T = 1.0 / e->scn.rate_hz;
     static double u[MAXN], dh[MAXN];
     static uint8_t st[MAXN], got[MAXN];
-    uint64_t k, t_start = mono_us();
+    uint64_t k, t_start = mehas_mono_us();
     size_t i;
     for (k = 0; k < n_periods && !g_stop; k++) {
         const uint8_t ctr = (uint8_t)(k % MEHAS_COUNTER_MOD);
@@ -333,9 +322,9 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
             if (!e->dead[i]) alive++;
             send_sensors(e, i, ctr);
         }
-        deadline = mono_us() + (uint64_t)node_timeout_ms * 1000u;
+        deadline = mehas_mono_us() + (uint64_t)node_timeout_ms * 1000u;
         while (answered < alive && !g_stop) {
-            uint64_t now = mono_us();
+            uint64_t now = mehas_mono_us();
             int who;
             if (now >= deadline) {
                 for (i = 0; i < n; i++) {
@@ -378,7 +367,7 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
         }
         if (!e->quiet && k > 0 && k % (uint64_t)(e->scn.rate_hz) == 0)
             fprintf(stderr, "mehas-emu: %.0f s simulated (%.0f %%), %.0f periods/s\n", (double)k * T,
-                    100.0 * (double)k / (double)n_periods, (double)k / ((double)(mono_us() - t_start) * 1e-6));
+                    100.0 * (double)k / (double)n_periods, (double)k / ((double)(mehas_mono_us() - t_start) * 1e-6));
     }
     return (int)k;
 }
@@ -409,7 +398,7 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
         if ((k & 255u) == 0u) drain_field(e, 0);
         k++;
         next += period_us;
-        if (mono_us() > next + period_us) late++;
+        if (mehas_mono_us() > next + period_us) late++;
     }
     if (!e->quiet) fprintf(stderr, "mehas-emu: real time: %llu periods late\n", (unsigned long long)late);
     return (int)k;
@@ -500,7 +489,7 @@ int main(int argc, char **argv)
             send_run_cmd(&e, MEHAS_CMD_ARM);
             if (wait_nodes(&e, p_armed, "ARMED", 10.0, MEHAS_CMD_ARM) != 0) return 1;
             /* lockstep: period 0 is the first sensor pair; real time: 200 ms from now */
-            e.t0_tick = mode ? (uint32_t)((mono_us() + 200000u) / period_us) : 0u;
+            e.t0_tick = mode ? (uint32_t)((mehas_mono_us() + 200000u) / period_us) : 0u;
             send_run_cmd(&e, MEHAS_CMD_START);
             if (wait_nodes(&e, p_running, "RUNNING", 10.0, MEHAS_CMD_START) != 0) return 1;
         } else {
@@ -523,7 +512,7 @@ int main(int argc, char **argv)
             fputc('\n', o.csv);
         }
         if (!e.quiet) fprintf(stderr, "mehas-emu: run %u started, %llu periods\n", e.run_id, (unsigned long long)n_periods);
-        t0 = mono_us();
+        t0 = mehas_mono_us();
         done = mode ? run_realtime(&e, &o, n_periods) : run_lockstep(&e, &o, n_periods, node_timeout_ms);
         if (!wait_start) send_run_cmd(&e, MEHAS_CMD_STOP);
         if (o.csv) {
@@ -535,7 +524,7 @@ int main(int argc, char **argv)
             o.csv_path = NULL; /* the first run only */
         }
         {
-            double wall = (double)(mono_us() - t0) * 1e-6;
+            double wall = (double)(mehas_mono_us() - t0) * 1e-6;
             fprintf(stderr,
                     "mehas-emu: %d periods in %.2f s (%.0f periods/s); I/O rx: %u ok, %u crc, %u repeated, %u lost, %u other; "
                     "%u nodes dropped; %llu LCM messages; %u tx errors\n",

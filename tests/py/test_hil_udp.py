@@ -216,9 +216,9 @@ def test_emulator_publishes_truth_over_lcm(tmp_path):
 
     scn = paper_scenario(observer="local", duration_s=0.3, load_kind="sine", load_amplitude_N=[0.5, 0.3],
                          load_omega_rad_s=1.5707963)
-    got = []
+    raw = []
     lc = lcm.LCM("udpm://239.255.76.67:7667?ttl=0&recv_buf_size=8388608")
-    lc.subscribe("MEHAS_TRUTH", lambda ch, data: got.append(truth_t.decode(data)))
+    lc.subscribe("MEHAS_TRUTH", lambda ch, data: raw.append(data))  # decode later: keep up
     stop = threading.Event()
 
     def pump():
@@ -232,7 +232,9 @@ def test_emulator_publishes_truth_over_lcm(tmp_path):
     stop.set()
     th.join(timeout=5)
     assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    got = [truth_t.decode(d) for d in raw]
     n = res.run.t.size
+    assert f"{n // 10} LCM messages" in res.emu_log, res.emu_log
     assert len(got) == n // 10, (len(got), n)
     assert [m.tick for m in got] == list(range(0, n, 10))
     last = got[-1]

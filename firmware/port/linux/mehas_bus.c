@@ -39,12 +39,14 @@ static void seterr(char *err, size_t len, const char *fmt, ...)
     va_end(ap);
 }
 
-static uint64_t mono_us(void)
+uint64_t mehas_mono_us(void)
 {
     struct timespec ts;
     (void)clock_gettime(CLOCK_MONOTONIC, &ts);
     return (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
 }
+
+static uint64_t mono_us(void) { return mehas_mono_us(); }
 
 static double realtime_s(void)
 {
@@ -954,4 +956,15 @@ int mehas_bus_recv(mehas_bus_t *bus, mehas_frame_t *f, int timeout_ms, uint64_t 
         if (pr == 0 && timeout_ms > 0 && mono_us() >= deadline) return 0;
         if (pfd.revents & POLLNVAL) return -EBADF;
     }
+}
+
+int mehas_bus_send_wait(mehas_bus_t *bus, const mehas_frame_t *f)
+{
+    int rc, tries = 0;
+    /* a full transmit queue (ENOBUFS on vcan) is transient: retry for up to ~4 ms */
+    while ((rc = mehas_bus_send(bus, f)) == -ENOBUFS && tries++ < 200) {
+        struct timespec ts = {0, 20000};
+        nanosleep(&ts, NULL);
+    }
+    return rc;
 }

@@ -85,4 +85,10 @@ int mehas_bus_send(mehas_bus_t *bus, const mehas_frame_t *f);
  * counted and skipped. *rx_time_us (optional) gets the receive time, CLOCK_MONOTONIC. */
 int mehas_bus_recv(mehas_bus_t *bus, mehas_frame_t *f, int timeout_ms, uint64_t *rx_time_us);
 
+/* mehas_bus_send, retrying briefly while the transmit queue is full (-ENOBUFS). */
+int mehas_bus_send_wait(mehas_bus_t *bus, const mehas_frame_t *f);
+
+/* CLOCK_MONOTONIC in microseconds (the clock of rx_time_us and of the real-time loops). */
+uint64_t mehas_mono_us(void);
+
 #endif

@@ -31,12 +31,6 @@
 static volatile sig_atomic_t g_stop;
 static void on_signal(int sig) { (void)sig; g_stop = 1; }
 
-static uint64_t mono_us(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (uint64_t)t.tv_sec * 1000000u + (uint64_t)t.tv_nsec / 1000u;
-}
 
 typedef struct {
     mehas_bus_t field, io;
@@ -52,13 +46,7 @@ static void flush(ctx_t *c, mehas_node_out_t *out)
     uint8_t i;
     for (i = 0; i < out->n; i++) {
         mehas_bus_t *b = out->bus[i] == MEHAS_NODE_BUS_IO ? &c->io : &c->field;
-        int rc;
-        int tries = 0;
-        /* a full queue (ENOBUFS on vcan) is transient: retry briefly, then count */
-        while ((rc = mehas_bus_send(b, &out->f[i])) == -ENOBUFS && tries++ < 100) {
-            struct timespec ts = {0, 20000};
-            nanosleep(&ts, NULL);
-        }
+        int rc = mehas_bus_send_wait(b, &out->f[i]);
         if (rc != 0) {
             c->tx_errors++;
         } else if (b == &c->field) {
@@ -128,7 +116,7 @@ static void drain_field(ctx_t *c, mehas_node_out_t *out, int timeout_ms)
         int rc = mehas_bus_recv(&c->field, &f, first ? timeout_ms : 0, NULL);
         first = 0;
         if (rc <= 0) break;
-        mehas_node_on_field_frame(&c->node, &f, mono_us(), out);
+        mehas_node_on_field_frame(&c->node, &f, mehas_mono_us(), out);
         if (out->n >= MEHAS_NODE_OUT_MAX - 2) flush(c, out);
     }
 }
@@ -140,7 +128,7 @@ static void lockstep_wait(ctx_t *c, uint32_t k, uint8_t missing[128], mehas_node
     uint32_t n = mehas_node_neighbours(&c->node, ids), i, div = mehas_node_divider(&c->node);
     uint64_t deadline;
     if (k == 0 || (k - 1u) % div != 0u) return;
-    deadline = mono_us() + (uint64_t)c->node.cfg.lockstep_wait_ms * 1000u;
+    deadline = mehas_mono_us() + (uint64_t)c->node.cfg.lockstep_wait_ms * 1000u;
     for (;;) {
         int all = 1;
         for (i = 0; i < n; i++) {
@@ -154,7 +142,7 @@ static void lockstep_wait(ctx_t *c, uint32_t k, uint8_t missing[128], mehas_node
             }
         }
         if (all || g_stop) return;
-        if (mono_us() >= deadline) {
+        if (mehas_mono_us() >= deadline) {
             for (i = 0; i < n; i++) {
                 if (!missing[ids[i]] && !mehas_node_has_state(&c->node, ids[i], k - 1u)) {
                     fprintf(stderr,
@@ -184,8 +172,8 @@ static int run_lockstep(ctx_t *c)
     pf[0].events = POLLIN;
     pf[1].fd = c->io.rx_fd;
     pf[1].events = POLLIN;
-    mehas_node_poll(&c->node, mono_us() + 1000000000u, &out); /* first heartbeat now */
-    c->node.last_status_us = mono_us();
+    mehas_node_poll(&c->node, mehas_mono_us() + 1000000000u, &out); /* first heartbeat now */
+    c->node.last_status_us = mehas_mono_us();
     flush(c, &out);
     while (!g_stop) {
         mehas_frame_t f;
@@ -215,14 +203,14 @@ static int run_lockstep(ctx_t *c)
                     }
                     lockstep_wait(c, k_next, missing, &out);
                 }
-                (void)mehas_node_period(&c->node, k_next, &s, mono_us(), ctr_a, &out);
+                (void)mehas_node_period(&c->node, k_next, &s, mehas_mono_us(), ctr_a, &out);
                 flush(c, &out);
                 if (prev == MEHAS_NODE_RUNNING) k_next++;
                 have_a = have_b = 0;
             }
         }
         if (c->node.state != MEHAS_NODE_RUNNING) k_next = 0;
-        mehas_node_poll(&c->node, mono_us(), &out);
+        mehas_node_poll(&c->node, mehas_mono_us(), &out);
         flush(c, &out);
         report_state(c, &last_state, &last_fault);
     }
@@ -250,11 +238,11 @@ static int run_realtime(ctx_t *c)
         memcpy(&f, &bits, sizeof f);
         period_us = (uint32_t)f;
     }
-    mehas_node_poll(&c->node, mono_us() + 1000000000u, &out);
-    c->node.last_status_us = mono_us();
+    mehas_node_poll(&c->node, mehas_mono_us() + 1000000000u, &out);
+    c->node.last_status_us = mehas_mono_us();
     flush(c, &out);
     {
-        uint64_t next = (mono_us() / period_us + 1u) * period_us;
+        uint64_t next = (mehas_mono_us() / period_us + 1u) * period_us;
         while (!g_stop) {
             struct timespec ts;
             mehas_frame_t f;
@@ -263,7 +251,7 @@ static int run_realtime(ctx_t *c)
             ts.tv_nsec = (long)((next % 1000000u) * 1000u);
             while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
             }
-            now = mono_us();
+            now = mehas_mono_us();
             tick = next / period_us;
             drain_field(c, &out, 0);
             flush(c, &out);
@@ -292,9 +280,9 @@ static int run_realtime(ctx_t *c)
             flush(c, &out);
             report_state(c, &last_state, &last_fault);
             next += period_us;
-            if (mono_us() > next) { /* overrun: skip to the next boundary, count it */
+            if (mehas_mono_us() > next) { /* overrun: skip to the next boundary, count it */
                 overruns++;
-                next = (mono_us() / period_us + 1u) * period_us;
+                next = (mehas_mono_us() / period_us + 1u) * period_us;
             }
         }
     }
@@ -386,7 +374,7 @@ int main(int argc, char **argv)
         fl[1].id = MEHAS_CAN_ID(MEHAS_FN_IO_SENS_B, node_id); fl[1].mask = 0x7FFu;
         if (mehas_bus_open(&c.io, &ia, fl, 2, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: I/O bus: %s\n", err); return 1; }
     }
-    if (mehas_node_init(&c.node, core, ctl_mem, (uint8_t)node_id, &params, &cfg, mono_us()) != MEHAS_OK || core->ctl_size > sizeof ctl_mem) {
+    if (mehas_node_init(&c.node, core, ctl_mem, (uint8_t)node_id, &params, &cfg, mehas_mono_us()) != MEHAS_OK || core->ctl_size > sizeof ctl_mem) {
         fprintf(stderr, "mehas-node: init failed\n");
         return 1;
     }
