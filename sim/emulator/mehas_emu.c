@@ -372,6 +372,11 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
     return (int)k;
 }
 
+/* Real time: period k starts at t0 + k T (absolute clock_nanosleep). The sensor pair of period k
+ * goes out at its start; the nodes compute half a period later (their phase, docs/node.md) and
+ * answer. A command that arrives within 90 % of the period is applied to that period, as in
+ * lockstep (the compute latency is not modelled); a late one leaves the previous command held
+ * and the period is counted late, per node. */
 static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
 {
     const size_t n = e->scn.n_nodes;
@@ -379,28 +384,43 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
     const uint64_t period_us = (uint64_t)llround(1e6 / e->scn.rate_hz);
     static double u[MAXN], dh[MAXN];
     static uint8_t st[MAXN];
-    uint64_t k = 0, next = (uint64_t)e->t0_tick * period_us, late = 0;
+    uint64_t k = 0, start = (uint64_t)e->t0_tick * period_us, late = 0, overruns = 0;
     size_t i;
     while (k < n_periods && !g_stop) {
         struct timespec ts;
         const uint8_t ctr = (uint8_t)(k % MEHAS_COUNTER_MOD);
-        ts.tv_sec = (time_t)(next / 1000000u);
-        ts.tv_nsec = (long)((next % 1000000u) * 1000u);
+        const uint64_t t_k = start + k * period_us, deadline = t_k + (9u * period_us) / 10u;
+        size_t answered = 0;
+        static uint8_t got[MAXN];
+        ts.tv_sec = (time_t)(t_k / 1000000u);
+        ts.tv_nsec = (long)((t_k % 1000000u) * 1000u);
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
         }
-        /* the latest valve command of each node holds (answers to the previous sample) */
-        while (recv_valve(e, 0, (uint8_t)((k + MEHAS_COUNTER_MOD - 1u) % MEHAS_COUNTER_MOD), u, dh, st) != -2) {
+        for (i = 0; i < n; i++) {
+            got[i] = 0;
+            send_sensors(e, i, ctr);
         }
+        while (answered < n && !g_stop) {
+            uint64_t now = mehas_mono_us();
+            int who;
+            if (now >= deadline) break;
+            who = recv_valve(e, (int)((deadline - now + 999u) / 1000u), ctr, u, dh, st);
+            if (who >= 0 && !got[who]) {
+                got[who] = 1;
+                answered++;
+            }
+        }
+        late += n - answered;
         emit_row(e, o, k, u, dh, st);
-        for (i = 0; i < n; i++) send_sensors(e, i, ctr);
         for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, u[i]);
         eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
         if ((k & 255u) == 0u) drain_field(e, 0);
         k++;
-        next += period_us;
-        if (mehas_mono_us() > next + period_us) late++;
+        if (mehas_mono_us() > start + k * period_us) overruns++;
     }
-    if (!e->quiet) fprintf(stderr, "mehas-emu: real time: %llu periods late\n", (unsigned long long)late);
+    if (!e->quiet)
+        fprintf(stderr, "mehas-emu: real time: %llu node-periods late (command held), %llu emulator overruns\n",
+                (unsigned long long)late, (unsigned long long)overruns);
     return (int)k;
 }
 

@@ -259,3 +259,36 @@ def test_sensor_model_is_applied_and_reproducible(tmp_path, sil):
     d = float(np.abs(a.run.x1 - ideal.x1).max())
     assert 1e-7 < d < 1e-3, d
     assert np.array_equal(a.run.data, b.run.data)
+
+
+def test_realtime_mode_runs_on_the_clock(tmp_path):
+    """Real-time mode: the emulator and the nodes follow CLOCK_MONOTONIC (absolute
+    clock_nanosleep), start on the same period t0, and the loop closes (consensus)."""
+    hil.require_netns()
+    bins = hil.require_bins("mehas-node", "mehas-emu")
+    import subprocess
+    from scenario import write_scenario
+    scn = paper_scenario(observer="local", rate_hz=2000.0, consensus_rate_hz=1000.0, duration_s=2.0, load_kind="none")
+    p = write_scenario(tmp_path / "s.toml", scn)
+    nodes = [subprocess.Popen([str(bins["mehas-node"]), "--bus", "udp", "--node", str(i), "--scenario", str(p),
+                               "--realtime", "--rt-prio", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for i in (1, 2)]
+    t0 = time.monotonic()
+    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--realtime", "--csv",
+                          str(tmp_path / "rt.csv"), "--lcm", "none"], capture_output=True, text=True, timeout=60)
+    wall = time.monotonic() - t0
+    logs = []
+    for n in nodes:
+        n.send_signal(signal.SIGTERM)
+        logs.append(n.communicate(timeout=10)[0])
+    assert emu.returncode == 0, emu.stderr
+    assert "periods late" in emu.stderr
+    header, data = harness.load_csv(tmp_path / "rt.csv")
+    t, x, u, dhat = harness.split_columns(header, data)
+    assert len(t) == 4000
+    assert wall >= 2.0  # it really followed the clock
+    spread = np.ptp(x[:, :, 0], axis=1)
+    assert spread[-1] < 0.1 * spread[0], spread[-1]
+    assert any(u[:, 0] != 0)
+    for log in logs:
+        assert "real-time mode" in log and "overruns" in log, log

@@ -242,7 +242,9 @@ static int run_realtime(ctx_t *c)
     c->node.last_status_us = mehas_mono_us();
     flush(c, &out);
     {
-        uint64_t next = (mehas_mono_us() / period_us + 1u) * period_us;
+        /* phase: half a period after the boundary, when the emulator's sample of this period is in */
+        const uint64_t phase_us = period_us / 2u;
+        uint64_t next = (mehas_mono_us() / period_us + 1u) * period_us + phase_us;
         while (!g_stop) {
             struct timespec ts;
             mehas_frame_t f;
@@ -282,7 +284,7 @@ static int run_realtime(ctx_t *c)
             next += period_us;
             if (mehas_mono_us() > next) { /* overrun: skip to the next boundary, count it */
                 overruns++;
-                next = (mehas_mono_us() / period_us + 1u) * period_us;
+                next = (mehas_mono_us() / period_us + 1u) * period_us + phase_us;
             }
         }
     }
