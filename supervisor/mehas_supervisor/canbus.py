@@ -77,11 +77,32 @@ def parse(spec: str) -> tuple[BusAddr, BusAddr]:
     return field, io
 
 
+RCVBUF = 8 << 20
+
+
+def _grow_rcvbuf(sock) -> None:
+    """A lockstep bench runs as fast as the C processes can: give the kernel room to queue
+    frames while Python catches up (SO_RCVBUFFORCE as root, else up to rmem_max)."""
+    import socket
+    if sock is None:
+        return
+    for opt in (33, socket.SO_RCVBUF):  # 33 = SO_RCVBUFFORCE
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, RCVBUF)
+            return
+        except OSError:
+            continue
+
+
 def open_bus(addr: BusAddr) -> can.BusABC:
     """A python-can bus on the address. UDP uses TTL 0: nothing leaves the host."""
     if addr.kind == "socketcan":
-        return can.Bus(interface="socketcan", channel=addr.name, receive_own_messages=False, fd=False)
-    return can.Bus(interface="udp_multicast", channel=addr.name, port=addr.port, hop_limit=0, fd=False)
+        bus = can.Bus(interface="socketcan", channel=addr.name, receive_own_messages=False, fd=False)
+        _grow_rcvbuf(getattr(bus, "socket", None))
+        return bus
+    bus = can.Bus(interface="udp_multicast", channel=addr.name, port=addr.port, hop_limit=0, fd=False)
+    _grow_rcvbuf(getattr(getattr(bus, "_multicast", None), "_socket", None))
+    return bus
 
 
 def open_field(spec: str) -> can.BusABC:

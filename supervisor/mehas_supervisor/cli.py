@@ -28,7 +28,7 @@ def _gains(argv: list[str]) -> int:
     ap.add_argument("--bus", required=True)
     ap.add_argument("--node", type=int, required=True)
     ap.add_argument("--params", help="set: a parameter file (docs/node.md), e.g. written by mehas design -o")
-    ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the node's heartbeat")
+    ap.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node's heartbeat (default 5)")
     ap.add_argument("items", nargs="*", help="set: NAME=VALUE ...; get: NAME ... (default: all)")
     a = ap.parse_intermixed_args(argv)
     if not 1 <= a.node <= 127:

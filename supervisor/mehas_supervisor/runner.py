@@ -194,8 +194,10 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 return
             if truth["last_tick"] >= 0 and m.tick <= truth["last_tick"]:
                 truth["late"] += 1
-            elif truth["last_tick"] >= 0 and truth["every"] == 0:
-                truth["every"] = int(m.tick - truth["last_tick"])
+            elif truth["last_tick"] >= 0:
+                # the publication stride; the smallest gap seen (a lost message shows a larger one)
+                gap = int(m.tick - truth["last_tick"])
+                truth["every"] = gap if truth["every"] == 0 else min(truth["every"], gap)
             if truth["first"] < 0:
                 truth["first"] = int(m.tick)
             truth["last_tick"] = max(truth["last_tick"], int(m.tick))
@@ -269,10 +271,14 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                                 f"is `mehas bench up` running with the same scenario and LCM URL?")
             time.sleep(0.05)
         prog.done()
-        # the emulator publishes every N-th period: let the last broadcasts arrive before STOP
-        t_end = time.monotonic() + 2.0
+        # the emulator publishes every N-th period, and LCM and CAN are read by different threads:
+        # wait for the last broadcasts while they keep coming in, before STOP
         expected = int(math.ceil(periods / divider))
-        while time.monotonic() < t_end and any(st_frames[i] < expected for i in nodes):
+        last_total, t_quiet = -1, time.monotonic()
+        while any(st_frames[i] < expected for i in nodes) and time.monotonic() - t_quiet < 3.0:
+            total = sum(st_frames.values())
+            if total != last_total:
+                last_total, t_quiet = total, time.monotonic()
             time.sleep(0.02)
     except KeyboardInterrupt:
         sys.stderr.write(f"\nmehas run: interrupted; stopping the run, the log is kept\n")

@@ -43,7 +43,8 @@ def bench(tmp_path_factory):
     hil.require_netns()
     hil.require_bins("mehas-node", "mehas-emu", "mehas-sil")
     d = tmp_path_factory.mktemp("bench")
-    scn = paper_scenario(observer="paper", duration_s=2.0, load_kind="sine", load_amplitude_N=[0.5, 0.3],
+    # shorter inside the micro-VM, where the lockstep bench runs ~20x slower (TCG)
+    scn = paper_scenario(observer="paper", duration_s=1.5 if os.environ.get("MEHAS_IN_VM") else 2.0, load_kind="sine", load_amplitude_N=[0.5, 0.3],
                          load_omega_rad_s=1.5707963, rate_hz=10000.0, consensus_rate_hz=1000.0)
     spath = write_scenario(d / "scenario.toml", scn)
     mehas("bench", "up", spath, "--bus", BUS, "--dir", d / "state", check=True, timeout=60)
@@ -256,3 +257,20 @@ def _find(obj, needle):
             if r is not None:
                 return r
     return None
+
+
+def test_monitor_shows_the_bench(bench):
+    r = mehas("monitor", "--bus", BUS, "--duration", "1.5", "--interval", "0.5", check=True, timeout=60)
+    table = r.stdout.strip().split("\n\n")[-1]
+    assert "frames/s" in table
+    rows = [l.split() for l in table.splitlines()[2:]]
+    assert [row[0] for row in rows[:2]] == ["1", "2"] and all(row[1] == "IDLE" for row in rows[:2]), table
+
+
+def test_sim_writes_a_log_that_report_and_plot_read(bench, tmp_path):
+    log = tmp_path / "sil.lcmlog"
+    mehas("sim", bench["scenario"], "--numeric", "fixed", "--log", log, check=True)
+    rep = json.loads(mehas("report", log, "--json", check=True).stdout)
+    assert _find(rep, "consensus_time") is not None
+    r = mehas("plot", log, "-o", tmp_path / "fig", check=True)
+    assert (tmp_path / "fig" / "fig3_states.png").stat().st_size > 10_000, r.stdout
