@@ -58,6 +58,13 @@ def test_hil_matches_sil_and_oracle(case, numeric, sil, tmp_path, metric):
     assert fid.value <= BOUND[numeric]
 
 
+def _wait_run_started(workdir, timeout_s: float = 60.0) -> None:
+    """Until the emulator of hil.run_bench(workdir) reports that run 1 started."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and "run 1 started" not in (workdir / "emu.log").read_text():
+        time.sleep(0.05)
+
+
 def _status_listener(stop: threading.Event, seen: list):
     bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
     try:
@@ -87,10 +94,8 @@ def test_killed_node_is_dropped_and_the_rest_run_on(tmp_path):
     def during(procs, emu):
         lt = threading.Thread(target=_status_listener, args=(stop, seen), daemon=True)
         lt.start()
-        # wait until the run is well under way (the emulator prints its start), then kill node 3
-        t_end = time.monotonic() + 60
-        while time.monotonic() < t_end and not (tmp_path / "emu.log").read_text().count("run 1 started"):
-            time.sleep(0.05)
+        # wait until the run is well under way, then kill node 3
+        _wait_run_started(tmp_path)
         time.sleep(0.7)
         procs[3].send_signal(signal.SIGKILL)
         killed_at["t"] = time.monotonic()
@@ -146,9 +151,7 @@ def test_supervisor_heartbeat_loss_stops_every_node(tmp_path):
     def during(procs, emu):
         lt = threading.Thread(target=_status_listener, args=(stop_listen, seen), daemon=True)
         lt.start()
-        t_end = time.monotonic() + 60
-        while time.monotonic() < t_end and not (tmp_path / "emu.log").read_text().count("run 1 started"):
-            time.sleep(0.05)
+        _wait_run_started(tmp_path)
         time.sleep(1.0)
         stop_hb.set()
         marks["stop"] = time.monotonic()

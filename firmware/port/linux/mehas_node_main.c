@@ -207,6 +207,10 @@ static int run_lockstep(ctx_t *c)
                 flush(c, &out);
                 if (prev == MEHAS_NODE_RUNNING) k_next++;
                 have_a = have_b = 0;
+                /* a fast lockstep keeps this loop busy: heartbeats and the supervisor timeout
+                 * must not wait for the I/O queue to run dry */
+                mehas_node_poll(&c->node, mehas_mono_us(), &out);
+                flush(c, &out);
             }
         }
         if (c->node.state != MEHAS_NODE_RUNNING) k_next = 0;
