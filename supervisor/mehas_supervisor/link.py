@@ -3,6 +3,7 @@ protocol (PARAM_REQ/PARAM_RSP with ack/nack and read-back), run commands, the su
 heartbeat, and frame taps for logging."""
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
@@ -17,6 +18,11 @@ from .params import key_of, parse_key
 
 class LinkError(RuntimeError):
     """A protocol-level failure with a message fit for the user."""
+
+
+# How long to wait for a node's PARAM_RSP (per try). 0.5 s is ample on a real bus; very slow
+# hosts (the emulated TCG micro-VM of the tests) set MEHAS_REPLY_TIMEOUT_S.
+REPLY_TIMEOUT_S = float(os.environ.get("MEHAS_REPLY_TIMEOUT_S", "0.5"))
 
 
 @dataclass
@@ -140,7 +146,7 @@ class Link:
 
     # ---- parameters -----------------------------------------------------------------------
     def _param(self, node: int, op: int, pid: int = 0, index: int = 0, value_bits: int = 0,
-               timeout_s: float = 0.5, tries: int = 3) -> protocol.Decoded:
+               timeout_s: float = REPLY_TIMEOUT_S, tries: int = 3) -> protocol.Decoded:
         q = self._rsp.setdefault(node, queue.Queue())
         for _ in range(tries):
             while not q.empty():

@@ -22,7 +22,7 @@ from scenario import paper_scenario, write_scenario
 
 from mehas_supervisor import params as P
 from mehas_supervisor import protocol
-from mehas_supervisor.link import Link, LinkError
+from mehas_supervisor.link import REPLY_TIMEOUT_S, Link, LinkError
 
 REPO = Path(__file__).resolve().parents[2]
 # the user-space bus here; tests/vcan runs this same file inside the micro-VM on SocketCAN
@@ -134,8 +134,8 @@ def test_silent_node_is_a_clear_error_not_a_hang(bench):
     finally:
         stop.set()
         th.join(timeout=5)
-    assert r.returncode == 1 and dt < 15
-    assert "node 12 does not answer: no PARAM_RSP within 0.5 s (3 tries)" in r.stderr, r.stderr
+    assert r.returncode == 1 and dt < 15 + 9 * REPLY_TIMEOUT_S
+    assert f"node 12 does not answer: no PARAM_RSP within {REPLY_TIMEOUT_S:g} s (3 tries)" in r.stderr, r.stderr
 
 
 def _run(bench, name, **kw):

@@ -11,7 +11,8 @@ ip link set lo up; ip link set lo multicast on; ip route add 224.0.0.0/4 dev lo 
 # a bench host's socket buffers: the emulated bench runs as fast as it can and Python (slow
 # under TCG) must be able to queue a whole run's frames and truth messages
 sysctl -q -w net.core.rmem_max=16777216 net.core.rmem_default=4194304
-export MEHAS_TEST_BUS=socketcan:vcan0 MEHAS_IN_VM=1
+# Python under TCG with a busy lockstep bench on one vCPU answers slowly: allow 3 s per reply
+export MEHAS_TEST_BUS=socketcan:vcan0 MEHAS_IN_VM=1 MEHAS_REPLY_TIMEOUT_S=3
 export PYTHONPATH="$PWD/supervisor:$PWD/build/gen/py"
 timeout 900 .venv/bin/python -m pytest -q -p no:cacheprovider tests/py/test_supervisor.py > "$R/supervisor_pytest.log" 2>&1
 echo "$?" > "$R/supervisor_pytest.rc"

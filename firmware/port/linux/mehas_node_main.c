@@ -207,8 +207,10 @@ static int run_lockstep(ctx_t *c)
                 flush(c, &out);
                 if (prev == MEHAS_NODE_RUNNING) k_next++;
                 have_a = have_b = 0;
-                /* a fast lockstep keeps this loop busy: heartbeats and the supervisor timeout
-                 * must not wait for the I/O queue to run dry */
+                /* a fast lockstep keeps this loop busy: commands (STOP, ESTOP, parameter
+                 * requests), heartbeats and the supervisor timeout must not wait for the I/O
+                 * queue to run dry */
+                drain_field(c, &out, 0);
                 mehas_node_poll(&c->node, mehas_mono_us(), &out);
                 flush(c, &out);
             }
