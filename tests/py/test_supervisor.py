@@ -93,7 +93,9 @@ def test_gains_refused_while_running(bench):
         link.run_cmd("START", 77, 0)
         link.wait_nodes([1, 2], lambda v: v.state == 3, "RUNNING", 3)
         try:
-            r = mehas("gains", "set", "--bus", BUS, "--node", "1", "theta1=505")
+            # a lockstep bench runs flat out; on a slow host (the TCG micro-VM) a fresh process
+            # may need a while to catch up with the bus before it hears a heartbeat
+            r = mehas("gains", "set", "--bus", BUS, "--node", "1", "theta1=505", "--timeout", "30")
         finally:
             link.run_cmd("STOP", 77)
             link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5)
