@@ -381,7 +381,6 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
         mehas_state_wire_t w;
         mehas_unpack_state_s(f, &w);
         n->nbr_s[src] = w.s_m_s3_q8;
-        n->nbr_s_ctr[src] = mehas_frame_counter(f);
         break;
     }
     case MEHAS_FN_STATE: {

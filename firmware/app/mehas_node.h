@@ -75,8 +75,7 @@ typedef struct {
     mehas_rx_track_t trk_state[128], trk_state_s[128];
     mehas_rx_track_t trk_run_cmd, trk_estop, trk_sup_hb, trk_param_req, trk_sens_a, trk_sens_b;
     mehas_rx_stats_t rx_field, rx_io;
-    int32_t nbr_s[128];             /* latest s_j per node id, and its counter */
-    uint8_t nbr_s_ctr[128];
+    int32_t nbr_s[128];             /* latest s_j per node id (STATE_S(b) precedes STATE(b)) */
     uint32_t nbr_seen_k[128];       /* run tick of the latest STATE per node id (+1; 0 = none) */
     /* States not yet old enough to use, per configured neighbour slot: two deep, because in
      * lockstep a neighbour can be one period ahead of us when its frames arrive. */

@@ -362,8 +362,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     pt.x3 = mh_from_raw(in->x3_N_q11, Q_X3);
     z3 = z3_of(c, pt.x1, pt.x2, pt.x3);
 
-    /* Neighbour sums at t_k: s_k (broadcast) and, for the paper observer, sum a_ij s_j. */
-    pt.zc3 = z3; /* provisional for the local observer, fixed below */
+    pt.zc3 = z3; /* control coordinates; the local observer adds dhat below */
 
     /* ---- observer ---- */
     dhat = c->dhat;

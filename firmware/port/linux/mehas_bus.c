@@ -46,8 +46,6 @@ uint64_t mehas_mono_us(void)
     return (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
 }
 
-static uint64_t mono_us(void) { return mehas_mono_us(); }
-
 static double realtime_s(void)
 {
     struct timespec ts;
@@ -923,13 +921,13 @@ int mehas_bus_recv(mehas_bus_t *bus, mehas_frame_t *f, int timeout_ms, uint64_t 
     unsigned skips = 0;
     if (bus == NULL || f == NULL) return -EINVAL;
     if (bus->rx_fd < 0) return -EBADF;
-    if (timeout_ms > 0) deadline = mono_us() + (uint64_t)timeout_ms * 1000u;
+    if (timeout_ms > 0) deadline = mehas_mono_us() + (uint64_t)timeout_ms * 1000u;
     for (;;) {
         struct pollfd pfd;
         int wait_ms, pr;
         int r = read_one(bus, f);
         if (r == 1) {
-            if (rx_time_us) *rx_time_us = mono_us();
+            if (rx_time_us) *rx_time_us = mehas_mono_us();
             return 1;
         }
         if (r < 0) return r;
@@ -937,14 +935,14 @@ int mehas_bus_recv(mehas_bus_t *bus, mehas_frame_t *f, int timeout_ms, uint64_t 
             /* skipped a datagram: keep reading, but never past the deadline */
             skips++;
             if (timeout_ms == 0 && skips >= 4096u) return 0;
-            if (timeout_ms > 0 && (skips & 63u) == 0 && mono_us() >= deadline) return 0;
+            if (timeout_ms > 0 && (skips & 63u) == 0 && mehas_mono_us() >= deadline) return 0;
             continue;
         }
         if (timeout_ms == 0) return 0;
         if (timeout_ms < 0) {
             wait_ms = -1;
         } else {
-            uint64_t now = mono_us();
+            uint64_t now = mehas_mono_us();
             if (now >= deadline) return 0;
             wait_ms = (int)((deadline - now + 999u) / 1000u);
         }
@@ -953,7 +951,7 @@ int mehas_bus_recv(mehas_bus_t *bus, mehas_frame_t *f, int timeout_ms, uint64_t 
         pfd.revents = 0;
         pr = poll(&pfd, 1, wait_ms);
         if (pr < 0) return -errno;
-        if (pr == 0 && timeout_ms > 0 && mono_us() >= deadline) return 0;
+        if (pr == 0 && timeout_ms > 0 && mehas_mono_us() >= deadline) return 0;
         if (pfd.revents & POLLNVAL) return -EBADF;
     }
 }
