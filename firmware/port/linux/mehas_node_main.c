@@ -276,7 +276,11 @@ static int run_realtime(ctx_t *c)
                 }
             }
             if (c->node.state == MEHAS_NODE_RUNNING && tick >= c->node.t0_tick) {
-                if (!have_sample || now - sample_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
+                /* the age of the newest sample, counted from the run's start at the earliest:
+                 * the first sample of a run may arrive just after the first compute instant */
+                const uint64_t t0_us = (uint64_t)c->node.t0_tick * period_us;
+                const uint64_t ref_us = (have_sample && sample_us > t0_us) ? sample_us : t0_us;
+                if (now > ref_us && now - ref_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
                     mehas_node_fault(&c->node, MEHAS_FAULT_SENSOR_TIMEOUT, &out);
                 }
                 (void)mehas_node_period(&c->node, (uint32_t)(tick - c->node.t0_tick), &s, now, sample_ctr, &out);
