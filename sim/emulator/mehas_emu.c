@@ -173,7 +173,10 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
                 if (!pred(e, i) && off < sizeof list - 16)
                     off += (size_t)snprintf(list + off, sizeof list - off, "%s%zu (%s)", off ? ", " : "", i + 1,
                                             e->seen[i] ? state_name(e->state[i]) : "silent");
-            fprintf(stderr, "mehas-emu: timed out after %.0f s waiting for %s: node %s\n", timeout_s, what, list);
+            if (g_stop)
+                fprintf(stderr, "mehas-emu: stopped by a signal while waiting for %s: node %s\n", what, list);
+            else
+                fprintf(stderr, "mehas-emu: timed out after %.0f s waiting for %s: node %s\n", timeout_s, what, list);
             return -1;
         }
         if (resend_cmd != 0u && mehas_mono_us() > t_resend) {

@@ -41,6 +41,9 @@ class Link:
     def __init__(self, spec: str):
         self.spec = spec
         self.field_addr, self.io_addr = canbus.parse(spec)
+        # Load the DBC before the reader starts: parsing it takes 30 ms here but over a second
+        # under emulation, and a reader that loads it on its first frame is deaf for that long.
+        protocol.database()
         self.bus = canbus.open_bus(self.field_addr)
         self.nodes: dict[int, NodeView] = {}
         self._rsp: dict[int, queue.Queue] = {}
