@@ -4,7 +4,7 @@
  *
  *   mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv]
  *             [--lcm URL|none] [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS]
- *             [--start-timeout-s S] [--duration-s S] [--quiet]
+ *             [--start-timeout-s S] [--duration-s S] [--rt-prio P] [--quiet]
  *
  * Without --wait-start the emulator starts the run itself once every node of the scenario has
  * sent a heartbeat (ARM, then START at period 0); with it, it waits until a supervisor has
@@ -15,6 +15,7 @@
 #include <errno.h>
 #include <math.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -430,16 +431,18 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
 static const char *const usage =
     "usage: mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv] [--lcm URL|none]\n"
     "                 [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS] [--start-timeout-s S]\n"
-    "                 [--duration-s S] [--quiet]\n"
+    "                 [--duration-s S] [--rt-prio P] [--quiet]\n"
     "  BUS as for mehas-node (docs/node.md). --lcm default: udpm://239.255.76.67:7667?ttl=0\n"
     "  --wait-start   wait for a supervisor's ARM/START instead of starting the run itself; a STOP ends the run\n"
-    "  --serve        with --wait-start: after each run, reset the plant and wait for the next START\n";
+    "  --serve        with --wait-start: after each run, reset the plant and wait for the next START\n"
+    "  --rt-prio P    SCHED_FIFO priority P, 1..99 (needs root or CAP_SYS_NICE; real-time mode)\n";
 
 int main(int argc, char **argv)
 {
     const char *bus_spec = NULL, *scn_path = NULL, *lcm_url = "udpm://239.255.76.67:7667?ttl=0";
     int mode = -1, wait_start = 0, serve = 0, node_timeout_ms = 2000, a, rc = 0;
     double start_timeout_s = 30.0, duration = -1.0;
+    long rt_prio = 0;
     static emu_t e;
     static out_t o;
     mehas_bus_addr_t fa, ia;
@@ -468,6 +471,7 @@ int main(int argc, char **argv)
         else if (!strcmp(s, "--node-timeout-ms") && more) { node_timeout_ms = atoi(argv[++a]); if (node_timeout_ms < 1) { fprintf(stderr, "mehas-emu: --node-timeout-ms: a positive integer\n"); return 2; } }
         else if (!strcmp(s, "--start-timeout-s") && more) { start_timeout_s = atof(argv[++a]); if (!(start_timeout_s > 0)) { fprintf(stderr, "mehas-emu: --start-timeout-s: positive\n"); return 2; } }
         else if (!strcmp(s, "--duration-s") && more) { duration = atof(argv[++a]); if (!(duration > 0)) { fprintf(stderr, "mehas-emu: --duration-s: positive\n"); return 2; } }
+        else if (!strcmp(s, "--rt-prio") && more) { char *end; rt_prio = strtol(argv[++a], &end, 10); if (*end || rt_prio < 1 || rt_prio > 99) { fprintf(stderr, "mehas-emu: --rt-prio: an integer 1..99\n"); return 2; } }
         else if (!strcmp(s, "--quiet")) e.quiet = 1;
         else { fprintf(stderr, "mehas-emu: %s: unknown option or missing value (see --help)\n", s); return 2; }
     }
@@ -488,6 +492,13 @@ int main(int argc, char **argv)
             fprintf(stderr, "mehas-emu: --lcm %s: cannot create the LCM instance (no multicast route? see docs/emulator.md)\n", lcm_url);
             return 1;
         }
+    }
+    if (rt_prio > 0) {
+        struct sched_param sp;
+        memset(&sp, 0, sizeof sp);
+        sp.sched_priority = (int)rt_prio;
+        if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0)
+            fprintf(stderr, "mehas-emu: SCHED_FIFO priority %ld not permitted (%s): needs root or CAP_SYS_NICE; continuing with the default scheduler\n", rt_prio, strerror(errno));
     }
     if (mehas_bus_open(&e.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: field bus: %s\n", err); return 1; }
     {

@@ -9,6 +9,7 @@ namespace: the emulator plus one mehas-node process per node, lockstep.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 import time
@@ -266,7 +267,8 @@ def test_sensor_model_is_applied_and_reproducible(tmp_path, sil):
 
 def test_realtime_mode_runs_on_the_clock(tmp_path):
     """Real-time mode: the emulator and the nodes follow CLOCK_MONOTONIC (absolute
-    clock_nanosleep), start on the same period t0, and the loop closes (consensus)."""
+    clock_nanosleep; the nodes compute when their sample is in), start on the same period t0, and the
+    loop closes (consensus) close to SIL when the host keeps time."""
     hil.require_netns()
     bins = hil.require_bins("mehas-node", "mehas-emu")
     import subprocess
@@ -277,8 +279,8 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
                                "--realtime", "--rt-prio", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True) for i in (1, 2)]
     t0 = time.monotonic()
-    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--realtime", "--csv",
-                          str(tmp_path / "rt.csv"), "--lcm", "none"], capture_output=True, text=True, timeout=60)
+    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--realtime", "--rt-prio", "10",
+                          "--csv", str(tmp_path / "rt.csv"), "--lcm", "none"], capture_output=True, text=True, timeout=60)
     wall = time.monotonic() - t0
     logs = []
     for n in nodes:
@@ -291,13 +293,27 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
     assert len(t) == 4000
     assert wall >= 2.0  # it really followed the clock
     spread = np.ptp(x[:, :, 0], axis=1)
-    print(f"[metric] real-time mode: final spread {1e3 * spread[-1]:.3f} mm of {1e3 * spread[0]:.1f} mm; "
-          f"{emu.stderr.strip().splitlines()[-2] if len(emu.stderr.strip().splitlines()) > 1 else ''}")
-    # The loop closes and stays bounded. How well it synchronizes depends on the host's timing
-    # (late commands are held a period): most runs here end below 1 mm, some near 16 mm, so
-    # this checks stability, not fidelity (the lockstep tests check fidelity).
+    # the same scenario in SIL (lockstep, every command on time) as the reference outcome
+    sil = harness.SilRunner(tmp_path / "sil").run(scn)
+    sil_spread = np.ptp(sil.x[:, :, 0], axis=1)
+    held = [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]
+    skipped = [int(m.group(1)) for m in (re.search(r"(\d+) periods skipped", l) for l in logs) if m]
+    faulted = any("FAULT" in l for l in logs)
+    clean = len(held) == 2 and not faulted and sum(skipped) == 0
+    print(f"[metric] real-time mode: final spread {1e3 * spread[-1]:.3f} mm (SIL {1e3 * sil_spread[-1]:.3f} mm) "
+          f"of {1e3 * spread[0]:.1f} mm; held-sample periods per node {held}, skipped {skipped}; "
+          f"{next((l.split(': ', 1)[1] for l in emu.stderr.splitlines() if 'periods late' in l), '')}; "
+          f"{'a clean run' if clean else 'the host did not keep time (fidelity not checked)'}")
+    harness.record("test_realtime_mode_runs_on_the_clock", "final_spread_rt_mm", 1e3 * float(spread[-1]), "mm",
+                   f"SIL {1e3 * sil_spread[-1]:.3f} mm; held {held}; skipped {skipped}")
+    # The loop closes and stays bounded, whatever the host's timing.
     assert np.isfinite(x).all() and np.abs(x[:, :, 0]).max() < 0.2
     assert spread[-1] < 0.5 * spread[0], spread[-1]
     assert any(u[:, 0] != 0)
+    # When the host kept time (no fault, every period computed, held-sample periods a few per
+    # cent), the run ends close to SIL's outcome: the held commands are the only difference. (Mid-
+    # transient the spread is more sensitive to them: +-45 % at 1 s seen here.)
+    if clean and max(held) < 0.05 * len(t):
+        assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])
     for log in logs:
-        assert "real-time mode" in log and "overruns" in log, log
+        assert "real-time mode" in log and "periods skipped" in log, log

@@ -229,14 +229,34 @@ static int run_lockstep(ctx_t *c)
     return 0;
 }
 
+/* The run period a sensor pair belongs to: the emulator sends period k's pair at the start of
+ * [t0 + kT, t0 + (k+1)T) with counter k mod 15, so a pair that arrives just after the next
+ * boundary still names its own period. */
+static uint64_t sample_tick(uint64_t tick_now, uint32_t t0_tick, uint8_t ctr)
+{
+    if (tick_now > t0_tick && (tick_now - t0_tick) % MEHAS_COUNTER_MOD != ctr &&
+        (tick_now - 1u - t0_tick) % MEHAS_COUNTER_MOD == ctr) {
+        return tick_now - 1u;
+    }
+    return tick_now;
+}
+
+/* Real time: run period k is [t0 + kT, t0 + (k+1)T) on CLOCK_MONOTONIC. The node computes period
+ * k as soon as its sensor pair is in (sample-triggered, as a controller woken by its ADC). A period
+ * whose pair is not in by 90 % of it (the emulator's deadline for a command) is computed with the
+ * pair the node holds, so that the core steps once per period whatever the host's timing; that
+ * command carries the held pair's counter, so the emulator keeps the previous command. */
+#define MEHAS_RT_MAX_CATCHUP 8u /* periods stepped with the held pair in one wake; beyond: skipped */
+
 static int run_realtime(ctx_t *c)
 {
     mehas_node_out_t out = {0};
     mehas_sensors_t s = {0, 0, 0}, pend = {0, 0, 0};
-    int have_a = 0, have_b = 0, have_sample = 0;
+    int have_a = 0, have_b = 0, have_sample = 0, have_last = 0;
     uint8_t ctr_a = 0, ctr_b = 0, sample_ctr = 0, last_state = c->node.state, last_fault = c->node.fault;
-    uint64_t sample_us = 0;
-    uint32_t period_us = 0, overruns = 0;
+    uint64_t sample_us = 0, last_tick = 0, compute_by_us;
+    uint32_t period_us = 0, skipped = 0, held = 0, late = 0;
+    struct pollfd pf[2];
     {
         uint32_t bits;
         float f;
@@ -244,63 +264,100 @@ static int run_realtime(ctx_t *c)
         memcpy(&f, &bits, sizeof f);
         period_us = (uint32_t)f;
     }
+    compute_by_us = (9u * (uint64_t)period_us) / 10u;
+    pf[0].fd = c->field.rx_fd;
+    pf[0].events = POLLIN;
+    pf[1].fd = c->io.rx_fd;
+    pf[1].events = POLLIN;
     mehas_node_poll(&c->node, mehas_mono_us() + 1000000000u, &out);
     c->node.last_status_us = mehas_mono_us();
     flush(c, &out);
-    {
-        /* phase: half a period after the boundary, when the emulator's sample of this period is in */
-        const uint64_t phase_us = period_us / 2u;
-        uint64_t next = (mehas_mono_us() / period_us + 1u) * period_us + phase_us;
-        while (!g_stop) {
-            struct timespec ts;
-            mehas_frame_t f;
-            uint64_t now, tick;
-            ts.tv_sec = (time_t)(next / 1000000u);
-            ts.tv_nsec = (long)((next % 1000000u) * 1000u);
-            while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
+    while (!g_stop) {
+        mehas_frame_t f;
+        struct timespec ts;
+        uint64_t now = mehas_mono_us(), tick = now / period_us, wake_us;
+        const uint64_t t0 = c->node.t0_tick, t0_us = t0 * period_us;
+        const int running = c->node.state == MEHAS_NODE_RUNNING && tick >= t0;
+        /* the oldest period of this run not yet computed */
+        uint64_t next_k = (have_last && last_tick >= t0) ? last_tick + 1u : t0;
+        drain_field(c, &out, 0);
+        flush(c, &out);
+        if (running && have_sample && sample_us >= t0_us) {
+            /* periods whose latest compute instant has passed, with the pair held, in order */
+            const uint64_t open_k = (now - tick * period_us >= compute_by_us) ? tick + 1u : tick;
+            uint32_t n = 0;
+            while (next_k < open_k && n < MEHAS_RT_MAX_CATCHUP && c->node.state == MEHAS_NODE_RUNNING) {
+                (void)mehas_node_period(&c->node, (uint32_t)(next_k - t0), &s, now, sample_ctr, &out);
+                last_tick = next_k++;
+                have_last = 1;
+                held++;
+                n++;
             }
-            now = mehas_mono_us();
-            tick = next / period_us;
-            drain_field(c, &out, 0);
-            flush(c, &out);
-            while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
-                int which = mehas_node_on_io_frame(&c->node, &f, &pend);
-                if (which == 1) { have_a = 1; ctr_a = mehas_frame_counter(&f); }
-                if (which == 2) { have_b = 1; ctr_b = mehas_frame_counter(&f); }
-                if (have_a && have_b && ctr_a == ctr_b) {
-                    s = pend;
-                    sample_ctr = ctr_a;
-                    sample_us = now;
-                    have_sample = 1;
-                    have_a = have_b = 0;
+            if (next_k < open_k) { /* too far behind to catch up: skip to the present */
+                skipped += (uint32_t)(open_k - next_k);
+                last_tick = open_k - 1u;
+                next_k = open_k;
+                have_last = 1;
+            }
+        }
+        while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
+            int which = mehas_node_on_io_frame(&c->node, &f, &pend);
+            if (which == 1) { have_a = 1; ctr_a = mehas_frame_counter(&f); }
+            if (which == 2) { have_b = 1; ctr_b = mehas_frame_counter(&f); }
+            if (have_a && have_b && ctr_a == ctr_b) {
+                have_a = have_b = 0;
+                s = pend;
+                sample_ctr = ctr_a;
+                sample_us = now;
+                have_sample = 1;
+                if (!running) {
+                    (void)mehas_node_period(&c->node, 0, &s, now, sample_ctr, &out); /* 0 V answer */
+                } else {
+                    const uint64_t k = sample_tick(tick, (uint32_t)t0, sample_ctr);
+                    if (k >= next_k && c->node.state == MEHAS_NODE_RUNNING) {
+                        (void)mehas_node_period(&c->node, (uint32_t)(k - t0), &s, now, sample_ctr, &out);
+                        if (k > next_k) skipped += (uint32_t)(k - next_k);
+                        last_tick = k;
+                        next_k = k + 1u;
+                        have_last = 1;
+                    } else {
+                        late++; /* its period was computed with the held pair; kept for the next */
+                    }
                 }
             }
-            if (c->node.state == MEHAS_NODE_RUNNING && tick >= c->node.t0_tick) {
-                /* the age of the newest sample, counted from the run's start at the earliest:
-                 * the first sample of a run may arrive just after the first compute instant */
-                const uint64_t t0_us = (uint64_t)c->node.t0_tick * period_us;
-                const uint64_t ref_us = (have_sample && sample_us > t0_us) ? sample_us : t0_us;
-                if (now > ref_us && now - ref_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
-                    mehas_node_fault(&c->node, MEHAS_FAULT_SENSOR_TIMEOUT, &out);
-                }
-                (void)mehas_node_period(&c->node, (uint32_t)(tick - c->node.t0_tick), &s, now, sample_ctr, &out);
-            } else if (have_sample) {
-                (void)mehas_node_period(&c->node, 0, &s, now, sample_ctr, &out); /* 0 V answer */
+        }
+        if (running && c->node.state == MEHAS_NODE_RUNNING) {
+            /* the age of the newest sample, counted from the run's start at the earliest:
+             * the first sample of a run may arrive just after the first compute instant */
+            const uint64_t ref_us = (have_sample && sample_us >= t0_us) ? sample_us : t0_us;
+            if (now > ref_us && now - ref_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
+                mehas_node_fault(&c->node, MEHAS_FAULT_SENSOR_TIMEOUT, &out);
             }
-            flush(c, &out);
-            mehas_node_poll(&c->node, now, &out);
-            flush(c, &out);
-            report_state(c, &last_state, &last_fault);
-            next += period_us;
-            if (mehas_mono_us() > next) { /* overrun: skip to the next boundary, count it */
-                overruns++;
-                next = (mehas_mono_us() / period_us + 1u) * period_us + phase_us;
-            }
+        }
+        flush(c, &out);
+        mehas_node_poll(&c->node, now, &out);
+        flush(c, &out);
+        report_state(c, &last_state, &last_fault);
+        /* sleep until a frame comes, the oldest open period's latest compute instant, or 1 ms
+         * (heartbeats, commands) */
+        now = mehas_mono_us();
+        wake_us = now + 1000u;
+        if (c->node.state == MEHAS_NODE_RUNNING) {
+            const uint64_t d = next_k * period_us + compute_by_us;
+            if (d < wake_us) wake_us = d > now ? d : now;
+        }
+        ts.tv_sec = (time_t)((wake_us - now) / 1000000u);
+        ts.tv_nsec = (long)(((wake_us - now) % 1000000u) * 1000u);
+        if (ppoll(pf, 2, &ts, NULL) < 0 && errno != EINTR) {
+            perror("mehas-node: ppoll");
+            return 1;
         }
     }
     if (!c->quiet)
-        fprintf(stderr, "mehas-node %u: stopped after %u periods, %u overruns, %u tx errors\n", c->node.node_id,
-                c->node.periods_run, overruns, c->tx_errors);
+        fprintf(stderr,
+                "mehas-node %u: stopped after %u periods; %u computed with the held sample (none in by 90 %% of "
+                "the period), %u samples came after that, %u periods skipped, %u tx errors\n",
+                c->node.node_id, c->node.periods_run, held, late, skipped, c->tx_errors);
     return 0;
 }
 
@@ -342,7 +399,7 @@ int main(int argc, char **argv)
         else if (!strcmp(s, "--lockstep")) realtime = 0;
         else if (!strcmp(s, "--realtime")) realtime = 1;
         else if (!strcmp(s, "--sup-timeout-ms") && more) { char *e; sup_timeout = strtol(argv[++a], &e, 10); if (*e || sup_timeout < 0 || sup_timeout > 60000) { fprintf(stderr, "mehas-node: --sup-timeout-ms: an integer 0..60000\n"); return 2; } }
-        else if (!strcmp(s, "--rt-prio") && more) rt_prio = atoi(argv[++a]);
+        else if (!strcmp(s, "--rt-prio") && more) { char *e; long v = strtol(argv[++a], &e, 10); if (*e || v < 1 || v > 99) { fprintf(stderr, "mehas-node: --rt-prio: an integer 1..99\n"); return 2; } rt_prio = (int)v; }
         else if (!strcmp(s, "--mlockall")) lock_mem = 1;
         else if (!strcmp(s, "--quiet")) c.quiet = 1;
         else { fprintf(stderr, "mehas-node: %s: unknown option or missing value (see --help)\n", s); return 2; }
