@@ -342,7 +342,8 @@ static int run_realtime(ctx_t *c)
          * (heartbeats, commands) */
         now = mehas_mono_us();
         wake_us = now + 1000u;
-        if (c->node.state == MEHAS_NODE_RUNNING) {
+        if (c->node.state == MEHAS_NODE_RUNNING && have_sample && sample_us >= t0_us) {
+            /* (without a pair of this run there is nothing to compute with: no busy wait) */
             const uint64_t d = next_k * period_us + compute_by_us;
             if (d < wake_us) wake_us = d > now ? d : now;
         }
