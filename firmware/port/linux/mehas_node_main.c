@@ -241,22 +241,52 @@ static uint64_t sample_tick(uint64_t tick_now, uint32_t t0_tick, uint8_t ctr)
     return tick_now;
 }
 
-/* Real time: run period k is [t0 + kT, t0 + (k+1)T) on CLOCK_MONOTONIC. The node computes period
- * k as soon as its sensor pair is in (sample-triggered, as a controller woken by its ADC). A period
- * whose pair is not in by 90 % of it (the emulator's deadline for a command) is computed with the
- * pair the node holds, so that the core steps once per period whatever the host's timing; that
- * command carries the held pair's counter, so the emulator keeps the previous command. */
-#define MEHAS_RT_MAX_CATCHUP 8u /* periods stepped with the held pair in one wake; beyond: skipped */
+/* Real time: run period k is [t0 + kT, t0 + (k+1)T) on CLOCK_MONOTONIC. The node sleeps to each
+ * period boundary with absolute clock_nanosleep (its control tick), then waits for that period's
+ * sensor pair and computes as soon as it is in (as a controller waits for its ADC conversion).
+ * If the pair is not in by 90 % of the period (the emulator's deadline for a command), the node
+ * computes with the pair it holds, so the core steps once per period whatever the host's timing;
+ * that command carries the held pair's counter, and the emulator keeps the previous command. */
+#define MEHAS_RT_MAX_CATCHUP 8u /* overrun periods stepped with the held pair; beyond: skipped */
+
+typedef struct {
+    mehas_sensors_t s, pend;     /* the newest complete pair; the pair being assembled */
+    int have_a, have_b, have_sample;
+    uint8_t ctr_a, ctr_b, sample_ctr;
+    uint64_t sample_us;          /* when the newest pair completed */
+} rt_sensors_t;
+
+/* Reads the I/O bus; returns 1 when a new complete pair came in. */
+static int rt_read_io(ctx_t *c, rt_sensors_t *r, uint64_t now_us)
+{
+    mehas_frame_t f;
+    int fresh = 0;
+    while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
+        int which = mehas_node_on_io_frame(&c->node, &f, &r->pend);
+        if (which == 1) { r->have_a = 1; r->ctr_a = mehas_frame_counter(&f); }
+        if (which == 2) { r->have_b = 1; r->ctr_b = mehas_frame_counter(&f); }
+        if (r->have_a && r->have_b && r->ctr_a == r->ctr_b) {
+            r->have_a = r->have_b = 0;
+            r->s = r->pend;
+            r->sample_ctr = r->ctr_a;
+            r->sample_us = now_us;
+            r->have_sample = 1;
+            fresh = 1;
+        }
+    }
+    return fresh;
+}
 
 static int run_realtime(ctx_t *c)
 {
     mehas_node_out_t out = {0};
-    mehas_sensors_t s = {0, 0, 0}, pend = {0, 0, 0};
-    int have_a = 0, have_b = 0, have_sample = 0, have_last = 0;
-    uint8_t ctr_a = 0, ctr_b = 0, sample_ctr = 0, last_state = c->node.state, last_fault = c->node.fault;
-    uint64_t sample_us = 0, last_tick = 0, compute_by_us;
+    rt_sensors_t r;
+    int have_last = 0;
+    uint8_t last_state = c->node.state, last_fault = c->node.fault;
+    uint64_t last_tick = 0, boundary_us, compute_by_us;
     uint32_t period_us = 0, skipped = 0, held = 0, late = 0;
     struct pollfd pf[2];
+    memset(&r, 0, sizeof r);
     {
         uint32_t bits;
         float f;
@@ -272,86 +302,92 @@ static int run_realtime(ctx_t *c)
     mehas_node_poll(&c->node, mehas_mono_us() + 1000000000u, &out);
     c->node.last_status_us = mehas_mono_us();
     flush(c, &out);
+    boundary_us = (mehas_mono_us() / period_us + 1u) * period_us;
     while (!g_stop) {
-        mehas_frame_t f;
         struct timespec ts;
-        uint64_t now = mehas_mono_us(), tick = now / period_us, wake_us;
-        const uint64_t t0 = c->node.t0_tick, t0_us = t0 * period_us;
-        const int running = c->node.state == MEHAS_NODE_RUNNING && tick >= t0;
-        /* the oldest period of this run not yet computed */
-        uint64_t next_k = (have_last && last_tick >= t0) ? last_tick + 1u : t0;
-        drain_field(c, &out, 0);
-        flush(c, &out);
-        if (running && have_sample && sample_us >= t0_us) {
-            /* periods whose latest compute instant has passed, with the pair held, in order */
-            const uint64_t open_k = (now - tick * period_us >= compute_by_us) ? tick + 1u : tick;
-            uint32_t n = 0;
-            while (next_k < open_k && n < MEHAS_RT_MAX_CATCHUP && c->node.state == MEHAS_NODE_RUNNING) {
-                (void)mehas_node_period(&c->node, (uint32_t)(next_k - t0), &s, now, sample_ctr, &out);
-                last_tick = next_k++;
-                have_last = 1;
-                held++;
-                n++;
-            }
-            if (next_k < open_k) { /* too far behind to catch up: skip to the present */
-                skipped += (uint32_t)(open_k - next_k);
-                last_tick = open_k - 1u;
-                next_k = open_k;
-                have_last = 1;
-            }
+        const uint64_t tick = boundary_us / period_us, deadline_us = boundary_us + compute_by_us;
+        uint64_t now, next_k, t0, t0_us;
+        ts.tv_sec = (time_t)(boundary_us / 1000000u);
+        ts.tv_nsec = (long)((boundary_us % 1000000u) * 1000u);
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
         }
-        while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
-            int which = mehas_node_on_io_frame(&c->node, &f, &pend);
-            if (which == 1) { have_a = 1; ctr_a = mehas_frame_counter(&f); }
-            if (which == 2) { have_b = 1; ctr_b = mehas_frame_counter(&f); }
-            if (have_a && have_b && ctr_a == ctr_b) {
-                have_a = have_b = 0;
-                s = pend;
-                sample_ctr = ctr_a;
-                sample_us = now;
-                have_sample = 1;
-                if (!running) {
-                    (void)mehas_node_period(&c->node, 0, &s, now, sample_ctr, &out); /* 0 V answer */
-                } else {
-                    const uint64_t k = sample_tick(tick, (uint32_t)t0, sample_ctr);
-                    if (k >= next_k && c->node.state == MEHAS_NODE_RUNNING) {
-                        (void)mehas_node_period(&c->node, (uint32_t)(k - t0), &s, now, sample_ctr, &out);
-                        if (k > next_k) skipped += (uint32_t)(k - next_k);
-                        last_tick = k;
-                        next_k = k + 1u;
-                        have_last = 1;
-                    } else {
-                        late++; /* its period was computed with the held pair; kept for the next */
-                    }
+        now = mehas_mono_us();
+        drain_field(c, &out, 0); /* may START a run: read t0 after it */
+        flush(c, &out);
+        t0 = c->node.t0_tick;
+        t0_us = t0 * period_us;
+        if (c->node.state == MEHAS_NODE_RUNNING && tick >= t0) {
+            int done = 0;
+            /* the oldest period of this run not yet computed; earlier overruns are stepped with the
+             * held pair, in order, or skipped when too many */
+            next_k = (have_last && last_tick >= t0) ? last_tick + 1u : t0;
+            if (r.have_sample && r.sample_us >= t0_us) {
+                uint32_t n = 0;
+                while (next_k < tick && n < MEHAS_RT_MAX_CATCHUP && c->node.state == MEHAS_NODE_RUNNING) {
+                    (void)mehas_node_period(&c->node, (uint32_t)(next_k - t0), &r.s, now, r.sample_ctr, &out);
+                    last_tick = next_k++;
+                    have_last = 1;
+                    held++;
+                    n++;
                 }
             }
-        }
-        if (running && c->node.state == MEHAS_NODE_RUNNING) {
-            /* the age of the newest sample, counted from the run's start at the earliest:
-             * the first sample of a run may arrive just after the first compute instant */
-            const uint64_t ref_us = (have_sample && sample_us >= t0_us) ? sample_us : t0_us;
-            if (now > ref_us && now - ref_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
-                mehas_node_fault(&c->node, MEHAS_FAULT_SENSOR_TIMEOUT, &out);
+            if (next_k < tick) {
+                skipped += (uint32_t)(tick - next_k);
             }
+            /* this period: its pair, or the held one at the deadline */
+            while (!done && !g_stop && c->node.state == MEHAS_NODE_RUNNING) {
+                uint64_t ref_us;
+                now = mehas_mono_us();
+                if (rt_read_io(c, &r, now)) {
+                    if (sample_tick(tick, (uint32_t)t0, r.sample_ctr) == tick) {
+                        (void)mehas_node_period(&c->node, (uint32_t)(tick - t0), &r.s, now, r.sample_ctr, &out);
+                        done = 1;
+                    } else {
+                        late++; /* the previous period's pair, after its deadline: kept as the held one */
+                    }
+                }
+                /* the age of the newest sample, counted from the run's start at the earliest:
+                 * the first sample of a run may arrive just after the first compute instant */
+                ref_us = (r.have_sample && r.sample_us >= t0_us) ? r.sample_us : t0_us;
+                if (now > ref_us && now - ref_us > (uint64_t)c->node.cfg.sensor_timeout_ms * 1000u) {
+                    mehas_node_fault(&c->node, MEHAS_FAULT_SENSOR_TIMEOUT, &out);
+                    break;
+                }
+                if (!done && now >= deadline_us) {
+                    if (r.have_sample && r.sample_us >= t0_us) {
+                        (void)mehas_node_period(&c->node, (uint32_t)(tick - t0), &r.s, now, r.sample_ctr, &out);
+                        held++;
+                    } else {
+                        skipped++; /* nothing of this run to compute with yet */
+                    }
+                    done = 1;
+                }
+                if (done) {
+                    last_tick = tick;
+                    have_last = 1;
+                    break;
+                }
+                /* the field bus too: neighbour states, commands (STOP, ESTOP) while waiting */
+                ts.tv_sec = (time_t)((deadline_us - now) / 1000000u);
+                ts.tv_nsec = (long)(((deadline_us - now) % 1000000u) * 1000u);
+                if (ppoll(pf, 2, &ts, NULL) < 0 && errno != EINTR) {
+                    perror("mehas-node: ppoll");
+                    return 1;
+                }
+                drain_field(c, &out, 0);
+                flush(c, &out);
+            }
+        } else if (rt_read_io(c, &r, now)) {
+            (void)mehas_node_period(&c->node, 0, &r.s, now, r.sample_ctr, &out); /* 0 V answer */
         }
         flush(c, &out);
         mehas_node_poll(&c->node, now, &out);
         flush(c, &out);
         report_state(c, &last_state, &last_fault);
-        /* sleep until a frame comes, the oldest open period's latest compute instant, or 1 ms
-         * (heartbeats, commands) */
+        boundary_us += period_us;
         now = mehas_mono_us();
-        wake_us = now + 1000u;
-        if (c->node.state == MEHAS_NODE_RUNNING && have_sample && sample_us >= t0_us) {
-            /* (without a pair of this run there is nothing to compute with: no busy wait) */
-            const uint64_t d = next_k * period_us + compute_by_us;
-            if (d < wake_us) wake_us = d > now ? d : now;
-        }
-        ts.tv_sec = (time_t)((wake_us - now) / 1000000u);
-        ts.tv_nsec = (long)(((wake_us - now) % 1000000u) * 1000u);
-        if (ppoll(pf, 2, &ts, NULL) < 0 && errno != EINTR) {
-            perror("mehas-node: ppoll");
-            return 1;
+        if (now >= boundary_us + period_us) { /* overran past the next boundary: resume at the present */
+            boundary_us = (now / period_us) * period_us;
         }
     }
     if (!c->quiet)
