@@ -26,6 +26,7 @@ HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_para
 SIL_LIB   := sim/sil/sil_run.c firmware/proto/mehas_proto.c
 PROTO_SRC := firmware/proto/mehas_proto.c
 APP_SRC   := firmware/app/mehas_node.c
+LOOP_SRC  := firmware/app/mehas_node_loop.c
 BUS_SRC   := firmware/port/linux/mehas_bus.c
 NODE_SRC  := firmware/port/linux/mehas_node_main.c firmware/port/linux/mehas_param_file.c
 ALL_HDR   := $(wildcard firmware/*/*.h firmware/*/*/*.h firmware/core/include/mehas/*.h sim/*/*.h)
@@ -126,7 +127,7 @@ $(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC)
 ARM_WARN := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic -Os -ffunction-sections -fdata-sections
 M0_FLAGS := -mcpu=cortex-m0plus -mthumb -DMEHAS_NUMERIC_FIXED
 M4_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -fno-math-errno -Wdouble-promotion
-CROSS_SRC := $(CORE_SRC) $(PROTO_SRC) $(APP_SRC) firmware/port/host/mehas_core_vt_impl.c firmware/port/blank/mehas_port_blank.c
+CROSS_SRC := $(CORE_SRC) $(PROTO_SRC) $(APP_SRC) $(LOOP_SRC) firmware/port/host/mehas_core_vt_impl.c firmware/port/blank/mehas_port_blank.c
 CROSS_INC := -Ifirmware/core/include -Ifirmware/port -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app
 
 cross: $(BUILD)/arm/m0plus-fixed.elf $(BUILD)/arm/m4f-float.elf ## cross-build the core + blank port for Cortex-M0+ (fixed) and M4F (float)
@@ -144,7 +145,8 @@ $(BUILD)/arm/m4f-float.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h
 	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
 
 # ---- tests ----------------------------------------------------------------------------------
-C_TESTS := $(BIN)/test_plant $(BIN)/test_scenario $(BIN)/test_core $(BIN)/test_fixed_prims $(BIN)/test_proto $(BIN)/test_node
+C_TESTS := $(BIN)/test_plant $(BIN)/test_scenario $(BIN)/test_core $(BIN)/test_fixed_prims $(BIN)/test_proto $(BIN)/test_node \
+           $(BIN)/test_node_loop
 C_TESTS_NETNS := $(BIN)/test_bus_udp
 
 $(BIN)/test_proto: tests/c/test_proto.c $(PROTO_SRC) $(ALL_HDR) tests/c/mtest.h
@@ -154,6 +156,11 @@ $(BIN)/test_proto: tests/c/test_proto.c $(PROTO_SRC) $(ALL_HDR) tests/c/mtest.h
 $(BIN)/test_node: tests/c/test_node.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(CORES_UBSAN) $(ALL_HDR) tests/c/mtest.h
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_node.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(CORES_UBSAN) -lm -o $@
+
+# the target main loop (port.h) on a fake port, against SIL
+$(BIN)/test_node_loop: tests/c/test_node_loop.c $(APP_SRC) $(LOOP_SRC) $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_UBSAN) $(ALL_HDR) tests/c/mtest.h firmware/port/port.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) -Ifirmware/port tests/c/test_node_loop.c $(APP_SRC) $(LOOP_SRC) $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_UBSAN) -lm -o $@
 
 $(BIN)/test_bus_udp: tests/c/test_bus_udp.c $(BUS_SRC) $(ALL_HDR) tests/c/mtest.h
 	@mkdir -p $(BIN)

@@ -58,6 +58,12 @@ void mehas_node_cfg_default(mehas_node_cfg_t *c)
     c->lockstep_wait_ms = 500u;
 }
 
+uint32_t mehas_node_period_us(const mehas_node_t *n)
+{
+    int32_t t = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_PERIOD_US]);
+    return t > 0 ? (uint32_t)t : 1000u; /* the set is validated (10..100000); 1 ms only as a guard */
+}
+
 uint32_t mehas_node_divider(const mehas_node_t *n)
 {
     int32_t d = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_CONSENSUS_DIVIDER]);

@@ -125,6 +125,8 @@ uint32_t mehas_node_neighbours(const mehas_node_t *n, uint8_t ids[MEHAS_MAX_NEIG
 int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_t value_f32);
 int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, uint32_t *value_f32);
 
+/* The control period T [us] (from the parameter set; integer code). */
+uint32_t mehas_node_period_us(const mehas_node_t *n);
 /* Run-relative consensus divider (from the parameter set). */
 uint32_t mehas_node_divider(const mehas_node_t *n);
 

@@ -284,16 +284,10 @@ static int run_realtime(ctx_t *c)
     int have_last = 0;
     uint8_t last_state = c->node.state, last_fault = c->node.fault;
     uint64_t last_tick = 0, boundary_us, compute_by_us;
-    uint32_t period_us = 0, skipped = 0, held = 0, late = 0;
+    const uint32_t period_us = mehas_node_period_us(&c->node);
+    uint32_t skipped = 0, held = 0, late = 0;
     struct pollfd pf[2];
     memset(&r, 0, sizeof r);
-    {
-        uint32_t bits;
-        float f;
-        (void)mehas_params_get(&c->node.params, MEHAS_PARAM_PERIOD_US, 0, &bits);
-        memcpy(&f, &bits, sizeof f);
-        period_us = (uint32_t)f;
-    }
     compute_by_us = (9u * (uint64_t)period_us) / 10u;
     pf[0].fd = c->field.rx_fd;
     pf[0].events = POLLIN;

@@ -1,0 +1,304 @@
+/* test_node_loop.c - the target main loop (firmware/app/mehas_node_loop.c) on a fake port:
+ * N nodes, each a mehas_node_loop_t over the port contract (port.h), share one fake CAN field
+ * bus; the fake ADC samples the real plant (sim/plant), the fake DAC drives it. A run started by
+ * real ARM/START frames must reproduce SIL (sim/sil/sil_run.c) bit for bit, both core builds;
+ * then parameters saved to the fake flash come back after a reboot (and a corrupted record does
+ * not), a failed sensor read faults the node with the valve safe, and an ESTOP frame too. The
+ * fake port is a unit-test stand-in for a target's peripherals, nothing more. */
+#include <stdio.h>
+#include <string.h>
+
+#include "eha_plant.h"
+#include "mehas_core_vt.h"
+#include "mehas_node_loop.h"
+#include "mtest.h"
+#include "port.h"
+#include "scenario.h"
+#include "sil_run.h"
+
+#ifndef SCENARIO_DIR
+#define SCENARIO_DIR "scenarios"
+#endif
+
+#define MAXN 8
+#define QCAP 4096u
+
+/* ---- the fake port: one instance per node, selected by `cur` -------------------------------- */
+typedef struct {
+    mehas_frame_t q[QCAP];
+    uint32_t head, tail;
+    int32_t u_V_q24;
+    uint32_t safe_calls;
+    int sensor_fail;
+    uint8_t nv[1024];
+    uint32_t nv_len;
+} fake_node_t;
+
+static fake_node_t fake[MAXN];
+static size_t n_fake, cur;
+static uint64_t now_us;
+static eha_plant_t plant;
+static uint32_t frames_sent;
+
+static void q_push(fake_node_t *p, const mehas_frame_t *f)
+{
+    if (p->head - p->tail < QCAP) p->q[p->head++ % QCAP] = *f;
+}
+
+int mehas_port_init(void) { return MEHAS_OK; }
+uint64_t mehas_port_time_us(void) { return now_us; }
+int mehas_port_wait_until_us(uint64_t t_us)
+{
+    if (t_us > now_us) now_us = t_us; /* simulated time: the wait is instant */
+    return MEHAS_OK;
+}
+int mehas_port_read_sensors(mehas_sensors_t *s)
+{
+    if (fake[cur].sensor_fail) return MEHAS_ERR_STATE;
+    s->x1_m_q24 = sil_q(plant.x[cur][0], MEHAS_Q_X1);
+    s->x2_m_s_q24 = sil_q(plant.x[cur][1], MEHAS_Q_X2);
+    s->x3_N_q11 = sil_q(plant.x[cur][2], MEHAS_Q_X3);
+    mehas_sensors_quantize(s); /* the resolution SIL and HIL use */
+    return MEHAS_OK;
+}
+int mehas_port_write_valve(int32_t u) { fake[cur].u_V_q24 = u; return MEHAS_OK; }
+void mehas_port_valve_safe(void) { fake[cur].u_V_q24 = 0; fake[cur].safe_calls++; }
+int mehas_port_can_send(uint8_t bus, const mehas_frame_t *f)
+{
+    size_t i;
+    if (bus != MEHAS_PORT_BUS_FIELD) return MEHAS_ERR_ARG;
+    for (i = 0; i < n_fake; i++)
+        if (i != cur) q_push(&fake[i], f);
+    frames_sent++;
+    return MEHAS_OK;
+}
+int mehas_port_can_recv(uint8_t bus, mehas_frame_t *f)
+{
+    fake_node_t *p = &fake[cur];
+    if (bus != MEHAS_PORT_BUS_FIELD || p->tail == p->head) return 0;
+    *f = p->q[p->tail++ % QCAP];
+    return 1;
+}
+int mehas_port_nv_write(const uint8_t *d, uint32_t len)
+{
+    if (len > sizeof fake[cur].nv) return MEHAS_ERR_ARG;
+    memcpy(fake[cur].nv, d, len);
+    fake[cur].nv_len = len;
+    return MEHAS_OK;
+}
+int mehas_port_nv_read(uint8_t *d, uint32_t len)
+{
+    if (fake[cur].nv_len != len) return MEHAS_ERR_STATE;
+    memcpy(d, fake[cur].nv, len);
+    return MEHAS_OK;
+}
+
+/* ---- helpers ------------------------------------------------------------------------------ */
+static unsigned char mem[MAXN][16384];
+static mehas_node_loop_t loops[MAXN];
+static uint8_t ctr_run, ctr_req, ctr_estop;
+
+static void to_all(const mehas_frame_t *f)
+{
+    size_t i;
+    for (i = 0; i < n_fake; i++) q_push(&fake[i], f);
+}
+
+static void run_cmd_all(uint8_t cmd, uint16_t run, uint32_t t0)
+{
+    mehas_frame_t f;
+    mehas_run_cmd_wire_t c;
+    c.cmd = cmd;
+    c.run_id = run;
+    c.t0_tick = t0;
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&ctr_run), &c);
+    to_all(&f);
+}
+
+static void one_period_all(void)
+{
+    for (cur = 0; cur < n_fake; cur++) mehas_node_loop_period(&loops[cur]);
+}
+
+typedef struct {
+    double x[20000][MAXN][3];
+    double u[20000][MAXN];
+    size_t rows;
+} traj_t;
+
+static traj_t sil_traj, loop_traj;
+
+static int sil_row(void *user, const sil_row_t *row)
+{
+    traj_t *t = (traj_t *)user;
+    size_t i;
+    for (i = 0; i < row->n_nodes; i++) {
+        memcpy(t->x[t->rows][i], row->x[i], sizeof t->x[0][0]);
+        t->u[t->rows][i] = row->u_V[i];
+    }
+    t->rows++;
+    return 0;
+}
+
+/* The scenario through the target loop on the fake port; returns rows. */
+static size_t run_loops(const scenario_t *scn, const mehas_core_vt_t *core, size_t n_periods)
+{
+    size_t i, k;
+    const double T = 1.0 / scn->rate_hz;
+    const uint32_t t0 = 5u; /* START for period 5: the nodes boot at time 0 */
+    char err[256];
+    memset(fake, 0, sizeof fake);
+    n_fake = scn->n_nodes;
+    now_us = 0;
+    frames_sent = 0;
+    CHECK(eha_plant_init(&plant, scn->n_nodes, &scn->plant, &scn->load, (const double(*)[3])scn->x0) == 0);
+    for (i = 0; i < n_fake; i++) {
+        mehas_params_t p;
+        CHECK(core->ctl_size <= sizeof mem[i]);
+        CHECK_MSG(sil_node_params(scn, i, &p, err, sizeof err) == 0, "%s", err);
+        cur = i;
+        CHECK(mehas_node_loop_init(&loops[i], core, mem[i], (uint8_t)(i + 1), &p, NULL) == MEHAS_OK);
+    }
+    run_cmd_all(MEHAS_CMD_ARM, 3, 0);
+    run_cmd_all(MEHAS_CMD_START, 3, t0);
+    /* boot to t0: the nodes arm and start; the plant waits at x0 */
+    while (loops[0].boundary_us / mehas_node_period_us(&loops[0].node) < t0) one_period_all();
+    loop_traj.rows = 0;
+    for (k = 0; k < n_periods; k++) {
+        one_period_all();
+        for (i = 0; i < n_fake; i++) {
+            memcpy(loop_traj.x[k][i], plant.x[i], sizeof plant.x[i]);
+            loop_traj.u[k][i] = sil_unq(fake[i].u_V_q24, MEHAS_Q_U);
+            eha_plant_set_u(&plant, i, loop_traj.u[k][i]);
+        }
+        loop_traj.rows++;
+        eha_plant_advance(&plant, T, scn->plant_substeps);
+    }
+    for (i = 0; i < n_fake; i++) CHECK(loops[i].node.state == MEHAS_NODE_RUNNING && loops[i].overruns == 0u);
+    return loop_traj.rows;
+}
+
+static void test_loop_equals_sil(const char *path, const mehas_core_vt_t *core, size_t n_periods)
+{
+    scenario_t scn;
+    char err[512];
+    size_t k, i, d, diffs = 0;
+    double worst_u = 0.0;
+    CHECK_MSG(scenario_load(path, &scn, err, sizeof err) == 0, "%s", err);
+    sil_traj.rows = 0;
+    CHECK_MSG(sil_run(&scn, core, n_periods, sil_row, &sil_traj, err, sizeof err) == 0, "%s", err);
+    CHECK(run_loops(&scn, core, n_periods) == n_periods && sil_traj.rows == n_periods);
+    for (k = 0; k < n_periods; k++)
+        for (i = 0; i < scn.n_nodes; i++) {
+            double du = loop_traj.u[k][i] - sil_traj.u[k][i];
+            if (du < 0) du = -du;
+            if (du > worst_u) worst_u = du;
+            for (d = 0; d < 3; d++) diffs += loop_traj.x[k][i][d] != sil_traj.x[k][i][d];
+            diffs += loop_traj.u[k][i] != sil_traj.u[k][i];
+        }
+    CHECK_MSG(diffs == 0, "%s, %s core: %zu values differ from SIL (worst |du| %.3g V)", path, core->name, diffs, worst_u);
+    {
+        /* and the run did something: the spread shrank */
+        double s0 = 0, s1 = 0;
+        for (i = 1; i < scn.n_nodes; i++) {
+            double a = loop_traj.x[0][i][0] - loop_traj.x[0][0][0], b = loop_traj.x[n_periods - 1][i][0] - loop_traj.x[n_periods - 1][0][0];
+            s0 += a < 0 ? -a : a;
+            s1 += b < 0 ? -b : b;
+        }
+        CHECK_MSG(s1 < 0.5 * s0, "%s: spread %.3g -> %.3g", path, s0, s1);
+    }
+    printf("test_node_loop: %s (%zu nodes, %s core, %zu periods): %s; %u field frames\n", path, scn.n_nodes,
+           core->name, n_periods, diffs == 0 ? "loop == SIL for every x and u" : "loop DIFFERS from SIL", frames_sent);
+}
+
+static uint32_t f32(float v)
+{
+    uint32_t b;
+    memcpy(&b, &v, sizeof b);
+    return b;
+}
+
+static void param_write_then_save(uint8_t node, uint8_t id, float v)
+{
+    mehas_frame_t f;
+    mehas_param_req_wire_t q;
+    memset(&q, 0, sizeof q);
+    q.op = MEHAS_OP_WRITE;
+    q.param_id = id;
+    q.value_f32 = f32(v);
+    mehas_pack_param_req(&f, node, mehas_counter_next(&ctr_req), &q);
+    to_all(&f);
+    q.op = MEHAS_OP_SAVE;
+    mehas_pack_param_req(&f, node, mehas_counter_next(&ctr_req), &q);
+    to_all(&f);
+}
+
+static void test_storage_sensor_fault_estop(const mehas_core_vt_t *core)
+{
+    uint32_t bits = 0;
+    mehas_frame_t f;
+    memset(fake, 0, sizeof fake);
+    n_fake = 1;
+    cur = 0;
+    now_us = 0;
+    memset(&plant, 0, sizeof plant);
+    CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+    param_write_then_save(4, MEHAS_PARAM_THETA1, 640.0f);
+    mehas_node_loop_period(&loops[0]);
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == f32(640.0f));
+    CHECK(fake[0].nv_len > sizeof(mehas_params_t));
+    /* reboot: the stored set comes back */
+    CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == f32(640.0f));
+    /* a corrupted record is refused: defaults */
+    fake[0].nv[9] ^= 0x40u;
+    CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits != f32(640.0f));
+    /* a failed sensor read while running faults the node and the valve goes safe */
+    while (fake[0].tail != fake[0].head) mehas_node_loop_period(&loops[0]);
+    run_cmd_all(MEHAS_CMD_ARM, 5, 0);
+    run_cmd_all(MEHAS_CMD_START, 5, (uint32_t)(loops[0].boundary_us / mehas_node_period_us(&loops[0].node)) + 2u);
+    mehas_node_loop_period(&loops[0]);
+    mehas_node_loop_period(&loops[0]);
+    mehas_node_loop_period(&loops[0]);
+    CHECK(loops[0].node.state == MEHAS_NODE_RUNNING);
+    fake[0].sensor_fail = 1;
+    fake[0].safe_calls = 0;
+    mehas_node_loop_period(&loops[0]);
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT && loops[0].node.fault == MEHAS_FAULT_SENSOR_TIMEOUT);
+    CHECK(fake[0].u_V_q24 == 0 && fake[0].safe_calls > 0 && loops[0].sensor_errors == 1u);
+    fake[0].sensor_fail = 0;
+    run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+    mehas_node_loop_period(&loops[0]);
+    CHECK(loops[0].node.state == MEHAS_NODE_IDLE);
+    /* ESTOP from ARMED */
+    run_cmd_all(MEHAS_CMD_ARM, 6, 0);
+    mehas_node_loop_period(&loops[0]);
+    CHECK(loops[0].node.state == MEHAS_NODE_ARMED);
+    mehas_pack_estop(&f, mehas_counter_next(&ctr_estop), 7);
+    to_all(&f);
+    fake[0].safe_calls = 0;
+    mehas_node_loop_period(&loops[0]);
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT && loops[0].node.fault == MEHAS_FAULT_ESTOP && fake[0].safe_calls > 0);
+    /* an overrun: 10 periods late into period B (due B - 1), the loop handles B, skips B+1..B+8
+     * and resumes at B+9, the present one */
+    {
+        const uint64_t P = mehas_node_period_us(&loops[0].node), B = loops[0].boundary_us;
+        now_us = B + 9u * P + 1u;
+        mehas_node_loop_period(&loops[0]);
+        CHECK(loops[0].overruns == 8u && loops[0].boundary_us == B + 9u * P);
+    }
+}
+
+int main(void)
+{
+    const mehas_core_vt_t *cores[2] = {&mehas_core_float, &mehas_core_fixed};
+    size_t c;
+    for (c = 0; c < 2; c++) {
+        /* 1.5 s each at 10 kHz: through the consensus transient */
+        test_loop_equals_sil(SCENARIO_DIR "/paper_sec4.toml", cores[c], 15000);
+        test_loop_equals_sil(SCENARIO_DIR "/ring4_weighted.toml", cores[c], 15000);
+        test_storage_sensor_fault_estop(cores[c]);
+    }
+    return MTEST_SUMMARY("test_node_loop");
+}
