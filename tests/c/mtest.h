@@ -4,7 +4,9 @@
 #ifndef MTEST_H
 #define MTEST_H
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
+#include <string.h>
 
 static int mtest_passed_;
 static int mtest_failed_;
@@ -32,5 +34,14 @@ static int mtest_failed_;
 
 #define MTEST_SUMMARY(name)                                                                     \
     (printf("%s: %d passed, %d failed\n", (name), mtest_passed_, mtest_failed_), mtest_failed_ != 0)
+
+/* The binary32 bit pattern of v rounded to float: how parameters travel (mehas_params_set). */
+static inline uint32_t mtest_f32(double v)
+{
+    float f = (float)v;
+    uint32_t b;
+    memcpy(&b, &f, sizeof b);
+    return b;
+}
 
 #endif

@@ -29,14 +29,6 @@
 #define S_ABS 0.05      /* s_j [m/s^3], both builds, plus S_REL */
 #define S_REL 1e-4
 
-static uint32_t f32(double v)
-{
-    float f = (float)v;
-    uint32_t b;
-    memcpy(&b, &f, sizeof b);
-    return b;
-}
-
 static double unq(int32_t raw, int q) { return ldexp((double)raw, -q); }
 static int32_t toq(double v, int q)
 {
@@ -83,9 +75,9 @@ static void test_param_table(void)
         const mehas_param_info_t *info = mehas_param_info(expect[i].id);
         CHECK(info != NULL);
         if (info == NULL) continue;
-        CHECK_MSG(info->min_f32 == f32(expect[i].lo), "%s min", info->name);
-        CHECK_MSG(info->max_f32 == f32(expect[i].hi), "%s max", info->name);
-        CHECK_MSG(info->default_f32 == f32(expect[i].def), "%s default", info->name);
+        CHECK_MSG(info->min_f32 == mtest_f32(expect[i].lo), "%s min", info->name);
+        CHECK_MSG(info->max_f32 == mtest_f32(expect[i].hi), "%s max", info->name);
+        CHECK_MSG(info->default_f32 == mtest_f32(expect[i].def), "%s default", info->name);
     }
     CHECK(mehas_param_info(MEHAS_PARAM_COUNT) == NULL);
 }
@@ -96,27 +88,27 @@ static void test_param_set(void)
     uint32_t v;
     const uint32_t nan_bits = 0x7FC00000u, inf_bits = 0x7F800000u, ninf_bits = 0xFF800000u;
     mehas_params_default(&p);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, f32(750.0)) == MEHAS_OK);
-    CHECK(mehas_params_get(&p, MEHAS_PARAM_THETA1, 0, &v) == MEHAS_OK && v == f32(750.0));
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, mtest_f32(750.0)) == MEHAS_OK);
+    CHECK(mehas_params_get(&p, MEHAS_PARAM_THETA1, 0, &v) == MEHAS_OK && v == mtest_f32(750.0));
     before = p;
     CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, nan_bits) == MEHAS_ERR_NOT_FINITE);
     CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, inf_bits) == MEHAS_ERR_NOT_FINITE);
     CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, ninf_bits) == MEHAS_ERR_NOT_FINITE);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, f32(-1.0)) == MEHAS_ERR_RANGE);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, f32(1.5e7)) == MEHAS_ERR_RANGE);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, f32(1.0)) == MEHAS_ERR_RANGE);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_PERIOD_US, 0, f32(100.5)) == MEHAS_ERR_NOT_INTEGER);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_PERIOD_US, 0, f32(5.0)) == MEHAS_ERR_RANGE);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, f32(200.0)) == MEHAS_ERR_RANGE);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, MEHAS_MAX_NEIGHBOURS, f32(2.0)) == MEHAS_ERR_PARAM_ID);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 1, f32(2.0)) == MEHAS_ERR_PARAM_ID);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_COUNT, 0, f32(2.0)) == MEHAS_ERR_PARAM_ID);
-    CHECK(mehas_params_set(NULL, MEHAS_PARAM_THETA1, 0, f32(2.0)) == MEHAS_ERR_ARG);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, mtest_f32(-1.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 0, mtest_f32(1.5e7)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, mtest_f32(1.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_PERIOD_US, 0, mtest_f32(100.5)) == MEHAS_ERR_NOT_INTEGER);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_PERIOD_US, 0, mtest_f32(5.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, mtest_f32(200.0)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, MEHAS_MAX_NEIGHBOURS, mtest_f32(2.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_THETA1, 1, mtest_f32(2.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_COUNT, 0, mtest_f32(2.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(NULL, MEHAS_PARAM_THETA1, 0, mtest_f32(2.0)) == MEHAS_ERR_ARG);
     CHECK(memcmp(&p, &before, sizeof p) == 0); /* rejected values leave the set unchanged */
     CHECK(mehas_params_set(&p, MEHAS_PARAM_KP0, 0, 0x80000000u) == MEHAS_OK); /* -0 is 0 */
     CHECK(mehas_params_get(&p, MEHAS_PARAM_KP0, 0, &v) == MEHAS_OK && v == 0u);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, f32(127.0)) == MEHAS_OK);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, f32(255.0)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, mtest_f32(127.0)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, mtest_f32(255.0)) == MEHAS_OK);
 }
 
 /* ---- helpers to build a configured node ------------------------------------------------------ */
@@ -147,28 +139,28 @@ static int cfg_params(const cfg_t *c, mehas_params_t *p)
     int rc = 0;
     unsigned k;
     mehas_params_default(p);
-    rc |= mehas_params_set(p, MEHAS_PARAM_NODE_ID, 0, f32(1));
-    rc |= mehas_params_set(p, MEHAS_PARAM_PERIOD_US, 0, f32(c->period_us));
-    rc |= mehas_params_set(p, MEHAS_PARAM_CONSENSUS_DIVIDER, 0, f32(c->divider));
-    rc |= mehas_params_set(p, MEHAS_PARAM_LINEARIZATION, 0, f32(c->lin));
-    rc |= mehas_params_set(p, MEHAS_PARAM_OBSERVER, 0, f32(c->obs));
-    for (k = 0; k < 6; k++) rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_THETA1 + k), 0, f32(c->theta[k]));
-    rc |= mehas_params_set(p, MEHAS_PARAM_SUPPLY_PRESSURE_PA, 0, f32(c->ps));
-    rc |= mehas_params_set(p, MEHAS_PARAM_PISTON_AREA_M2, 0, f32(c->area));
+    rc |= mehas_params_set(p, MEHAS_PARAM_NODE_ID, 0, mtest_f32(1));
+    rc |= mehas_params_set(p, MEHAS_PARAM_PERIOD_US, 0, mtest_f32(c->period_us));
+    rc |= mehas_params_set(p, MEHAS_PARAM_CONSENSUS_DIVIDER, 0, mtest_f32(c->divider));
+    rc |= mehas_params_set(p, MEHAS_PARAM_LINEARIZATION, 0, mtest_f32(c->lin));
+    rc |= mehas_params_set(p, MEHAS_PARAM_OBSERVER, 0, mtest_f32(c->obs));
+    for (k = 0; k < 6; k++) rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_THETA1 + k), 0, mtest_f32(c->theta[k]));
+    rc |= mehas_params_set(p, MEHAS_PARAM_SUPPLY_PRESSURE_PA, 0, mtest_f32(c->ps));
+    rc |= mehas_params_set(p, MEHAS_PARAM_PISTON_AREA_M2, 0, mtest_f32(c->area));
     for (k = 0; k < 3; k++) {
-        rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_KP0 + k), 0, f32(c->kp[k]));
-        rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_KV0 + k), 0, f32(c->kv[k]));
+        rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_KP0 + k), 0, mtest_f32(c->kp[k]));
+        rc |= mehas_params_set(p, (mehas_param_id_t)(MEHAS_PARAM_KV0 + k), 0, mtest_f32(c->kv[k]));
     }
-    rc |= mehas_params_set(p, MEHAS_PARAM_C, 0, f32(c->c));
-    rc |= mehas_params_set(p, MEHAS_PARAM_QD, 0, f32(c->qd));
-    rc |= mehas_params_set(p, MEHAS_PARAM_MD, 0, f32(c->md));
-    rc |= mehas_params_set(p, MEHAS_PARAM_LOCAL_GAIN_PER_S, 0, f32(c->l));
-    rc |= mehas_params_set(p, MEHAS_PARAM_VALVE_LIMIT_V, 0, f32(c->umax));
-    rc |= mehas_params_set(p, MEHAS_PARAM_SQRT_MARGIN_PA, 0, f32(c->margin));
-    rc |= mehas_params_set(p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, f32(c->timeout_us));
+    rc |= mehas_params_set(p, MEHAS_PARAM_C, 0, mtest_f32(c->c));
+    rc |= mehas_params_set(p, MEHAS_PARAM_QD, 0, mtest_f32(c->qd));
+    rc |= mehas_params_set(p, MEHAS_PARAM_MD, 0, mtest_f32(c->md));
+    rc |= mehas_params_set(p, MEHAS_PARAM_LOCAL_GAIN_PER_S, 0, mtest_f32(c->l));
+    rc |= mehas_params_set(p, MEHAS_PARAM_VALVE_LIMIT_V, 0, mtest_f32(c->umax));
+    rc |= mehas_params_set(p, MEHAS_PARAM_SQRT_MARGIN_PA, 0, mtest_f32(c->margin));
+    rc |= mehas_params_set(p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, mtest_f32(c->timeout_us));
     for (k = 0; k < c->n_nbrs; k++) {
-        rc |= mehas_params_set(p, MEHAS_PARAM_NBR_ID, k, f32(c->nbr_id[k]));
-        rc |= mehas_params_set(p, MEHAS_PARAM_NBR_WEIGHT, k, f32(c->nbr_w[k]));
+        rc |= mehas_params_set(p, MEHAS_PARAM_NBR_ID, k, mtest_f32(c->nbr_id[k]));
+        rc |= mehas_params_set(p, MEHAS_PARAM_NBR_WEIGHT, k, mtest_f32(c->nbr_w[k]));
     }
     return rc;
 }

@@ -22,13 +22,6 @@ static uint64_t rnd(void)
 static int32_t rnd32(void) { return (int32_t)(uint32_t)(rnd() >> 32); }
 static double urand(void) { return (double)(rnd() >> 11) * (1.0 / 9007199254740992.0); }
 
-static uint32_t f32(double v)
-{
-    float f = (float)v;
-    uint32_t b;
-    memcpy(&b, &f, sizeof b);
-    return b;
-}
 static double gval(mehas_gain_t g) { return ldexp((double)g.m, -g.e); }
 static double sat(double v) { return v > 2147483647.0 ? 2147483647.0 : (v < -2147483648.0 ? -2147483648.0 : v); }
 
@@ -42,8 +35,8 @@ static void test_gains(void)
         double b = pow(10.0, -8 + 16 * urand()) * (urand() < 0.5 ? -1 : 1);
         mehas_gain_t ga, gb, r;
         double fa = (double)(float)a, fb = (double)(float)b, e;
-        CHECK(mh_gain_from_f32(f32(a), &ga) == MEHAS_OK);
-        CHECK(mh_gain_from_f32(f32(b), &gb) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(mtest_f32(a), &ga) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(mtest_f32(b), &gb) == MEHAS_OK);
         CHECK(gval(ga) == fa); /* decoding a binary32 value is exact */
         CHECK(ga.m == 0 || (labs((long)ga.m) >= (1L << 29) && labs((long)ga.m) < (1L << 30)));
         r = mh_gain_mul(ga, gb);
@@ -105,7 +98,7 @@ static void test_gmul_acc(void)
         int32_t qx = (int32_t)(rnd() % 28), qr = (int32_t)(rnd() % 28);
         double ref, got;
         mh_acc_t acc;
-        CHECK(mh_gain_from_f32(f32(gv), &g) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
         ref = sat(gval(g) * ldexp((double)x, qr - qx));
         got = (double)mh_gmul(g, x, qx, qr);
         CHECK_MSG(fabs(got - ref) <= 0.5 + 1e-9 * fabs(ref), "gmul %.9g * %d: %.17g vs %.17g", gval(g), x, got, ref);
@@ -136,7 +129,7 @@ static void test_sqrt_div(void)
         int32_t num = rnd32() >> (rnd() % 31);
         int32_t d = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u));
         double ref, got;
-        CHECK(mh_gain_from_f32(f32(gv), &g) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
         ref = sat(ldexp((double)num, Q_U - Q_V) / (gval(g) * ldexp((double)d, -Q_PHI)));
         got = (double)mh_div_gs(num, Q_V, g, d, Q_PHI, Q_U);
         if (fabs(ref) < 2e9 && fabs(got - ref) > worst_div) worst_div = fabs(got - ref) / (1.0 + 1e-9 * fabs(ref));

@@ -7,13 +7,6 @@
 #include "mehas_node.h"
 #include "mtest.h"
 
-static uint32_t f32(float v)
-{
-    uint32_t b;
-    memcpy(&b, &v, sizeof b);
-    return b;
-}
-
 static unsigned char mem[8192];
 static uint8_t ctr_run, ctr_req, ctr_hb, ctr_estop;
 
@@ -63,25 +56,25 @@ static void test_state_machine(const mehas_core_vt_t *core)
     CHECK(mehas_node_init(&n, core, mem, 3, NULL, NULL, 0) == MEHAS_OK);
     CHECK(n.state == MEHAS_NODE_IDLE);
     /* parameter round trip and refusal */
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_THETA1, 0, f32(700.0f), &rsp) == 1);
-    CHECK(rsp.status == MEHAS_OK && rsp.value_f32 == f32(700.0f) && rsp.op == MEHAS_OP_WRITE);
-    CHECK(param_req(&n, MEHAS_OP_READ, MEHAS_PARAM_THETA1, 0, 0, &rsp) == 1 && rsp.value_f32 == f32(700.0f));
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_THETA1, 0, f32(-1.0f), &rsp) == 1 && rsp.status == MEHAS_ERR_RANGE);
-    CHECK(param_req(&n, MEHAS_OP_WRITE, 200, 0, f32(1.0f), &rsp) == 1 && rsp.status == MEHAS_ERR_PARAM_ID);
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_NPARAM_SUP_TIMEOUT_MS, 0, f32(250.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
-    CHECK(param_req(&n, MEHAS_OP_READ, MEHAS_NPARAM_SUP_TIMEOUT_MS, 0, 0, &rsp) == 1 && rsp.value_f32 == f32(250.0f));
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_NPARAM_SUP_TIMEOUT_MS, 0, f32(2.5f), &rsp) == 1 &&
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_THETA1, 0, mtest_f32(700.0f), &rsp) == 1);
+    CHECK(rsp.status == MEHAS_OK && rsp.value_f32 == mtest_f32(700.0f) && rsp.op == MEHAS_OP_WRITE);
+    CHECK(param_req(&n, MEHAS_OP_READ, MEHAS_PARAM_THETA1, 0, 0, &rsp) == 1 && rsp.value_f32 == mtest_f32(700.0f));
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_THETA1, 0, mtest_f32(-1.0f), &rsp) == 1 && rsp.status == MEHAS_ERR_RANGE);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, 200, 0, mtest_f32(1.0f), &rsp) == 1 && rsp.status == MEHAS_ERR_PARAM_ID);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_NPARAM_SUP_TIMEOUT_MS, 0, mtest_f32(250.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(param_req(&n, MEHAS_OP_READ, MEHAS_NPARAM_SUP_TIMEOUT_MS, 0, 0, &rsp) == 1 && rsp.value_f32 == mtest_f32(250.0f));
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_NPARAM_SUP_TIMEOUT_MS, 0, mtest_f32(2.5f), &rsp) == 1 &&
           rsp.status == MEHAS_ERR_NOT_INTEGER);
     CHECK(param_req(&n, MEHAS_OP_SAVE, 0, 0, 0, &rsp) == 1 && rsp.status == MEHAS_ERR_STATE); /* no storage */
     /* neighbour 2 */
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_NBR_ID, 0, f32(2.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_NBR_WEIGHT, 0, f32(1.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_NBR_ID, 0, mtest_f32(2.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_NBR_WEIGHT, 0, mtest_f32(1.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
     /* a command for another node is ignored; ARM for all is not */
     run_cmd(&n, 4, MEHAS_CMD_ARM, 7, 0, 1000, &out);
     CHECK(n.state == MEHAS_NODE_IDLE);
     run_cmd(&n, 0, MEHAS_CMD_ARM, 7, 0, 1000, &out);
     CHECK(n.state == MEHAS_NODE_ARMED && n.run_id == 7);
-    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_THETA1, 0, f32(600.0f), &rsp) == 1 && rsp.status == MEHAS_ERR_STATE);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_THETA1, 0, mtest_f32(600.0f), &rsp) == 1 && rsp.status == MEHAS_ERR_STATE);
     run_cmd(&n, 0, MEHAS_CMD_START, 8, 0, 1000, &out); /* wrong run id */
     CHECK(n.state == MEHAS_NODE_ARMED);
     run_cmd(&n, 3, MEHAS_CMD_START, 7, 0, 1000, &out);
@@ -124,8 +117,8 @@ static void test_e2e_and_neighbours(const mehas_core_vt_t *core)
     mehas_sup_hb_wire_t hb = {1, 1};
     uint32_t crc0;
     mehas_params_default(&p);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, f32(2.0f)) == MEHAS_OK);
-    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 0, f32(1.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, mtest_f32(2.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 0, mtest_f32(1.0f)) == MEHAS_OK);
     CHECK(mehas_node_init(&n, core, mem, 1, &p, NULL, 0) == MEHAS_OK);
     run_cmd(&n, 0, MEHAS_CMD_ARM, 1, 0, 0, &out);
     run_cmd(&n, 0, MEHAS_CMD_START, 1, 0, 0, &out);

@@ -211,13 +211,6 @@ static void test_loop_equals_sil(const char *path, const mehas_core_vt_t *core, 
            core->name, n_periods, diffs == 0 ? "loop == SIL for every x and u" : "loop DIFFERS from SIL", frames_sent);
 }
 
-static uint32_t f32(float v)
-{
-    uint32_t b;
-    memcpy(&b, &v, sizeof b);
-    return b;
-}
-
 static void param_write_then_save(uint8_t node, uint8_t id, float v)
 {
     mehas_frame_t f;
@@ -225,7 +218,7 @@ static void param_write_then_save(uint8_t node, uint8_t id, float v)
     memset(&q, 0, sizeof q);
     q.op = MEHAS_OP_WRITE;
     q.param_id = id;
-    q.value_f32 = f32(v);
+    q.value_f32 = mtest_f32(v);
     mehas_pack_param_req(&f, node, mehas_counter_next(&ctr_req), &q);
     to_all(&f);
     q.op = MEHAS_OP_SAVE;
@@ -245,15 +238,15 @@ static void test_storage_sensor_fault_estop(const mehas_core_vt_t *core)
     CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
     param_write_then_save(4, MEHAS_PARAM_THETA1, 640.0f);
     mehas_node_loop_period(&loops[0]);
-    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == f32(640.0f));
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == mtest_f32(640.0f));
     CHECK(fake[0].nv_len > sizeof(mehas_params_t));
     /* reboot: the stored set comes back */
     CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
-    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == f32(640.0f));
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == mtest_f32(640.0f));
     /* a corrupted record is refused: defaults */
     fake[0].nv[9] ^= 0x40u;
     CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
-    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits != f32(640.0f));
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits != mtest_f32(640.0f));
     /* a failed sensor read while running faults the node and the valve goes safe */
     while (fake[0].tail != fake[0].head) mehas_node_loop_period(&loops[0]);
     run_cmd_all(MEHAS_CMD_ARM, 5, 0);
