@@ -15,7 +15,6 @@
 #include <errno.h>
 #include <math.h>
 #include <poll.h>
-#include <sched.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -493,13 +492,7 @@ int main(int argc, char **argv)
             return 1;
         }
     }
-    if (rt_prio > 0) {
-        struct sched_param sp;
-        memset(&sp, 0, sizeof sp);
-        sp.sched_priority = (int)rt_prio;
-        if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0)
-            fprintf(stderr, "mehas-emu: SCHED_FIFO priority %ld not permitted (%s): needs root or CAP_SYS_NICE; continuing with the default scheduler\n", rt_prio, strerror(errno));
-    }
+    if (rt_prio > 0) mehas_sched_fifo("mehas-emu", (int)rt_prio);
     if (mehas_bus_open(&e.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: field bus: %s\n", err); return 1; }
     {
         mehas_bus_filter_t fl[1];

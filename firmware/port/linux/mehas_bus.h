@@ -91,4 +91,8 @@ int mehas_bus_send_wait(mehas_bus_t *bus, const mehas_frame_t *f);
 /* CLOCK_MONOTONIC in microseconds (the clock of rx_time_us and of the real-time loops). */
 uint64_t mehas_mono_us(void);
 
+/* Asks for SCHED_FIFO at priority prio (1..99) for the calling process; when not permitted,
+ * says so on stderr, prefixed with prog, and the process goes on with the default scheduler. */
+void mehas_sched_fifo(const char *prog, int prio);
+
 #endif

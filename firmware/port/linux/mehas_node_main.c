@@ -14,7 +14,6 @@
 #define _GNU_SOURCE
 #include <errno.h>
 #include <poll.h>
-#include <sched.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -159,15 +158,40 @@ static void lockstep_wait(ctx_t *c, uint32_t k, uint8_t missing[128], mehas_node
     }
 }
 
+/* A period's sensor pair, assembled from this node's IO_SENS_A and IO_SENS_B frames with equal
+ * counters (the emulator's sample of one period). */
+typedef struct {
+    mehas_sensors_t s, pend;     /* the newest complete pair; the pair being assembled */
+    int have_a, have_b, have_sample;
+    uint8_t ctr_a, ctr_b, sample_ctr;
+    uint64_t sample_us;          /* when the newest pair completed */
+} sensor_pair_t;
+
+/* Feeds one I/O-bus frame; returns 1 when it completes a pair (then s, sample_ctr and sample_us
+ * are that pair's). */
+static int sensor_pair_feed(ctx_t *c, sensor_pair_t *p, const mehas_frame_t *f, uint64_t now_us)
+{
+    const int which = mehas_node_on_io_frame(&c->node, f, &p->pend);
+    if (which == 1) { p->have_a = 1; p->ctr_a = mehas_frame_counter(f); }
+    if (which == 2) { p->have_b = 1; p->ctr_b = mehas_frame_counter(f); }
+    if (!(p->have_a && p->have_b && p->ctr_a == p->ctr_b)) return 0;
+    p->have_a = p->have_b = 0;
+    p->s = p->pend;
+    p->sample_ctr = p->ctr_a;
+    p->sample_us = now_us;
+    p->have_sample = 1;
+    return 1;
+}
+
 static int run_lockstep(ctx_t *c)
 {
     mehas_node_out_t out = {0};
-    mehas_sensors_t s = {0, 0, 0};
-    int have_a = 0, have_b = 0;
-    uint8_t ctr_a = 0, ctr_b = 0, last_state = c->node.state, last_fault = c->node.fault;
+    sensor_pair_t pair;
+    uint8_t last_state = c->node.state, last_fault = c->node.fault;
     uint8_t missing[128] = {0};
     uint32_t k_next = 0, seq_errors = 0;
     struct pollfd pf[2];
+    memset(&pair, 0, sizeof pair);
     pf[0].fd = c->field.rx_fd;
     pf[0].events = POLLIN;
     pf[1].fd = c->io.rx_fd;
@@ -185,28 +209,19 @@ static int run_lockstep(ctx_t *c)
         drain_field(c, &out, 0);
         flush(c, &out);
         while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
-            int which = mehas_node_on_io_frame(&c->node, &f, &s);
-            if (which == 1) {
-                have_a = 1;
-                ctr_a = mehas_frame_counter(&f);
-            } else if (which == 2) {
-                have_b = 1;
-                ctr_b = mehas_frame_counter(&f);
-            }
-            if (have_a && have_b && ctr_a == ctr_b) {
+            if (sensor_pair_feed(c, &pair, &f, mehas_mono_us())) {
                 uint8_t prev = c->node.state;
                 if (c->node.state == MEHAS_NODE_RUNNING) {
-                    if (ctr_a != (uint8_t)(k_next % MEHAS_COUNTER_MOD)) {
+                    if (pair.sample_ctr != (uint8_t)(k_next % MEHAS_COUNTER_MOD)) {
                         seq_errors++;
                         fprintf(stderr, "mehas-node %u: sensor pair counter %u, expected %u (period %u)\n",
-                                c->node.node_id, ctr_a, k_next % MEHAS_COUNTER_MOD, k_next);
+                                c->node.node_id, pair.sample_ctr, k_next % MEHAS_COUNTER_MOD, k_next);
                     }
                     lockstep_wait(c, k_next, missing, &out);
                 }
-                (void)mehas_node_period(&c->node, k_next, &s, mehas_mono_us(), ctr_a, &out);
+                (void)mehas_node_period(&c->node, k_next, &pair.s, mehas_mono_us(), pair.sample_ctr, &out);
                 flush(c, &out);
                 if (prev == MEHAS_NODE_RUNNING) k_next++;
-                have_a = have_b = 0;
                 /* a fast lockstep keeps this loop busy: commands (STOP, ESTOP, parameter
                  * requests), heartbeats and the supervisor timeout must not wait for the I/O
                  * queue to run dry */
@@ -249,38 +264,19 @@ static uint64_t sample_tick(uint64_t tick_now, uint32_t t0_tick, uint8_t ctr)
  * that command carries the held pair's counter, and the emulator keeps the previous command. */
 #define MEHAS_RT_MAX_CATCHUP 8u /* overrun periods stepped with the held pair; beyond: skipped */
 
-typedef struct {
-    mehas_sensors_t s, pend;     /* the newest complete pair; the pair being assembled */
-    int have_a, have_b, have_sample;
-    uint8_t ctr_a, ctr_b, sample_ctr;
-    uint64_t sample_us;          /* when the newest pair completed */
-} rt_sensors_t;
-
 /* Reads the I/O bus; returns 1 when a new complete pair came in. */
-static int rt_read_io(ctx_t *c, rt_sensors_t *r, uint64_t now_us)
+static int rt_read_io(ctx_t *c, sensor_pair_t *r, uint64_t now_us)
 {
     mehas_frame_t f;
     int fresh = 0;
-    while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
-        int which = mehas_node_on_io_frame(&c->node, &f, &r->pend);
-        if (which == 1) { r->have_a = 1; r->ctr_a = mehas_frame_counter(&f); }
-        if (which == 2) { r->have_b = 1; r->ctr_b = mehas_frame_counter(&f); }
-        if (r->have_a && r->have_b && r->ctr_a == r->ctr_b) {
-            r->have_a = r->have_b = 0;
-            r->s = r->pend;
-            r->sample_ctr = r->ctr_a;
-            r->sample_us = now_us;
-            r->have_sample = 1;
-            fresh = 1;
-        }
-    }
+    while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) fresh |= sensor_pair_feed(c, r, &f, now_us);
     return fresh;
 }
 
 static int run_realtime(ctx_t *c)
 {
     mehas_node_out_t out = {0};
-    rt_sensors_t r;
+    sensor_pair_t r;
     int have_last = 0;
     uint8_t last_state = c->node.state, last_fault = c->node.fault;
     uint64_t last_tick = 0, boundary_us, compute_by_us;
@@ -456,13 +452,7 @@ int main(int argc, char **argv)
     }
     if (sup_timeout >= 0) cfg.sup_timeout_ms = (uint32_t)sup_timeout;
 
-    if (rt_prio > 0) {
-        struct sched_param sp;
-        memset(&sp, 0, sizeof sp);
-        sp.sched_priority = rt_prio;
-        if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0)
-            fprintf(stderr, "mehas-node: SCHED_FIFO priority %d not permitted (%s): needs root or CAP_SYS_NICE; continuing with the default scheduler\n", rt_prio, strerror(errno));
-    }
+    if (rt_prio > 0) mehas_sched_fifo("mehas-node", rt_prio);
     if (lock_mem && mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
         fprintf(stderr, "mehas-node: mlockall not permitted (%s): needs CAP_IPC_LOCK or a higher RLIMIT_MEMLOCK; continuing unlocked\n", strerror(errno));
 
