@@ -70,9 +70,9 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     uint64_t now_us, period_us;
     int rc;
     if (L == 0) return MEHAS_ERR_ARG;
-    mehas_port_valve_safe();
     rc = mehas_port_init();
     if (rc != MEHAS_OK) return rc;
+    mehas_port_valve_safe(); /* the first thing once the port is up: valve at 0 V until a run */
     if (params != 0) p = *params; else mehas_params_default(&p);
     if (cfg != 0) c = *cfg; else mehas_node_cfg_default(&c);
     (void)nv_load(0, &p, &c); /* a stored set wins; none (or a bad CRC): the given one */
