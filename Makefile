@@ -222,3 +222,8 @@ demo: all ## the paper's Section 4 experiment end to end on the default bus; res
 
 clean: ## remove build products
 	rm -rf $(BUILD)
+
+# ---- feature makefiles: one per area (fuzzing, target images, target bench, ...) ---------------
+# Each mk/*.mk adds its own targets and, where it belongs in `make test`, a prerequisite of
+# `test` (e.g. `test: test-fuzz-short`). `make help` lists their `## ` targets too.
+-include $(sort $(wildcard mk/*.mk))
