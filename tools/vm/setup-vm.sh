@@ -37,7 +37,7 @@ apt_update() {
     [ "$apt_updated" = 1 ] && return 0
     is_root || return 1
     log "apt-get update"
-    apt-get update -qq >&2 || return 1
+    apt-get -o DPkg::Lock::Timeout=900 update -qq >&2 || return 1
     apt_updated=1
 }
 
@@ -55,7 +55,7 @@ if [ ${#missing[@]} -gt 0 ]; then
     if is_root; then
         apt_update || die "apt-get update failed"
         log "installing Debian packages: ${missing[*]}"
-        apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2 \
+        apt-get -o DPkg::Lock::Timeout=900 install -y -qq --no-install-recommends "${missing[@]}" >&2 \
             || die "apt-get install ${missing[*]} failed"
     else
         echo "setup-vm: missing Debian packages. Run: sudo apt-get install -y --no-install-recommends ${missing[*]}" >&2
