@@ -184,7 +184,8 @@ $(BIN)/test_fixed_prims: tests/c/test_fixed_prims.c firmware/core/src/mehas_gain
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) -DMEHAS_NUMERIC_FIXED $(INC) -Ifirmware/core/src tests/c/test_fixed_prims.c firmware/core/src/mehas_gain.c -lm -o $@
 
-test: all test-cross test-c test-py test-vcan ## run every test
+test: all test-cross test-c test-py test-vcan ## run every test; the last line says whether the VM suite ran
+	@echo "make test: every suite passed; $$(cat $(BUILD)/vm/status 2>/dev/null || echo 'vcan suite: no status')"
 
 test-c: $(C_TESTS) $(C_TESTS_NETNS) ## C unit tests (UBSan/ASan)
 	@set -e; for t in $(C_TESTS); do $$t; done
@@ -205,7 +206,8 @@ test-py: bins venv ## Python tests (oracle, SIL, protocol, HIL over the user-spa
 
 # SocketCAN needs a kernel that has it: the bench runs in a micro-VM (tools/vm). A VM that cannot
 # start makes the tests SKIP, with the reason printed (-rs); they never pass without running.
-test-vcan: bins venv ## HIL over SocketCAN vcan, inside a micro-VM
+test-vcan: bins venv ## HIL over SocketCAN vcan, inside a micro-VM (only what needs kernel SocketCAN)
+	@rm -f $(BUILD)/vm/status
 	@bash tools/vm/setup-vm.sh >/dev/null || echo "test-vcan: VM setup failed; the vcan tests will report SKIP"
 	@PYTHONPATH=$(GEN)/py $(PY) -m pytest -q -rs -p no:cacheprovider tests/vcan
 

@@ -34,7 +34,7 @@ fi
 trap '"$M" bench down --dir "$OUT/bench" >/dev/null 2>&1 || true' EXIT
 "$M" bench up "$OUT/kp1.toml" --bus "$BUS" --dir "$OUT/bench"
 for k in 1 2 3; do
-    "$M" run "$OUT/kp$k.toml" --bus "$BUS" --log "$OUT/kp$k.lcmlog" --run-id "$k"
+    "$M" run "$OUT/kp$k.toml" --bus "$BUS" --log "$OUT/kp$k.lcmlog" --run-id "$k" --bench-dir "$OUT/bench"
 done
 "$M" bench down --dir "$OUT/bench"
 trap - EXIT

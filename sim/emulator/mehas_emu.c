@@ -23,6 +23,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <lcm/eventlog.h>
 #include <lcm/lcm.h>
 #include "mehas_io_sample_t.h"
 #include "mehas_truth_t.h"
@@ -204,25 +205,92 @@ static void send_run_cmd(emu_t *e, uint8_t cmd)
 
 typedef struct {
     FILE *csv;
+    int csv_digits; /* significant digits per value (17 round-trips a double) */
     char csv_tmp[4096];
     const char *csv_path;
     lcm_t *lcm;
     unsigned lcm_every;
     uint64_t published;
+    /* --truth-log DIR: every period's truth and I/O sample, one LCM log file per run, written
+     * as DIR/run-<id>.lcmlog.part and renamed to DIR/run-<id>.lcmlog when the run ends. This is
+     * the lossless record (udpm has no flow control); the live publication is for monitoring. */
+    const char *truth_dir;
+    lcm_eventlog_t *tlog;
+    char tlog_part[4096], tlog_final[4096];
+    int64_t tlog_events;
+    int tlog_failed;
 } out_t;
+
+static int truth_log_open(out_t *o, uint16_t run_id)
+{
+    if (o->truth_dir == NULL) return 0;
+    if (strlen(o->truth_dir) > sizeof o->tlog_final - 32u) {
+        fprintf(stderr, "mehas-emu: --truth-log: path too long\n");
+        return -1;
+    }
+    snprintf(o->tlog_final, sizeof o->tlog_final, "%s/run-%u.lcmlog", o->truth_dir, run_id);
+    snprintf(o->tlog_part, sizeof o->tlog_part, "%s/run-%u.lcmlog.part", o->truth_dir, run_id);
+    (void)remove(o->tlog_final); /* a stale log of an earlier run with the same id */
+    o->tlog = lcm_eventlog_create(o->tlog_part, "w");
+    o->tlog_events = 0;
+    o->tlog_failed = 0;
+    if (o->tlog == NULL) {
+        fprintf(stderr, "mehas-emu: --truth-log %s: cannot create %s: %s\n", o->truth_dir, o->tlog_part, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+static void truth_log_event(out_t *o, const char *channel, int64_t utime, void *data, int len)
+{
+    lcm_eventlog_event_t ev;
+    if (o->tlog == NULL || o->tlog_failed || len < 0) return;
+    ev.eventnum = o->tlog_events;
+    ev.timestamp = utime;
+    ev.channellen = (int32_t)strlen(channel);
+    ev.datalen = len;
+    ev.channel = (char *)channel;
+    ev.data = data;
+    if (lcm_eventlog_write_event(o->tlog, &ev) != 0) {
+        fprintf(stderr, "mehas-emu: --truth-log: write to %s failed: %s (the log stops here)\n", o->tlog_part, strerror(errno));
+        o->tlog_failed = 1;
+        return;
+    }
+    o->tlog_events++;
+}
+
+/* Closes the run's truth log; renames it to its final name only when every event was written. */
+static int truth_log_close(out_t *o)
+{
+    int rc = 0;
+    if (o->tlog == NULL) return 0;
+    if (fflush(o->tlog->f) != 0 || fsync(fileno(o->tlog->f)) != 0) o->tlog_failed = 1;
+    lcm_eventlog_destroy(o->tlog);
+    o->tlog = NULL;
+    if (o->tlog_failed) {
+        fprintf(stderr, "mehas-emu: --truth-log: %s is incomplete; left as .part\n", o->tlog_part);
+        rc = -1;
+    } else if (rename(o->tlog_part, o->tlog_final) != 0) {
+        fprintf(stderr, "mehas-emu: --truth-log: rename to %s: %s\n", o->tlog_final, strerror(errno));
+        rc = -1;
+    }
+    return rc;
+}
 
 static void emit_row(emu_t *e, out_t *o, uint64_t k, const double *u, const double *dh, const uint8_t *st)
 {
     size_t i, n = e->scn.n_nodes;
-    double t = (double)k / e->scn.rate_hz;
+    double t = (double)k * (1.0 / e->scn.rate_hz); /* as SIL writes it: t_k = k T */
     if (o->csv) {
-        fprintf(o->csv, "%.10g", t);
+        const int d = o->csv_digits;
+        fprintf(o->csv, "%.*g", d, t);
         for (i = 0; i < n; i++)
-            fprintf(o->csv, ",%.10g,%.10g,%.10g,%.10g,%.10g", e->plant.x[i][0], e->plant.x[i][1], e->plant.x[i][2], u[i],
-                    dh[i]);
+            fprintf(o->csv, ",%.*g,%.*g,%.*g,%.*g,%.*g", d, e->plant.x[i][0], d, e->plant.x[i][1], d, e->plant.x[i][2], d,
+                    u[i], d, dh[i]);
         fputc('\n', o->csv);
     }
-    if (o->lcm && k % o->lcm_every == 0) {
+    if ((o->lcm && k % o->lcm_every == 0) || o->tlog) {
+        const int publish = o->lcm != NULL && k % o->lcm_every == 0;
         static double x1[MAXN], x2[MAXN], x3[MAXN], uu[MAXN], dd[MAXN], ld[MAXN];
         static int8_t ns[MAXN];
         mehas_truth_t m;
@@ -247,7 +315,12 @@ static void emit_row(emu_t *e, out_t *o, uint64_t k, const double *u, const doub
         m.dhat_m_s2 = dd;
         m.load_N = ld;
         m.node_state = ns;
-        if (mehas_truth_t_publish(o->lcm, "MEHAS_TRUTH", &m) == 0) o->published++;
+        if (publish && mehas_truth_t_publish(o->lcm, "MEHAS_TRUTH", &m) == 0) o->published++;
+        if (o->tlog) {
+            static uint8_t buf[64 + MAXN * 8 * 7];
+            int len = mehas_truth_t_encode(buf, 0, (int)sizeof buf, &m);
+            truth_log_event(o, "MEHAS_TRUTH", m.utime, buf, len);
+        }
         {
             static double m1[MAXN], m2[MAXN], m3[MAXN];
             mehas_io_sample_t io;
@@ -264,7 +337,12 @@ static void emit_row(emu_t *e, out_t *o, uint64_t k, const double *u, const doub
             io.x2_meas_m_s = m2;
             io.x3_meas_N = m3;
             io.u_V = uu;
-            (void)mehas_io_sample_t_publish(o->lcm, "MEHAS_IO", &io);
+            if (publish) (void)mehas_io_sample_t_publish(o->lcm, "MEHAS_IO", &io);
+            if (o->tlog) {
+                static uint8_t buf[64 + MAXN * 8 * 4];
+                int len = mehas_io_sample_t_encode(buf, 0, (int)sizeof buf, &io);
+                truth_log_event(o, "MEHAS_IO", io.utime, buf, len);
+            }
         }
     }
 }
@@ -429,10 +507,13 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
 
 static const char *const usage =
     "usage: mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv] [--lcm URL|none]\n"
-    "                 [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS] [--start-timeout-s S]\n"
+    "                 [--csv-digits D] [--lcm-every N] [--truth-log DIR] [--wait-start] [--run-id N] [--node-timeout-ms MS] [--start-timeout-s S]\n"
     "                 [--duration-s S] [--rt-prio P] [--quiet]\n"
     "  BUS as for mehas-node (docs/node.md). --lcm default: udpm://239.255.76.67:7667?ttl=0\n"
     "  --wait-start   wait for a supervisor's ARM/START instead of starting the run itself; a STOP ends the run\n"
+    "  --csv-digits D significant digits per CSV value, 6..17 (default 10; 17 round-trips a double exactly)\n"
+    "  --truth-log DIR  every period's truth and I/O sample into DIR/run-<run id>.lcmlog (LCM log format,\n"
+    "                 renamed from .part when the run ends): the lossless record; udpm may drop under load\n"
     "  --serve        with --wait-start: after each run, reset the plant and wait for the next START\n"
     "  --rt-prio P    SCHED_FIFO priority P, 1..99 (needs root or CAP_SYS_NICE; real-time mode)\n";
 
@@ -452,6 +533,7 @@ int main(int argc, char **argv)
     memset(&e, 0, sizeof e);
     memset(&o, 0, sizeof o);
     o.lcm_every = 1;
+    o.csv_digits = 10;
     e.run_id = 1;
     for (a = 1; a < argc; a++) {
         const char *s = argv[a];
@@ -463,6 +545,8 @@ int main(int argc, char **argv)
         else if (!strcmp(s, "--realtime")) mode = 1;
         else if (!strcmp(s, "--csv") && more) o.csv_path = argv[++a];
         else if (!strcmp(s, "--lcm") && more) lcm_url = argv[++a];
+        else if (!strcmp(s, "--truth-log") && more) o.truth_dir = argv[++a];
+        else if (!strcmp(s, "--csv-digits") && more) { char *end; long v = strtol(argv[++a], &end, 10); if (*end || v < 6 || v > 17) { fprintf(stderr, "mehas-emu: --csv-digits: an integer 6..17\n"); return 2; } o.csv_digits = (int)v; }
         else if (!strcmp(s, "--lcm-every") && more) { long v = atol(argv[++a]); if (v < 1) { fprintf(stderr, "mehas-emu: --lcm-every: a positive integer\n"); return 2; } o.lcm_every = (unsigned)v; }
         else if (!strcmp(s, "--wait-start")) wait_start = 1;
         else if (!strcmp(s, "--serve")) serve = 1;
@@ -538,10 +622,16 @@ int main(int argc, char **argv)
             for (i = 0; i < e.scn.n_nodes; i++) fprintf(o.csv, ",x1_%zu,x2_%zu,x3_%zu,u_%zu,dhat_%zu", i + 1, i + 1, i + 1, i + 1, i + 1);
             fputc('\n', o.csv);
         }
+        if (truth_log_open(&o, e.run_id) != 0) return 1;
         if (!e.quiet) fprintf(stderr, "mehas-emu: run %u started, %llu periods\n", e.run_id, (unsigned long long)n_periods);
         t0 = mehas_mono_us();
         done = mode ? run_realtime(&e, &o, n_periods) : run_lockstep(&e, &o, n_periods, node_timeout_ms);
         if (!wait_start) send_run_cmd(&e, MEHAS_CMD_STOP);
+        if (o.tlog != NULL) {
+            int64_t logged = o.tlog_events / 2;
+            if (truth_log_close(&o) != 0 && !serve) return 1;
+            if (!e.quiet) fprintf(stderr, "mehas-emu: truth log %s: %lld periods\n", o.tlog_final, (long long)logged);
+        }
         if (o.csv) {
             if (fclose(o.csv) != 0 || rename(o.csv_tmp, o.csv_path) != 0) {
                 fprintf(stderr, "mehas-emu: --csv %s: %s\n", o.csv_path, strerror(errno));

@@ -19,19 +19,21 @@
 #include "sil_run.h"
 
 static const char *const usage =
-    "usage: mehas-sil SCENARIO.toml [--numeric float|fixed] [-o OUT.csv] [--duration-s S] [--every N] [--quiet]\n"
+    "usage: mehas-sil SCENARIO.toml [--numeric float|fixed] [-o OUT.csv] [--duration-s S] [--every N] [--digits D] [--quiet]\n"
     "  Runs N controller cores and the nonlinear plant in lockstep and writes the truth as CSV\n"
     "  (t,x1_1,x2_1,x3_1,u_1,dhat_1,x1_2,...; one row per control period, SI units).\n"
     "  --numeric     core build: float (default) or fixed\n"
     "  -o FILE       output CSV (default sil.csv; '-' for stdout)\n"
     "  --duration-s  override [run] duration_s\n"
     "  --every N     write every N-th period only (default 1)\n"
+    "  --digits D    significant digits per CSV value, 6..17 (default 10; 17 round-trips every double exactly)\n"
     "  --quiet       no summary line on stderr\n"
     "  --print-params  print each node's core parameter set (parameter-file format, docs/node.md) and exit\n";
 
 typedef struct {
     FILE *f;
     unsigned every;
+    int digits;
     uint64_t k;
     int header_done;
     int io_error;
@@ -52,10 +54,10 @@ static int csv_row(void *user, const sil_row_t *r)
     if (c->k++ % c->every != 0) {
         return 0;
     }
-    fprintf(c->f, "%.10g", r->t_s);
+    fprintf(c->f, "%.*g", c->digits, r->t_s);
     for (i = 0; i < r->n_nodes; i++) {
-        fprintf(c->f, ",%.10g,%.10g,%.10g,%.10g,%.10g", r->x[i][0], r->x[i][1], r->x[i][2], r->u_V[i],
-                r->dhat_m_s2[i]);
+        fprintf(c->f, ",%.*g,%.*g,%.*g,%.*g,%.*g", c->digits, r->x[i][0], c->digits, r->x[i][1], c->digits, r->x[i][2],
+                c->digits, r->u_V[i], c->digits, r->dhat_m_s2[i]);
     }
     if (fputc('\n', c->f) == EOF) {
         c->io_error = 1;
@@ -75,6 +77,7 @@ int main(int argc, char **argv)
     const char *scn_path = NULL, *out_path = "sil.csv", *numeric = "float";
     double duration_override = -1.0;
     unsigned every = 1;
+    int digits = 10;
     int quiet = 0, print_params = 0, a;
     static scenario_t scn;
     char err[512], tmp_path[4096];
@@ -106,6 +109,13 @@ int main(int argc, char **argv)
                 return bad_input("--every: must be an integer from 1 to 1000000");
             }
             every = (unsigned)v;
+        } else if (strcmp(s, "--digits") == 0 && a + 1 < argc) {
+            char *end;
+            long v = strtol(argv[++a], &end, 10);
+            if (*end != '\0' || v < 6 || v > 17) {
+                return bad_input("--digits: must be an integer from 6 to 17");
+            }
+            digits = (int)v;
         } else if (strcmp(s, "--quiet") == 0) {
             quiet = 1;
         } else if (strcmp(s, "--print-params") == 0) {
@@ -172,6 +182,7 @@ int main(int argc, char **argv)
 
     memset(&csv, 0, sizeof csv);
     csv.every = every;
+    csv.digits = digits;
     if (strcmp(out_path, "-") == 0) {
         csv.f = stdout;
         tmp_path[0] = '\0';

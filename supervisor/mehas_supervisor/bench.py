@@ -76,8 +76,11 @@ def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAU
     pids = {}
     procs = []
     log = open(state_dir / "emu.log", "w")
+    truth_dir = state_dir / "truth"   # every period's truth, one LCM log per run (truthlog.py)
+    truth_dir.mkdir(exist_ok=True)
     emu = subprocess.Popen([str(BIN / "mehas-emu"), "--bus", bus, "--scenario", str(scenario), "--lockstep",
-                            "--wait-start", "--serve", "--lcm", lcm_url, "--lcm-every", str(lcm_every)],
+                            "--wait-start", "--serve", "--lcm", lcm_url, "--lcm-every", str(lcm_every),
+                            "--truth-log", str(truth_dir.resolve())],
                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     pids["emulator"] = emu.pid
     procs.append(emu)
@@ -90,7 +93,8 @@ def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAU
         procs.append(p)
     (state_dir / "bench.json").write_text(json.dumps({"bus": bus, "scenario": str(scenario), "numeric": numeric,
                                                       "n_nodes": n, "pids": pids, "lcm": lcm_url,
-                                                      "lcm_every": lcm_every, "started": time.time()}, indent=1))
+                                                      "lcm_every": lcm_every, "truth_dir": str(truth_dir.resolve()),
+                                                      "started": time.time()}, indent=1))
     try:
         with Link(bus) as link:
             link.wait_nodes(range(1, n + 1), lambda v: v.state == 1, "every node IDLE", timeout_s)

@@ -102,11 +102,14 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--lcm", default=runner.DEFAULT_LCM)
     ap.add_argument("--sup-timeout-ms", type=int, default=500, help="nodes stop if the supervisor falls silent this long")
     ap.add_argument("--no-push", action="store_true", help="do not push the scenario's parameters first")
+    ap.add_argument("--bench-dir", help="state folder of a local `mehas bench up` (default $MEHAS_BENCH_DIR or out/bench): its "
+                    "emulator's every-period truth is merged into the log")
     a = ap.parse_args(argv)
     if not Path(a.scenario).is_file():
         print(f"mehas run: {a.scenario}: no such file", file=sys.stderr)
         return 2
-    return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push)
+    return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push,
+                      bench_dir=Path(a.bench_dir) if a.bench_dir else None)
 
 
 COMMANDS = {

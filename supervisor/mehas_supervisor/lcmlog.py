@@ -26,11 +26,14 @@ def now_us() -> int:
 
 
 class LogWriter:
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, append_after: int | None = None):
+        """A new log at path, or (append_after = the number of events already in it) more
+        events at the end of an existing one."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
-        self.events = 0
+        flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | (0 if append_after is not None else os.O_TRUNC)
+        self.fd = os.open(self.path, flags, 0o644)
+        self.events = append_after or 0
         self.bytes = 0
 
     def write_raw(self, channel: str, data: bytes, utime: int | None = None) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import lcm
 
-from . import __version__, protocol
+from . import __version__, protocol, truthlog
 from .lcmlog import LogWriter, now_us
 from .lcmtypes import (can_frame_t, fault_t, node_state_t, param_set_t, run_meta_t, run_stats_t, status_t,
                        truth_t)
@@ -80,7 +80,8 @@ class Progress:
 
 
 def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm_url: str = DEFAULT_LCM,
-        sup_timeout_ms: int = 500, stall_s: float = 10.0, push: bool = True, design_json: str = "") -> int:
+        sup_timeout_ms: int = 500, stall_s: float = 10.0, push: bool = True, design_json: str = "",
+        bench_dir: Path | None = None) -> int:
     scenario = Path(scenario).resolve()
     text = scenario.read_text()
     scn = tomllib.loads(text)
@@ -94,6 +95,13 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
     run_id = run_id if run_id is not None else int(time.time()) % 65535 + 1
     sets = node_param_sets(scenario) if push else {}
 
+    # the lossless truth: the local emulated bench's own log of every period (truthlog.py)
+    from .bench import DEFAULT_DIR as _BENCH_DIR
+    bench_dir = Path(bench_dir or os.environ.get("MEHAS_BENCH_DIR") or _BENCH_DIR)
+    truth_dir = truthlog.bench_truth_dir(bench_dir, bus)
+    if truth_dir is None:
+        sys.stderr.write(f"mehas run: no local emulated bench on {bus} in {bench_dir} (--bench-dir): the log keeps "
+                         f"the truth heard live over LCM, which may drop messages\n")
     writer = LogWriter(log_path)
     wlock = threading.Lock()
 
@@ -307,6 +315,19 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         lt.join(timeout=2)
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
+        merged = None
+        if truth_dir is not None and meta.start_utime:
+            with wlock:
+                writer.close()
+                elog = truthlog.wait_for_run_log(truth_dir, run_id % 65536, stall_s)
+                if elog is None:
+                    sys.stderr.write(f"mehas run: WARNING: the emulator's truth log of run {run_id} did not appear in "
+                                     f"{truth_dir}; the log keeps the truth heard live\n")
+                    writer = LogWriter(log_path, append_after=writer.events)
+                else:
+                    merged = truthlog.merge(log_path, elog, run_id)
+                    writer = LogWriter(log_path, append_after=merged.events)
+                    elog.unlink()  # it is in the run log now
         every = max(truth["every"], 1)
         stats = run_stats_t()
         stats.utime, stats.run_id, stats.n_nodes = now_us(), run_id, n
@@ -317,8 +338,13 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         stats.crc_failures, stats.bad_dlc = bad.get("crc", 0), bad.get("dlc", 0)
         stats.unknown_ids = bad.get("unknown", 0) + bad.get("counter", 0)
         stats.late_frames = truth["late"]
-        stats.truth_messages = truth["n"]
-        stats.truth_messages_expected = int(math.ceil(periods / every))
+        if merged is not None:
+            # every period of the run; a run cut short (fault, interrupt) up to its last period
+            stats.truth_messages = merged.distinct_ticks
+            stats.truth_messages_expected = periods if rc == 0 else merged.last_tick + 1
+        else:
+            stats.truth_messages = truth["n"]
+            stats.truth_messages_expected = int(math.ceil(periods / every))
         wlog("MEHAS_RUN_STATS", stats)
         meta.utime = meta.end_utime = now_us()
         wlog("MEHAS_RUN_META", meta)
@@ -328,7 +354,8 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         sys.stderr.write(
             f"mehas run: run {run_id}: {sum(st_frames.values())} state frames "
             f"(expected {sum(stats.state_frames_expected)}), {sum(st_lost.values())} lost, {stats.crc_failures} CRC failures, "
-            f"{truth['n']} truth messages (expected {stats.truth_messages_expected}); log {log_path}\n")
+            f"{stats.truth_messages} truth messages (expected {stats.truth_messages_expected}"
+            f"{', every period, from the emulator' if merged is not None else ', heard live'}); log {log_path}\n")
         if rc == 0 and (missing or lost_truth > 0):
             sys.stderr.write(f"mehas run: WARNING: incomplete data: "
                              + (f"state frames missing from node(s) {missing}; " if missing else "")

@@ -22,6 +22,12 @@ import harness  # noqa: E402
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "sil: needs the mehas-sil binary (fails if missing)")
+    config.addinivalue_line("markers", "transport: exercises the bus transport itself (run again inside the "
+                                       "micro-VM on SocketCAN vcan)")
+
+
+def pytest_report_header(config):
+    return f"mehas time scale: {harness.time_scale():.2f} (wall-clock limits are multiplied by it; tools/timescale.py)"
 
 
 @pytest.fixture

@@ -7,6 +7,7 @@ import hashlib
 import math
 import os
 import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -259,3 +260,23 @@ def fmt_value(v: Any) -> str:
             return str(v)
         return f"{v:.6g}"
     return str(v)
+
+
+_TIME_SCALE: float | None = None
+
+
+def time_scale() -> float:
+    """How many times slower than the reference machine this one runs now (>= 1): the factor
+    every wall-clock limit in the tests is multiplied by. $MEHAS_TIME_SCALE when set (the
+    micro-VM's guest measures its own), else measured once per session by tools/timescale.py."""
+    global _TIME_SCALE
+    if _TIME_SCALE is None:
+        env = os.environ.get("MEHAS_TIME_SCALE")
+        if env:
+            _TIME_SCALE = max(1.0, float(env))
+        else:
+            sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
+            import timescale
+            _TIME_SCALE = timescale.measure()[0]
+            os.environ["MEHAS_TIME_SCALE"] = f"{_TIME_SCALE:.2f}"  # child processes inherit it
+    return _TIME_SCALE

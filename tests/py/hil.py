@@ -77,7 +77,7 @@ def run_bench(scn: Mapping[str, Any], workdir: Path, *, bus: str = "udp", numeri
         th = threading.Thread(target=during, args=(procs, emu), daemon=True)
         th.start()
     try:
-        rc = emu.wait(timeout=timeout_s)
+        rc = emu.wait(timeout=timeout_s * harness.time_scale())
     except subprocess.TimeoutExpired:
         emu.kill()
         rc = -999
@@ -114,3 +114,51 @@ def describe(res: HilResult) -> str:
     for i, log in res.node_logs.items():
         parts.append(f"--- node {i}\n{log[-1500:]}")
     return "\n".join(parts)
+
+
+@dataclass
+class Truth:
+    """Every period's truth of one run, from the emulator's --truth-log (LCM log, full doubles)."""
+    tick: Any      # (K,) int
+    u: Any         # (K, N) valve commands applied in each period [V]
+    x1: Any        # (K, N) positions [m]
+    state: Any     # (K, N) node state as the emulator last heard it
+
+
+def read_truth_log(path: Path) -> Truth:
+    import lcm
+    import numpy as np
+    from mehas import truth_t
+    rows = []
+    log = lcm.EventLog(str(path), "r")
+    try:
+        for ev in log:
+            if ev.channel == "MEHAS_TRUTH":
+                rows.append(truth_t.decode(ev.data))
+    finally:
+        log.close()
+    return Truth(tick=np.array([m.tick for m in rows]), u=np.array([list(m.u_V) for m in rows]),
+                 x1=np.array([list(m.x1_m) for m in rows]), state=np.array([list(m.node_state) for m in rows]))
+
+
+def fault_period(node_log: str) -> int:
+    """The run period from which a faulted node says its valve command is 0 (mehas-node's log;
+    its latest FAULT)."""
+    import re
+    m = re.findall(r"-> FAULT: .*; valve at 0 V from run period (\d+)", node_log)
+    if not m:
+        raise AssertionError(f"the node log names no FAULT period:\n{node_log[-2000:]}")
+    return int(m[-1])
+
+
+def assert_safe_from(truth: Truth, node: int, k_from: int) -> None:
+    """Node `node` (1-based) ran before period k_from and its valve command is exactly the safe
+    value (0 V) in every period from k_from to the end of the truth."""
+    import numpy as np
+    assert list(truth.tick) == list(range(len(truth.tick))), "the truth log skips periods"
+    assert 0 < k_from < len(truth.tick), (k_from, len(truth.tick))
+    u = truth.u[:, node - 1]
+    assert np.any(u[:k_from] != 0.0), f"node {node} never commanded the valve before period {k_from}"
+    bad = np.flatnonzero(u[k_from:] != 0.0)
+    assert bad.size == 0, (f"node {node}: valve command {u[k_from + bad[0]]!r} V at period {k_from + bad[0]}, "
+                           f"after its FAULT (safe from period {k_from})")

@@ -171,3 +171,21 @@ class NonlinearReference:
 def sine_load(amplitudes: Sequence[float], omega: float) -> Callable[[int, float], float]:
     amps = [float(a) for a in amplitudes]
     return lambda i, t: amps[i] * math.sin(omega * t)
+
+
+_SEC4_RUNS: dict = {}
+
+
+def paper_sec4_run(kp_name: str, observer: str, q: float = 10.0, t_end_s: float = 10.0) -> RefResult:
+    """The paper's Section 4 (2 nodes, its sine loads, Kp1..Kp3) in continuous time, on a 0.5 ms
+    grid; cached for the session (test_notes_figures.py and test_sil_paper_sec4.py share it)."""
+    from scenario import (KP_SETS, PAPER_ADJACENCY, PAPER_AP_M2, PAPER_C, PAPER_LOAD_AMPLITUDE_N,
+                          PAPER_LOAD_OMEGA, PAPER_MD, PAPER_P, PAPER_PS_PA, PAPER_THETA, PAPER_X0)
+    key = (kp_name, observer, q, t_end_s)
+    if key not in _SEC4_RUNS:
+        ref = NonlinearReference(PAPER_THETA, PAPER_PS_PA, PAPER_AP_M2, PAPER_ADJACENCY,
+                                 KP_SETS[kp_name], PAPER_P, PAPER_C, observer, [q, q], PAPER_MD,
+                                 load=sine_load(PAPER_LOAD_AMPLITUDE_N, PAPER_LOAD_OMEGA))
+        _SEC4_RUNS[key] = ref.simulate(PAPER_X0, np.linspace(0.0, t_end_s, int(round(t_end_s / 5e-4)) + 1),
+                                       rtol=1e-9, atol=1e-12)
+    return _SEC4_RUNS[key]

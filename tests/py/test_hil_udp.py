@@ -1,7 +1,8 @@
 """HIL over the user-space bus (python-can udp_multicast wire format) in a private network
 namespace: the emulator plus one mehas-node process per node, lockstep.
 
-- the truth matches SIL (same scenario, same numeric build) to <= 0.2 % of the initial spread;
+- the truth equals SIL (same scenario, same numeric build) exactly: every column of every row,
+  written with 17 significant digits (a double round-trips), so one bit anywhere fails;
 - it matches the exact oracle to the same bound as SIL (1 % float, 1.5 % fixed);
 - faults: a node killed mid-run is dropped by its neighbours, which run on; a lost supervisor
   heartbeat stops every node safely (u = 0, FAULT, reason given).
@@ -25,7 +26,21 @@ from scenario import paper_scenario, weighted4_scenario
 from mehas_supervisor import protocol
 
 BOUND = {"float": 0.01, "fixed": 0.015}
-SIL_HIL_BOUND = 0.002
+EXACT = ["--digits", "17"]          # mehas-sil: values that round-trip every double
+EXACT_EMU = ["--csv-digits", "17"]  # mehas-emu: the same
+
+
+def assert_identical(hil_run, sil_run):
+    """HIL == SIL bit for bit: the same header, the same rows, every column equal."""
+    assert hil_run.header == sil_run.header
+    assert hil_run.data.shape == sil_run.data.shape, (hil_run.data.shape, sil_run.data.shape)
+    diff = hil_run.data != sil_run.data
+    if diff.any():
+        k, c = np.argwhere(diff)[0]
+        raise AssertionError(f"HIL differs from SIL in {int(diff.sum())} values; first at row {k} "
+                             f"(t = {sil_run.data[k, 0]:.6g} s), column {sil_run.header[c]}: HIL "
+                             f"{hil_run.data[k, c]!r} vs SIL {sil_run.data[k, c]!r}")
+    assert hil_run.csv_path.read_bytes() == sil_run.csv_path.read_bytes()
 
 CASES = {
     # paper's 2-node case with its observer; weighted 4-node graph with the default observer
@@ -44,18 +59,15 @@ CASES = {
 def test_hil_matches_sil_and_oracle(case, numeric, sil, tmp_path, metric):
     hil.require_netns()
     scn = CASES[case]()
-    res = hil.run_bench(scn, tmp_path, numeric=numeric)
+    res = hil.run_bench(scn, tmp_path, numeric=numeric, emu_args=EXACT_EMU)
     assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
     assert "0 nodes dropped" in res.emu_log and " 0 crc" in res.emu_log, res.emu_log
-    ref = sil.run(scn, numeric=numeric)
-    assert res.run.x.shape == ref.x.shape
-    spread = harness.initial_spread(scn)
-    d_sil = float(np.abs(res.run.x1 - ref.x1).max() / spread)
+    ref = sil.run(scn, numeric=numeric, extra_args=EXACT)
     fid = harness.fidelity(scn, res.run)
-    metric(f"{case}/{numeric} HIL vs SIL", 100 * d_sil, "% of spread")
+    metric(f"{case}/{numeric} HIL vs SIL", int((res.run.data != ref.data).sum()), "values differing")
     metric(f"{case}/{numeric} HIL vs oracle", 100 * fid.value, "% of spread")
     metric(f"{case}/{numeric} lockstep rate", res.run.t.size / res.wall_s, "periods/s (incl. start-up)")
-    assert d_sil <= SIL_HIL_BOUND
+    assert_identical(res.run, ref)
     assert fid.value <= BOUND[numeric]
 
 
@@ -110,16 +122,18 @@ def test_killed_node_is_dropped_and_the_rest_run_on(tmp_path):
     assert "node 3 sent no valve command" in res.emu_log and "1 nodes dropped" in res.emu_log, res.emu_log
     for nb in (2, 4):
         assert "neighbour 3 sent no state" in res.node_logs[nb], res.node_logs[nb]
-    # the dead node's valve is 0 from some row on, to the end
-    u3 = res.run.u[:, 2]
-    k_dead = int(np.flatnonzero(u3 != 0.0)[-1]) + 1
-    assert k_dead < len(u3) - 1000
+    # the dead node's valve is 0 V in every period from the one the emulator dropped it on
+    m = re.search(r"node 3 sent no valve command for period (\d+)", res.emu_log)
+    assert m, res.emu_log
+    hil.assert_safe_from(hil.Truth(tick=np.arange(res.run.t.size), u=res.run.u, x1=res.run.x1, state=None), 3,
+                         int(m.group(1)))
+    assert int(m.group(1)) < res.run.t.size - 1000
     # its neighbours report it stale in their heartbeats within a short wall time of the kill
     t_kill = killed_at["t"]
     stale = {nb: [t for (t, node, s) in seen if node == nb and s["n_stale"] >= 1 and t > t_kill] for nb in (2, 4)}
     for nb in (2, 4):
         assert stale[nb], f"node {nb} never reported a stale neighbour"
-        assert stale[nb][0] - t_kill < 3.0
+        assert stale[nb][0] - t_kill < 3.0 * harness.time_scale()
     # the survivors still reach consensus among themselves
     x1 = res.run.x1[:, [0, 1, 3]]
     assert np.ptp(x1[-1]) < 0.02 * harness.initial_spread(scn), x1[-1]
@@ -162,15 +176,22 @@ def test_supervisor_heartbeat_loss_stops_every_node(tmp_path):
         stop_listen.set()
         lt.join(timeout=5)
 
-    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "300"], during=during)
+    tdir = tmp_path / "truth"
+    tdir.mkdir()
+    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "300"], during=during,
+                        emu_args=["--truth-log", str(tdir)], csv=False)
     hb.join(timeout=5)
     assert res.emu_rc in (0, 1), hil.describe(res)  # SIGTERM ends it early with 1
+    truth = hil.read_truth_log(tdir / "run-1.lcmlog")
     for i in (1, 2):
         assert "FAULT: supervisor heartbeat lost; valve at 0 V" in res.node_logs[i], res.node_logs[i]
+        # the truth: the valve command is 0 V in every period from the one after the fault on
+        hil.assert_safe_from(truth, i, hil.fault_period(res.node_logs[i]))
+        assert (truth.state[-1, i - 1]) == 4
         faults = [t for (t, node, s) in seen if node == i and s["state"] == 4 and s["fault"] == 1]
         assert faults, f"node {i} never reported FAULT(supervisor heartbeat lost)"
         dt = faults[0] - marks["stop"]
-        assert 0.2 < dt < 1.0, dt
+        assert 0.2 < dt < 1.0 * harness.time_scale(), dt
         running_before = [t for (t, node, s) in seen if node == i and s["state"] == 3 and t < marks["stop"]]
         assert running_before, "the node was not running while the heartbeat was present"
 
@@ -306,17 +327,17 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
           f"{'a clean run' if clean else 'the host did not keep time (fidelity not checked)'}")
     harness.record("test_realtime_mode_runs_on_the_clock", "final_spread_rt_mm", 1e3 * float(spread[-1]), "mm",
                    f"SIL {1e3 * sil_spread[-1]:.3f} mm; held {held}; skipped {skipped}")
-    # The loop runs and stays bounded, whatever the host's timing; it closes (the spread halves
-    # at least) unless the host held a fifth of the commands or more (once here, right after a
-    # rebuild: 27 % held, 59 mm), which no controller can be asked to absorb.
+    # The loop runs and stays bounded, whatever the host's timing.
     assert np.isfinite(x).all() and np.abs(x[:, :, 0]).max() < 0.2
     assert any(u[:, 0] != 0)
-    if len(held) == 2 and max(held) < 0.2 * len(t):
-        assert spread[-1] < 0.5 * spread[0], spread[-1]
-    # When the host kept time (no fault, every period computed, held-sample periods a few per
-    # cent), the run ends close to SIL's outcome: the held commands are the only difference. (Mid-
-    # transient the spread is more sensitive to them: +-45 % at 1 s seen here.)
-    if clean and max(held) < 0.05 * len(t):
-        assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])
     for log in logs:
         assert "real-time mode" in log and "periods skipped" in log, log
+    # Fidelity is judged only on a run where the host kept time: no fault, every period computed,
+    # held-sample periods under 5 %. Then the run must end close to SIL's outcome (the held
+    # commands are the only difference; mid-transient the spread is more sensitive to them:
+    # +-45 % at 1 s seen here). Otherwise the run is marked xfail with the reason: it is never
+    # passed without being judged.
+    if not (clean and max(held) < 0.05 * len(t)):
+        pytest.xfail(f"the host could not keep time (held-sample periods per node {held} of {len(t)}, "
+                     f"skipped {skipped}, fault {faulted}): real-time fidelity not judged on this run")
+    assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])

@@ -14,9 +14,8 @@ import pytest
 
 from harness import consensus_time
 from oracle import AC, BC
-from reference import NonlinearReference, sine_load
-from scenario import (KP_SETS, PAPER_ADJACENCY, PAPER_AP_M2, PAPER_C, PAPER_LOAD_AMPLITUDE_N,
-                      PAPER_LOAD_OMEGA, PAPER_MD, PAPER_P, PAPER_PS_PA, PAPER_THETA, PAPER_X0)
+from reference import paper_sec4_run
+from scenario import KP_SETS, PAPER_P
 
 P_EXP = [[0.39, -2.02, 0.18], [-2.02, 12.76, -30.9], [0.18, -30.9, 502.6]]
 KP_B = [-4400.0, -860.0, -52.0]
@@ -39,18 +38,8 @@ def test_lmi14_experimental_set_violated(metric):
     assert v == pytest.approx(0.795, abs=5e-4)
 
 
-T10 = np.linspace(0.0, 10.0, 20001)       # 0.5 ms grid
-_RUNS: dict = {}
-
-
 def loaded_run(kp_name, observer, q=10.0):
-    key = (kp_name, observer, q)
-    if key not in _RUNS:
-        ref = NonlinearReference(PAPER_THETA, PAPER_PS_PA, PAPER_AP_M2, PAPER_ADJACENCY,
-                                 KP_SETS[kp_name], PAPER_P, PAPER_C, observer, [q, q], PAPER_MD,
-                                 load=sine_load(PAPER_LOAD_AMPLITUDE_N, PAPER_LOAD_OMEGA))
-        _RUNS[key] = ref.simulate(PAPER_X0, T10, rtol=1e-9, atol=1e-12)
-    return _RUNS[key]
+    return paper_sec4_run(kp_name, observer, q)
 
 
 def steady_sync_error(res):

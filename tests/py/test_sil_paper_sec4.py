@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from harness import consensus_time, sync_error
+from reference import paper_sec4_run
 from scenario import (KP_SETS, PAPER_LOAD_AMPLITUDE_N, PAPER_LOAD_OMEGA, RATE_HZ,
                       paper_scenario)
 
@@ -27,6 +28,11 @@ SETTLE_FRAC = 0.05           # consensus threshold, fraction of the initial sync
 STEADY_FROM_S = 5.0
 LOCAL_VS_PAPER_MIN = 5.0     # notes section 3: 7.9x (Kp1) and 19.6x (Kp3) in continuous time
 NUMERICS = ["float", "fixed"]
+# SIL (10 kHz, zero-order hold, predictive linearization, neighbour exchange at the control rate)
+# against the continuous-time closed loop of reference.py. Measured here: within 0.6 % for the
+# local observer (the reference's grid is 0.5 ms) and 3.5 % for the paper's, whose two-hop s_j
+# reaches the neighbours one period late; bounds 1 % and 5 %.
+CONSENSUS_TIME_REL_TOL = {"local": 0.01, "paper": 0.05}
 OBSERVERS = ["paper", "local"]
 
 
@@ -57,6 +63,20 @@ def test_consensus_reached(numeric, observer, kp_name, sil, metric):
         f"sync error over {STEADY_FROM_S}-{DURATION_S} s is {steady * 1e3:.3f} mm, not small "
         f"against the initial {e[0] * 1e3:.1f} mm")
     assert tc < STEADY_FROM_S
+
+
+@pytest.mark.parametrize("kp_name", ["Kp1", "Kp2", "Kp3"])
+@pytest.mark.parametrize("observer", OBSERVERS)
+@pytest.mark.parametrize("numeric", NUMERICS)
+def test_consensus_time_matches_the_continuous_reference(numeric, observer, kp_name, sil, metric):
+    """The consensus time of the sampled loop against the one computed independently from the
+    continuous-time nonlinear closed loop (reference.py: solve_ivp, node by node)."""
+    _, _, _, tc = sec4_metrics(sil, kp_name, observer, numeric)
+    ref = paper_sec4_run(kp_name, observer)
+    tc_ref = consensus_time(ref.t, np.abs(ref.x[:, 0, 0] - ref.x[:, 1, 0]), SETTLE_FRAC)
+    metric("consensus_time_s", tc, "s", f"(continuous reference {tc_ref:.4f} s)")
+    assert np.isfinite(tc_ref) and tc_ref < STEADY_FROM_S
+    assert tc == pytest.approx(tc_ref, rel=CONSENSUS_TIME_REL_TOL[observer]), (tc, tc_ref)
 
 
 @pytest.mark.parametrize("observer", OBSERVERS)

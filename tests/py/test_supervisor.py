@@ -28,11 +28,13 @@ REPO = Path(__file__).resolve().parents[2]
 # the user-space bus here; tests/vcan runs this same file inside the micro-VM on SocketCAN
 BUS = os.environ.get("MEHAS_TEST_BUS", "udp")
 MEHAS = [sys.executable, "-m", "mehas_supervisor.cli"]
+TS = harness.time_scale()  # wall-clock limits below were set on the reference machine (harness.py)
 ENV = {**os.environ, "PYTHONPATH": f"{REPO / 'supervisor'}:{REPO / 'build' / 'gen' / 'py'}"}
 
 
 def mehas(*args, timeout=120, check=False):
-    cp = subprocess.run([*MEHAS, *map(str, args)], capture_output=True, text=True, timeout=timeout, env=ENV, cwd=REPO)
+    cp = subprocess.run([*MEHAS, *map(str, args)], capture_output=True, text=True, timeout=timeout * TS, env=ENV,
+                        cwd=REPO)
     if check and cp.returncode != 0:
         raise AssertionError(f"mehas {' '.join(map(str, args))} -> {cp.returncode}\n{cp.stdout}\n{cp.stderr}")
     return cp
@@ -43,8 +45,9 @@ def bench(tmp_path_factory):
     hil.require_netns()
     hil.require_bins("mehas-node", "mehas-emu", "mehas-sil")
     d = tmp_path_factory.mktemp("bench")
-    # shorter inside the micro-VM, where the lockstep bench runs ~20x slower (TCG)
-    scn = paper_scenario(observer="paper", duration_s=1.5 if os.environ.get("MEHAS_IN_VM") else 2.0, load_kind="sine", load_amplitude_N=[0.5, 0.3],
+    # shorter (0.5 s) inside the micro-VM, where the lockstep bench runs ~20x slower (TCG); there only the
+    # tests marked `transport` run (the rest do not depend on the bus: tests/vcan/guest_all.sh)
+    scn = paper_scenario(observer="paper", duration_s=0.5 if os.environ.get("MEHAS_IN_VM") else 2.0, load_kind="sine", load_amplitude_N=[0.5, 0.3],
                          load_omega_rad_s=1.5707963, rate_hz=10000.0, consensus_rate_hz=1000.0)
     spath = write_scenario(d / "scenario.toml", scn)
     mehas("bench", "up", spath, "--bus", BUS, "--dir", d / "state", check=True, timeout=60)
@@ -64,6 +67,7 @@ def test_param_table_matches_the_core(bench):
     assert dedup == P.CORE
 
 
+@pytest.mark.transport
 def test_gains_round_trip(bench):
     r = mehas("gains", "set", "--bus", BUS, "--node", "1", "theta1=510", "kp2=-31.5", check=True)
     assert "theta1 = 510 (acknowledged, read back)" in r.stdout
@@ -87,18 +91,18 @@ def test_gains_nack_names_the_code(bench):
 
 def test_gains_refused_while_running(bench):
     with Link(BUS) as link:
-        link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 3)
+        link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 3 * TS)
         link.run_cmd("ARM", 77)
-        link.wait_nodes([1, 2], lambda v: v.state == 2, "ARMED", 3)
+        link.wait_nodes([1, 2], lambda v: v.state == 2, "ARMED", 3 * TS)
         link.run_cmd("START", 77, 0)
-        link.wait_nodes([1, 2], lambda v: v.state == 3, "RUNNING", 3)
+        link.wait_nodes([1, 2], lambda v: v.state == 3, "RUNNING", 3 * TS)
         try:
             # a lockstep bench runs flat out; on a slow host (the TCG micro-VM) a fresh process
             # may need a while to catch up with the bus before it hears a heartbeat
             r = mehas("gains", "set", "--bus", BUS, "--node", "1", "theta1=505", "--timeout", "30")
         finally:
             link.run_cmd("STOP", 77)
-            link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5)
+            link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5 * TS)
     assert r.returncode == 1
     assert "node 1 refused theta1 = 505: not allowed in this state (-6) (the node is RUNNING; parameters can be set only in IDLE)" \
         in r.stderr, r.stderr
@@ -109,7 +113,7 @@ def test_gains_refused_while_running(bench):
 def test_absent_node_is_a_clear_error_not_a_hang(bench):
     t0 = time.monotonic()
     r = mehas("gains", "get", "--bus", BUS, "--node", "9", "theta1", "--timeout", "1")
-    assert r.returncode == 1 and time.monotonic() - t0 < 15
+    assert r.returncode == 1 and time.monotonic() - t0 < 15 * TS
     from mehas_supervisor import canbus
     assert f"node 9 is absent (no heartbeat on {canbus.parse(BUS)[0].spec()})" in r.stderr, r.stderr
 
@@ -136,17 +140,21 @@ def test_silent_node_is_a_clear_error_not_a_hang(bench):
     finally:
         stop.set()
         th.join(timeout=5)
-    assert r.returncode == 1 and dt < 15 + 9 * REPLY_TIMEOUT_S
+    assert r.returncode == 1 and dt < 15 * TS + 9 * REPLY_TIMEOUT_S
     assert f"node 12 does not answer: no PARAM_RSP within {REPLY_TIMEOUT_S:g} s (3 tries)" in r.stderr, r.stderr
 
 
 def _run(bench, name, **kw):
     log = bench["dir"] / f"{name}.lcmlog"
-    r = mehas("run", bench["scenario"], "--bus", BUS, "--log", log, timeout=180, **kw)
+    # the nodes' supervisor-heartbeat timeout (500 ms by default), scaled like every other limit:
+    # under TCG a Python heartbeat thread beside a flat-out bench is ~20x slower
+    r = mehas("run", bench["scenario"], "--bus", BUS, "--log", log, "--bench-dir", bench["dir"] / "state",
+              "--sup-timeout-ms", str(int(500 * TS)), timeout=180, **kw)
     assert r.returncode == 0, r.stderr
     return log, r
 
 
+@pytest.mark.transport
 def test_run_log_reads_back_with_lcm(bench):
     import lcm
     from mehas_supervisor.lcmtypes import node_state_t, run_meta_t, run_stats_t, truth_t
@@ -172,13 +180,17 @@ def test_run_log_reads_back_with_lcm(bench):
     assert states == {1: periods // divider, 2: periods // divider}, (states, periods)
     assert stats is not None and list(stats.state_frames) == [periods // divider] * 2
     assert list(stats.lost_frames) == [0, 0] and stats.crc_failures == 0
-    assert truth_ticks == sorted(truth_ticks) and len(truth_ticks) == stats.truth_messages_expected
+    # the lossless truth: every period of the run, once, in order (the emulator's own log, merged)
+    assert truth_ticks == list(range(periods)), (len(truth_ticks), periods)
+    assert stats.truth_messages == stats.truth_messages_expected == periods
+    assert counts["MEHAS_IO"] == periods
+    assert f"{periods} truth messages (expected {periods}, every period, from the emulator)" in r.stderr, r.stderr
     assert len(metas) == 2 and metas[0].end_utime == 0 and metas[1].end_utime > 0
     assert "supply_pressure_Pa" in metas[0].scenario_toml and metas[0].n_nodes == 2
     assert counts["MEHAS_PARAMS"] == 2 and counts["MEHAS_CAN_FIELD"] > 2 * periods // divider
     # and lcm-logplayer accepts it (it replays to memq://, so nothing goes on the network)
     lp = subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), "--speed=0", "--lcm-url=memq://", str(log)],
-                        capture_output=True, text=True, timeout=120)
+                        capture_output=True, text=True, timeout=120 * TS)
     assert lp.returncode == 0, lp.stderr
 
 
@@ -188,7 +200,7 @@ def test_run_killed_midway_leaves_a_readable_log(bench):
     log = bench["dir"] / "killed.lcmlog"
     p = subprocess.Popen([*MEHAS, "run", str(bench["scenario"]), "--bus", BUS, "--log", str(log)], env=ENV,
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t_end = time.monotonic() + 60
+    t_end = time.monotonic() + 60 * TS
     while time.monotonic() < t_end and (not log.exists() or log.stat().st_size < 200_000):
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
@@ -197,10 +209,23 @@ def test_run_killed_midway_leaves_a_readable_log(bench):
     assert chans[0] == "MEHAS_RUN_META" and "MEHAS_TRUTH" in chans and "MEHAS_RUN_STATS" not in chans
     # the nodes noticed the supervisor is gone (heartbeat) and stopped safely; reset them
     with Link(BUS) as link:
-        link.wait_nodes([1, 2], lambda v: v.state == 4, "FAULT", 5, fail_on_fault=False)
+        link.wait_nodes([1, 2], lambda v: v.state == 4, "FAULT", 5 * TS, fail_on_fault=False)
         assert all(link.nodes[i].fault == 1 for i in (1, 2))
+    # the emulator's every-period truth of that run (not merged: its supervisor was killed) shows
+    # each valve at exactly 0 V from the period after its node's fault on
+    tdir = bench["dir"] / "state" / "truth"
+    t_end = time.monotonic() + 30 * TS
+    while time.monotonic() < t_end and not list(tdir.glob("run-*.lcmlog")):
+        time.sleep(0.1)
+    logs = sorted(tdir.glob("run-*.lcmlog"), key=lambda p: p.stat().st_mtime)
+    assert logs, f"no truth log of the killed run in {tdir}"
+    truth = hil.read_truth_log(logs[-1])
+    for i in (1, 2):
+        node_log = (bench["dir"] / "state" / f"node{i}.log").read_text()
+        hil.assert_safe_from(truth, i, hil.fault_period(node_log))
+    with Link(BUS) as link:
         link.run_cmd("RESET_FAULT", 0)
-        link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5, fail_on_fault=False)
+        link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5 * TS, fail_on_fault=False)
     r = mehas("report", log)
     assert r.returncode == 0 and "incomplete" in (r.stdout + r.stderr).lower(), r.stdout + r.stderr
 
@@ -222,7 +247,7 @@ def test_report_matches_the_truth_csv(bench, tmp_path):
         log = tmp_path / "known.lcmlog"
         r = mehas("run", spath, "--bus", BUS, "--log", log, timeout=180)
         assert r.returncode == 0, r.stderr
-        emu.wait(timeout=60)
+        emu.wait(timeout=60 * TS)
     finally:
         for p in nodes + [emu]:
             if p.poll() is None:
@@ -261,6 +286,7 @@ def _find(obj, needle):
     return None
 
 
+@pytest.mark.transport
 def test_monitor_shows_the_bench(bench):
     r = mehas("monitor", "--bus", BUS, "--duration", "1.5", "--interval", "0.5", check=True, timeout=60)
     table = r.stdout.strip().split("\n\n")[-1]

@@ -21,12 +21,13 @@ for i in $(seq 1 "$N"); do
     $B/mehas-node --bus socketcan:vcan0 --node "$i" --numeric "$NUM" --scenario "$S" > "$R/node$i.log" 2>&1 &
     pids+=($!)
 done
-$B/mehas-emu --bus socketcan:vcan0 --scenario "$S" --lockstep --csv "$R/hil.csv" --lcm none \
+$B/mehas-emu --bus socketcan:vcan0 --scenario "$S" --lockstep --csv "$R/hil.csv" --csv-digits 17 --lcm none \
     > "$R/emu.log" 2>&1 &
 EMU=$!
 
 # wait for the run to start, then inject
-for _ in $(seq 1 600); do grep -q "started" "$R/emu.log" 2>/dev/null && break; sleep 0.05; done
+# up to 30 s on the reference host, scaled by the guest's measured speed
+for _ in $(seq 1 "$(awk -v s="${MEHAS_TIME_SCALE:-20}" 'BEGIN { printf "%d", 600 * s }')"); do grep -q "started" "$R/emu.log" 2>/dev/null && break; sleep 0.05; done
 HB=$($B/mehas-canframe encode sup_heartbeat 0 7 run_id=1 sup_state=0)
 {
     for k in 1 2 3 4 5; do

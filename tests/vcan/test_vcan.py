@@ -5,21 +5,24 @@ virtme-ng + a Debian kernel under TCG) with vcan0 (field bus) and vcan1 (I/O bus
 cannot start, every test here is SKIPPED with the reason; nothing passes without running.
 
 Checks:
-- the truth over vcan matches SIL (same scenario, same numeric build) to <= 0.2 % of the spread,
+- the truth over vcan equals SIL (same scenario, same numeric build) bit for bit, every column,
   with frames injected by cansend during the run (so the injections change nothing);
 - the `candump -L` capture of the field bus decodes with cantools and the DBC, every node's
   STATE frames are all there, in counter order, with valid CRCs;
 - the injected frames (bad CRC, repeated counter, unknown id, wrong length) were counted and
   dropped by every node;
-- the supervisor's suite (tests/py/test_supervisor.py: gains round trip, refusal while running,
-  absent and silent nodes, the run log read back with lcm's reader, a killed run, report
-  metrics against the truth CSV) passes on socketcan:vcan0 inside the VM.
+- the supervisor's transport tests (tests/py/test_supervisor.py -m transport: gains round trip,
+  a logged run read back with lcm's reader, the monitor) pass on socketcan:vcan0 inside the VM;
+  the rest of that file does not depend on the bus and runs on the host only.
+- a VM that started on this machine before must start again (VM_MARKER below).
 """
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +44,19 @@ SCN = paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0
                      load_kind="sine", load_amplitude_N=[0.5, 0.3], load_omega_rad_s=1.5707963)
 
 
+# A VM that started on this machine once must start again: a skip there is a regression (a lost
+# package, a broken kernel cache), not an excuse. The marker lives outside the repository, so a
+# fresh clone on the same machine (CI) sees it; MEHAS_ALLOW_VM_SKIP=1 lets a skip through anyway.
+VM_MARKER = Path(os.environ.get("MEHAS_VM_MARKER") or
+                 Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "mehas" / "vm-started")
+VM_STATUS = REPO / "build" / "vm" / "status"   # one line for make test's summary
+
+
+def _status(line: str) -> None:
+    VM_STATUS.parent.mkdir(parents=True, exist_ok=True)
+    VM_STATUS.write_text(line + "\n")
+
+
 @pytest.fixture(scope="module")
 def vm_run():
     res = REPO / "build" / "vm" / "vcan-hil"
@@ -49,18 +65,33 @@ def vm_run():
             if f.is_file():
                 f.unlink()
     res.mkdir(parents=True, exist_ok=True)
+    _status("vcan suite: did not finish")
     scn_path = write_scenario(res / "scenario.toml", SCN)
     for b in ("mehas-node", "mehas-emu", "mehas-canframe", "mehas-sil"):
         assert (REPO / "build" / "bin" / b).exists(), f"build/bin/{b} missing: run make"
-    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "1500", str(res), "--",
+    # no wall-clock guess here: vm-run.sh stops the VM when it makes no progress (its --stall,
+    # scaled to this host's measured speed), and the guest scales its own limits
+    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), str(res), "--",
                          "bash", "tests/vcan/guest_all.sh", str(res), str(scn_path), NUMERIC, str(N_NODES)],
-                        capture_output=True, text=True, cwd=REPO, timeout=1800)
+                        capture_output=True, text=True, cwd=REPO)
     out = cp.stdout + cp.stderr
     (res / "vm-run.out").write_text(out)
     if cp.returncode == 77:
         reason = next((l for l in out.splitlines() if "SKIP" in l), "the VM could not start")
+        if VM_MARKER.exists() and os.environ.get("MEHAS_ALLOW_VM_SKIP") != "1":
+            _status(f"vcan suite: FAILED: the micro-VM started on this machine before, now it cannot: {reason}")
+            pytest.fail(f"the micro-VM started on this machine before ({VM_MARKER}: "
+                        f"{VM_MARKER.read_text().strip()}), and now it cannot: {reason}. "
+                        f"Fix the VM, or set MEHAS_ALLOW_VM_SKIP=1 to accept the skip.")
+        _status(f"vcan suite: SKIPPED: {reason}")
         pytest.skip(f"vcan micro-VM unavailable: {reason}")
+    if (res / "guest.started").exists():
+        VM_MARKER.parent.mkdir(parents=True, exist_ok=True)
+        VM_MARKER.write_text(f"booted {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}; guest time scale "
+                             f"{(res / 'guest.timescale').read_text().strip() if (res / 'guest.timescale').exists() else '?'}\n")
     assert cp.returncode == 0, out[-4000:]
+    _status(f"vcan suite: ran in the micro-VM (guest time scale "
+            f"{(res / 'guest.timescale').read_text().strip() if (res / 'guest.timescale').exists() else '?'})")
     return res, scn_path
 
 
@@ -68,17 +99,16 @@ def test_vcan_truth_matches_sil_despite_injected_frames(vm_run, tmp_path):
     res, scn_path = vm_run
     assert (res / "emu.rc").read_text().strip() == "emulator rc 0", (res / "emu.log").read_text()
     header, data = harness.load_csv(res / "hil.csv")
-    t, x, u, dhat = harness.split_columns(header, data)
     sil_csv = tmp_path / "sil.csv"
-    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(scn_path), "--numeric", NUMERIC, "-o",
-                    str(sil_csv), "--quiet"], check=True)
+    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(scn_path), "--numeric", NUMERIC, "--digits", "17",
+                    "-o", str(sil_csv), "--quiet"], check=True)
     h2, d2 = harness.load_csv(sil_csv)
-    t2, x2, u2, dh2 = harness.split_columns(h2, d2)
-    assert x.shape == x2.shape
-    spread = harness.initial_spread(SCN)
-    dev = float(np.abs(x[:, :, 0] - x2[:, :, 0]).max() / spread)
-    print(f"[metric] vcan HIL vs SIL: {100 * dev:.3g} % of spread over {len(t)} periods")
-    assert dev <= 0.002
+    assert header == h2 and data.shape == d2.shape, (data.shape, d2.shape)
+    differing = int((data != d2).sum())
+    print(f"[metric] vcan HIL vs SIL: {differing} values differ over {data.shape[0]} periods (17 digits)")
+    # bit for bit: every column of every row (both written with 17 significant digits)
+    assert differing == 0
+    assert (res / "hil.csv").read_bytes() == sil_csv.read_bytes()
 
 
 def _candump_frames(path: Path):
@@ -144,3 +174,5 @@ def test_supervisor_suite_on_socketcan(vm_run):
     print(f"[metric] vcan supervisor suite: {summary[-1] if summary else 'no summary'}")
     assert rc == "0", log[-6000:]
     assert summary and "failed" not in summary[-1] and "skipped" not in summary[-1], summary
+    m = re.search(r"(\d+) passed", summary[-1])
+    assert m and int(m.group(1)) >= 3, summary  # the transport tests really ran

@@ -16,10 +16,18 @@
 #                                                                   too with --verbose)
 # After the VM stops, this prints guest.log and exits with COMMAND's exit code.
 # Exit 77 with one line "vm-run: SKIP: <reason>" when the VM cannot run the command (no qemu, setup
-# failed, no vcan in the guest, boot did not finish within the timeout). A COMMAND that started but
-# did not finish within the timeout gives exit 124 ("vm-run: FAIL: ...").
+# failed, no vcan in the guest, boot did not finish). A COMMAND that started but stalled or ran
+# past the cap gives exit 124 ("vm-run: FAIL: ...").
 #
-# Options: --timeout S  seconds for the whole VM run, boot included (default 600, env VM_TIMEOUT)
+# Limits come from progress, not from a guess at this host's speed: the VM is stopped when neither
+# its console (vng.log) nor COMMAND's output (guest.log) has grown and the guest's heartbeat
+# (guest.alive, its uptime every 5 s) has not moved for the stall limit. The guest
+# measures its own speed first (tools/timescale.py) and exports it as MEHAS_TIME_SCALE, so the
+# command can scale its own limits (guest.timescale holds it).
+#
+# Options: --stall S    seconds without progress before the VM is stopped (default 240 times this
+#                       host's time scale, tools/timescale.py; env VM_STALL)
+#          --timeout S  a cap on the whole VM run, boot included (default 5400, env VM_TIMEOUT)
 #          --mem M      guest memory, qemu syntax (default 1G, env VM_MEM)
 #          --cpus N     guest CPUs (default 1, env VM_CPUS). The VM runs under TCG (no KVM here);
 #                       with 2 vCPUs on this 2-CPU host the guest ran 3-5x slower than with 1.
@@ -30,7 +38,8 @@ set -uo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd -P)
 repo=$(cd "$here/../.." && pwd -P)
-timeout_s=${VM_TIMEOUT:-600}
+timeout_s=${VM_TIMEOUT:-5400}
+stall_s=${VM_STALL:-}
 mem=${VM_MEM:-1G}
 cpus=${VM_CPUS:-1}
 verbose=0
@@ -41,6 +50,8 @@ now() { date +%s.%N; }
 
 while [ $# -gt 0 ]; do
     case $1 in
+        --stall) stall_s=${2:?}; shift 2 ;;
+        --stall=*) stall_s=${1#*=}; shift ;;
         --timeout) timeout_s=${2:?}; shift 2 ;;
         --timeout=*) timeout_s=${1#*=}; shift ;;
         --mem) mem=${2:?}; shift 2 ;;
@@ -62,7 +73,11 @@ res=$(cd "$res" && pwd -P)
 case $res in
     *[[:space:]=,]*) echo "vm-run: RESULTS_DIR must not contain blanks, '=' or ',': $res" >&2; exit 2 ;;
 esac
-rm -f "$res"/guest.{log,rc,rc.tmp,started,skip,setup.log,sh} "$res/vng.log" "$res/setup.log"
+rm -f "$res"/guest.{log,rc,rc.tmp,started,skip,setup.log,sh,timescale,alive} "$res/vng.log" "$res/setup.log"
+if [ -z "$stall_s" ]; then
+    host_ts=$(python3 "$repo/tools/timescale.py" 2>/dev/null || echo 1)
+    stall_s=$(awk -v s="$host_ts" 'BEGIN { printf "%d", 240 * s }')
+fi
 
 t_start=$(now)
 
@@ -112,6 +127,13 @@ if ! vcan_setup >"$res/guest.setup.log" 2>&1; then
 fi
 
 cd "$repo" || { echo "cannot cd to $repo in the guest" >"$res/guest.skip"; exit 0; }
+# the guest's speed against the reference machine (TCG: ~20x); commands scale their limits by it
+MEHAS_TIME_SCALE=$("$repo/.venv/bin/python" "$repo/tools/timescale.py" 2>/dev/null || echo 20)
+export MEHAS_TIME_SCALE
+echo "$MEHAS_TIME_SCALE" >"$res/guest.timescale"
+# a heartbeat for the host's watchdog: the guest is alive and scheduling (a hung kernel or qemu
+# stops it); the command's own limits bound a command that runs but does not finish
+( while sleep 5; do cat /proc/uptime >"$res/guest.alive"; done ) &
 read -r up _ </proc/uptime
 echo "$up" >"$res/guest.started"
 "${cmd[@]}" </dev/null >"$res/guest.log" 2>&1
@@ -130,18 +152,37 @@ vng_args=(--run "$kernel" --disable-kvm --force-9p --cpus "$cpus" --memory "$mem
 t_boot=$(now)
 # Through a pipe: qemu reopens /proc/self/fd/1 and /2 for its serial ports; on a plain file each
 # reopen truncates it and writes at its own offset, leaving NULs and lost lines.
-PATH="$repo/.venv/bin:$PATH" timeout -k 5 "$timeout_s" \
-    "$repo/.venv/bin/vng" "${vng_args[@]}" -- "bash $res/guest.sh" </dev/null 2>&1 | cat >"$res/vng.log"
-vng_rc=${PIPESTATUS[0]}
+# In a session (and so a process group) of its own, so the watchdog can stop vng and qemu together.
+setsid bash -c 'PATH="$1/.venv/bin:$PATH" "$1/.venv/bin/vng" "${@:3}" </dev/null 2>&1 | cat >"$2/vng.log"
+                exit "${PIPESTATUS[0]}"' _ "$repo" "$res" "${vng_args[@]}" -- "bash $res/guest.sh" &
+vng_pid=$!
+# watchdog: progress is growth of the console log or the command's output
+progress() { { stat -c %s "$res/vng.log" "$res/guest.log" 2>/dev/null; cat "$res/guest.alive" 2>/dev/null; } | tr '\n' ' '; }
+last=$(progress); t_last=$(date +%s); t_first=$t_last; timed_out=0; stalled=0
+while kill -0 "$vng_pid" 2>/dev/null; do
+    sleep 1
+    cur=$(progress); t=$(date +%s)
+    if [ "$cur" != "$last" ]; then last=$cur; t_last=$t; fi
+    if [ $((t - t_last)) -ge "$stall_s" ]; then stalled=1; fi
+    if [ $((t - t_first)) -ge "$timeout_s" ]; then timed_out=1; fi
+    if [ "$stalled" = 1 ] || [ "$timed_out" = 1 ]; then
+        kill -TERM -- "-$vng_pid" 2>/dev/null; sleep 5; kill -KILL -- "-$vng_pid" 2>/dev/null
+        break
+    fi
+done
+wait "$vng_pid" 2>/dev/null
+vng_rc=$?
+[ "$stalled" = 1 ] || [ "$timed_out" = 1 ] && vng_rc=124
 t_end=$(now)
 
 # ---- result -----------------------------------------------------------------------------------
 [ -f "$res/guest.skip" ] && skip "$(cat "$res/guest.skip") (log: $res/guest.setup.log)"
-timed_out=0
-case $vng_rc in 124|137) timed_out=1 ;; esac
+why="no progress for ${stall_s} s"
+[ "$timed_out" = 1 ] && why="the ${timeout_s} s cap"
+if [ "$stalled" = 1 ] || [ "$timed_out" = 1 ]; then timed_out=1; fi
 if [ ! -f "$res/guest.started" ]; then
     if [ "$timed_out" = 1 ]; then
-        skip "the VM did not boot within ${timeout_s} s (log: $res/vng.log)"
+        skip "the VM did not boot ($why; log: $res/vng.log)"
     fi
     last=$(tr -d '\0\r' <"$res/vng.log" 2>/dev/null | grep -v '^[[:space:]]*$' | tail -n1 | sed 's/^[[:space:]]*//')
     skip "the VM stopped before running the command (vng exit $vng_rc${last:+: $last}; log: $res/vng.log)"
@@ -150,7 +191,7 @@ fi
 read -r started _ <"$res/guest.started"
 if [ ! -f "$res/guest.rc" ]; then
     if [ "$timed_out" = 1 ]; then
-        echo "vm-run: FAIL: the command did not finish within the ${timeout_s} s timeout (VM killed)"
+        echo "vm-run: FAIL: the command did not finish: $why (VM stopped; guest time scale $(cat "$res/guest.timescale" 2>/dev/null))"
         exit 124
     fi
     echo "vm-run: FAIL: the VM stopped while the command ran (kernel panic? out of memory? try --verbose; log: $res/vng.log)"

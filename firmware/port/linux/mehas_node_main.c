@@ -96,8 +96,10 @@ static void report_state(ctx_t *c, uint8_t *last_state, uint8_t *last_fault)
 {
     if (c->node.state != *last_state || c->node.fault != *last_fault) {
         if (c->node.state == MEHAS_NODE_FAULT) {
-            fprintf(stderr, "mehas-node %u: %s -> FAULT: %s; valve at 0 V\n", c->node.node_id, state_name(*last_state),
-                    fault_name(c->node.fault));
+            /* the period from which on the valve command is 0 (the next one the node is asked for) */
+            fprintf(stderr, "mehas-node %u: %s -> FAULT: %s; valve at 0 V from run period %lu\n", c->node.node_id,
+                    state_name(*last_state), fault_name(c->node.fault),
+                    c->node.stepped ? (unsigned long)c->node.k + 1ul : 0ul);
         } else if (!c->quiet) {
             fprintf(stderr, "mehas-node %u: %s -> %s (run %u)\n", c->node.node_id, state_name(*last_state),
                     state_name(c->node.state), c->node.run_id);
