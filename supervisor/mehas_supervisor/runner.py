@@ -261,6 +261,11 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         meta.start_utime = now_us()
         truth["t_last"] = time.monotonic()
         prog = Progress(periods, f"run {run_id}")
+        # the end of the run: the live truth reaches the last period, or (it may drop messages)
+        # the emulator's own every-period log of the run is complete
+        emu_final = truth_dir / f"run-{run_id % 65536}.lcmlog" if truth_dir is not None else None
+        emu_part = truth_dir / f"run-{run_id % 65536}.lcmlog.part" if truth_dir is not None else None
+        part_size = -1
         while True:
             if interrupted["sig"] is not None:
                 raise KeyboardInterrupt
@@ -268,6 +273,17 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             prog.update(done)
             if truth["last_tick"] >= 0 and done >= periods:
                 break
+            if emu_final is not None and emu_final.exists():
+                prog.update(periods)
+                break
+            if emu_part is not None:
+                try:
+                    size = emu_part.stat().st_size
+                except OSError:
+                    size = -1
+                if size != part_size:
+                    part_size = size
+                    truth["t_last"] = time.monotonic()  # the emulator is making progress
             faulted = [i for i in nodes if link.nodes[i].state == 4]
             if faulted:
                 prog.done()
