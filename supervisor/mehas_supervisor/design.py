@@ -1,6 +1,6 @@
 """``mehas design``: gains, graph, LMI (14) check or synthesis, transient prediction, node parameter files.
 
-Everything follows Qi et al. (Sections 3-5) with the corrections of ENGINEERING-NOTES.md sections 1-2:
+Everything follows Qi et al. (Sections 3-5) with the corrections of docs/sources.md §1-2:
 
 - ``Kp`` from ``[control] poles`` (``Kp = -(a0, a1, a2)`` of ``s^3 + a2 s^2 + a1 s + a0``) or the given
   ``Kp``, which must be Hurwitz;
@@ -9,7 +9,7 @@ Everything follows Qi et al. (Sections 3-5) with the corrections of ENGINEERING-
 - LMI (14) ``M = Abar P + P Abar^T + 2 delta I - 2 Bc Bc^T + k P < 0`` with ``Abar = Ac + Bc Kp``, for the
   given ``P`` and, with ``synthesize=True``, a ``P`` found by a cvxpy SDP;
 - ``Kv = -Bc^T P^-1``;
-- the initial transient predicted by the exact linear oracle (notes section 2, ``F_L = 0``) and the valve
+- the initial transient predicted by the exact linear oracle (docs/sources.md §2, ``F_L = 0``) and the valve
   command along it, with warnings when it leaves the stroke or the valve range;
 - the per-node core parameter sets exactly as ``sim/sil/sil_run.c`` ``sil_node_params`` maps them.
 
@@ -588,7 +588,7 @@ def abar(kp: Sequence[float]) -> np.ndarray:
 
 
 def lmi14(kp: Sequence[float], P: Any, delta: float, k: float) -> np.ndarray:
-    """M = Abar P + P Abar^T + 2 delta I - 2 Bc Bc^T + k P (paper eq. 14, notes section 1)."""
+    """M = Abar P + P Abar^T + 2 delta I - 2 Bc Bc^T + k P (paper eq. 14, docs/sources.md §1)."""
     A = abar(kp)
     P = np.asarray(P, dtype=float)
     m = A @ P + P @ A.T + 2.0 * delta * np.eye(3) - 2.0 * BC @ BC.T + k * P
@@ -685,7 +685,7 @@ def predict_transient(s: dict, kv: Sequence[float], P: np.ndarray, horizon_s: fl
         return {"value": float(arr[k, i]), "abs": float(abs(arr[k, i])), "node": int(i) + 1, "t_s": float(t[k])}
 
     return {
-        "model": "exact linear oracle (notes section 2), F_L = 0, no saturation, d_hat(0) = 0",
+        "model": "exact linear oracle (docs/sources.md §2), F_L = 0, no saturation, d_hat(0) = 0",
         "horizon_s": horizon_s, "dt_s": dt,
         "closed_loop_max_real": float(eig.real.max()),
         "x1_min_m": np.min(x1, axis=0).tolist(), "x1_max_m": np.max(x1, axis=0).tolist(),
@@ -869,7 +869,7 @@ def design(scn: dict, synthesize: bool = False) -> dict:
     pred = predict_transient(s, res["Kv"], np.asarray(res["P"], dtype=float))
     res["predicted"] = pred
     if pred["closed_loop_max_real"] >= 0.0:
-        warnings.append(f"the continuous closed loop (notes section 2) is not asymptotically stable: largest real "
+        warnings.append(f"the continuous closed loop (docs/sources.md §2) is not asymptotically stable: largest real "
                         f"part of its eigenvalues {pred['closed_loop_max_real']:+.4g}")
     load_note = (f"; the prediction ignores the [load] (kind \"{s['load_kind']}\")" if s["load_kind"] != "none" else "")
     pred["load_ignored"] = s["load_kind"] != "none"

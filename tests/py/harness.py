@@ -200,7 +200,7 @@ class Fidelity:
 
 
 def fidelity(scn: Mapping[str, Any], run: SilRun, t_max: float = 3.0) -> Fidelity:
-    """The fidelity metric of the brief, against the exact oracle (``oracle.py``)."""
+    """The fidelity metric (max |x1 - x1_oracle| over the initial spread), against the exact oracle (``oracle.py``)."""
     from oracle import LinearOracle, assert_oracle_valid
 
     ctl_rate = float(scn["control"]["rate_hz"])

@@ -1,4 +1,4 @@
-"""The exact linear oracle of ENGINEERING-NOTES.md section 2.
+"""The exact linear oracle of docs/sources.md §2.
 
 With F_L = 0, no saturation and no end-stop or pressure-bound contact, feedback linearization
 is exact and the continuous closed loop of paper eqs. (9), (12), (13) is linear:
@@ -59,7 +59,7 @@ def lf3h(x: np.ndarray, theta: Sequence[float]) -> np.ndarray:
 def linearizing_input(x: np.ndarray, v: np.ndarray, theta: Sequence[float], ps: float,
                       ap: float) -> np.ndarray:
     """u = (v - Lf3h) / (th3 th6 phi), phi = sqrt(ps - sgn(u) x3/Ap), sgn(u) = sgn(w)
-    (notes section 1).  Vectorized over leading axes; no saturation."""
+    (docs/sources.md §1).  Vectorized over leading axes; no saturation."""
     w = (np.asarray(v, dtype=float) - lf3h(x, theta)) / (theta[2] * theta[5])
     x3 = np.asarray(x, dtype=float)[..., 2]
     phi = np.sqrt(ps - np.sign(w) * x3 / ap)

@@ -1,7 +1,7 @@
 """Independent continuous-time reference: the nonlinear plant of paper eq. (1) under the
 continuous feedback-linearizing controller, integrated with scipy's solve_ivp.
 
-Written node by node, in the distributed form the firmware uses (notes section 1), and
+Written node by node, in the distributed form the firmware uses (docs/sources.md §1), and
 deliberately without the Kronecker algebra of ``oracle.py``, so that it can check the oracle:
 
   plant (node i):  x1' = x2
@@ -13,12 +13,12 @@ deliberately without the Kronecker algebra of ``oracle.py``, so that it can chec
   observer "paper" (eq. 12, two-hop form):
                    s_j = Bc^T P^-1 sum_k a_jk (z_j - z_k)
                    dhat_i' = -q_i (l_ii s_i - sum_j a_ji s_j) - m_i dhat_i,   term q_i dhat_i
-  observer "local" (notes section 3): dhat = xi + l x2,  xi' = -l (z3 + xi + l x2);
+  observer "local" (docs/sources.md §3): dhat = xi + l x2,  xi' = -l (z3 + xi + l x2);
                    the controller uses zbar = z + [0, 0, dhat] and adds th2 dhat to v.
   observer "none": no term.
 
 No saturation, no end stops: the reference is only used where the oracle is exact or to
-reproduce the continuous-time figures of the notes.
+reproduce the continuous-time figures of docs/sources.md §3.
 """
 from __future__ import annotations
 

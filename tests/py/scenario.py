@@ -19,7 +19,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 # --------------------------------------------------------------------------------------------
-# The paper's case (Qi et al., Section 4), in SI units. See ENGINEERING-NOTES.md section 1.
+# The paper's case (Qi et al., Section 4), in SI units. See docs/sources.md §1.
 # --------------------------------------------------------------------------------------------
 PAPER_THETA = [500.0, 50.0, 0.5, 5.63e5, 348.0, 1130.0]
 PAPER_PS_PA = 4.0e6
@@ -39,7 +39,7 @@ PAPER_X0 = [[0.03, 0.01, 100.0], [-0.02, -0.01, -100.0]]
 PAPER_LOAD_AMPLITUDE_N = [0.5, 0.3]
 PAPER_LOAD_OMEGA = 0.5 * math.pi
 
-# Documented defaults of the scenario format (task brief / sim/sil/scenario.h).
+# Documented defaults of the scenario format (docs/scenario.md, sim/sil/scenario.h).
 DEFAULT_QD = 10.0
 DEFAULT_MD = 4.0
 DEFAULT_OBSERVER = "local"
@@ -48,7 +48,7 @@ DEFAULT_VALVE_LIMIT_V = 10.0
 DEFAULT_LOCAL_OBSERVER_GAIN = 50.0
 
 # End stops wide enough never to be touched by the test trajectories (the paper's case
-# overshoots to ~89 mm, notes section 1); tests that rely on the oracle also check this.
+# overshoots to ~89 mm, docs/sources.md §1); tests that rely on the oracle also check this.
 WIDE_END_STOPS_M = [-0.5, 0.5]
 
 
@@ -71,7 +71,7 @@ def lambda2(adjacency: Sequence[Sequence[float]]) -> float:
 
 def kp_from_poles(poles: Iterable[float]) -> list[float]:
     """Kp = -(a0, a1, a2) for the characteristic polynomial s^3 + a2 s^2 + a1 s + a0 with the
-    given roots (paper Remark 4, notes section 1)."""
+    given roots (paper Remark 4, docs/sources.md §1)."""
     p = [float(x) for x in poles]
     if len(p) != 3:
         raise ValueError("need exactly three poles")

@@ -6,7 +6,7 @@
   and weighted graphs against numpy.
 - LMI (14): P_sim with Kp1 (delta 0.1, k 1) satisfies it (-0.111), P_exp with Kpb (delta 0.01, k 1)
   violates it (+0.795) and the tool says so; the SDP finds a feasible, positive definite P
-  (notes: -3.55 for Kpb, -23.9 for Kp1).
+  (docs/sources.md §1: -3.55 for Kpb, -23.9 for Kp1).
 - The predicted transient equals the independent oracle of tests/py/oracle.py; the paper's case
   overshoots past 100 mm and is warned about.
 - The command line: --json fields, text summary, exit codes, -o parameter files equal to
@@ -45,7 +45,7 @@ P_EXP = [[0.39, -2.02, 0.18], [-2.02, 12.76, -30.9], [0.18, -30.9, 502.6]]
 KP1 = [-600.0, -250.0, -29.0]
 KPB = [-4400.0, -860.0, -52.0]
 
-# name: (poles, Kp) -- paper Sections 4.1, 4.2 and 5.2 (Kpa/Kpc poles from the notes' check)
+# name: (poles, Kp) -- paper Sections 4.1, 4.2 and 5.2 (Kpa/Kpc poles from the check in docs/sources.md §1)
 KP_SETS = {
     "Kp1": ((-10.0, -15.0, -4.0), [-600.0, -250.0, -29.0]),
     "Kp2": ((-15.0, -20.0, -8.0), [-2400.0, -580.0, -43.0]),

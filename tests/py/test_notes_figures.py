@@ -1,4 +1,4 @@
-"""Re-derives the continuous-time figures of ENGINEERING-NOTES.md that the SIL tests lean on
+"""Re-derives the continuous-time figures of docs/sources.md that the SIL tests lean on
 (no C binary needed).  If one of these fails, a bound elsewhere in this suite has lost its
 justification.
 
@@ -47,7 +47,7 @@ def steady_sync_error(res):
     return float(d[res.t >= 5.0].max())
 
 
-# notes section 3 table, metres
+# docs/sources.md §3 table, metres
 NOTES_TABLE = {
     ("Kp1", "none", 10.0): 3.1e-3, ("Kp1", "paper", 10.0): 1.1e-3,
     ("Kp1", "paper", 30.0): 4.4e-3, ("Kp1", "local", 10.0): 0.14e-3,

@@ -20,7 +20,7 @@ from scenario import (KP1, KP3, KP_POLES, KP_SETS, PAPER_P, PAPER_X0, kp_from_po
 
 T_END = 3.0
 T_GRID = np.linspace(0.0, T_END, 3001)      # 1 ms grid
-TOL = 1e-6                                  # brief: ~1e-6 relative to the initial spread
+TOL = 1e-6                                  # ~1e-6 relative to the initial spread
 
 CASES = {
     "paper2_Kp1": lambda obs: paper_scenario(observer=obs),
@@ -170,7 +170,7 @@ def test_coordinate_transform_roundtrip():
     th = paper_scenario()["plant"]["theta"]
     x = np.array(PAPER_X0)
     z = x_to_z(x, th)
-    assert z[0, 2] == pytest.approx(34.5)                # notes section 1: z3(0) = 34.5 m/s^2
+    assert z[0, 2] == pytest.approx(34.5)                # docs/sources.md §1: z3(0) = 34.5 m/s^2
     assert np.allclose(z_to_x(z, th), x, rtol=1e-15, atol=1e-15)
 
 

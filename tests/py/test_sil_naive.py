@@ -2,7 +2,7 @@
 predictive scheme (needs build/bin/mehas-sil).
 
 Justification of the bounds:
-- notes section 3: at 10 kHz, paper case (2 nodes, Kp1, F_L = 0, spread 50 mm), naive
+- docs/sources.md §3: at 10 kHz, paper case (2 nodes, Kp1, F_L = 0, spread 50 mm), naive
   14-17 mm (28-34 % of the spread) vs predictive 0.20-0.24 mm (0.4-0.5 %), a ratio of ~70;
 - a Python model of the sampled loop gave naive 33 % (observer paper) / 49 % (local) and
   predictive 0.26 % / 0.56 % (ratios 130 and 86); for the weighted 4-node case naive 13 % /

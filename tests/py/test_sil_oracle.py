@@ -4,7 +4,7 @@ fidelity = max over t <= 3 s and nodes i of |x1_i(t_k) - oracle x1_i(t_k)|
            / (max_i x1_i(0) - min_i x1_i(0))
 with F_L = 0, rate 10 kHz, predictive linearization.
 
-Bounds: 1 % (float), 1.5 % (fixed) -- the brief's; the notes (section 3) measured 0.4-0.5 % at
+Bounds: 1 % (float), 1.5 % (fixed) -- the issue's; docs/sources.md §3 measured 0.4-0.5 % at
 10 kHz for the predictive scheme (0.20-0.24 mm of 50 mm) and 0.153 -> 0.156 % with a 1 kHz
 neighbour exchange (3-node path).  A Python model of a sampled loop like the one described
 (one-period neighbour delay, Euler observers, RK4 plant) gave 0.25-0.71 %; the 1 kHz exchange

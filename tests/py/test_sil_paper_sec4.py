@@ -26,7 +26,7 @@ pytestmark = pytest.mark.sil
 DURATION_S = 10.0
 SETTLE_FRAC = 0.05           # consensus threshold, fraction of the initial sync error
 STEADY_FROM_S = 5.0
-LOCAL_VS_PAPER_MIN = 5.0     # notes section 3: 7.9x (Kp1) and 19.6x (Kp3) in continuous time
+LOCAL_VS_PAPER_MIN = 5.0     # docs/sources.md §3: 7.9x (Kp1) and 19.6x (Kp3) in continuous time
 NUMERICS = ["float", "fixed"]
 # SIL (10 kHz, zero-order hold, predictive linearization, neighbour exchange at the control rate)
 # against the continuous-time closed loop of reference.py. Measured here: within 0.6 % for the
@@ -130,7 +130,7 @@ def test_local_observer_tracks_load(numeric, sil, metric):
 
 @pytest.mark.parametrize("numeric", NUMERICS)
 def test_paper_observer_does_not_estimate_load(numeric, sil, metric):
-    """Reproduction check of the paper's eq. 12 (notes section 3): its dhat is driven by the
+    """Reproduction check of the paper's eq. 12 (docs/sources.md §3): its dhat is driven by the
     consensus error only, so it does not follow d_L (continuous: error 49 % and 189 % of the
     amplitude for nodes 1 and 2).  A dhat that tracks d_L would mean a different observer."""
     run = sil.run(sec4_scenario("Kp1", "paper"), numeric=numeric)
