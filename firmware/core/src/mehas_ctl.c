@@ -226,22 +226,25 @@ typedef struct {
     mehas_num_t s;          /* Q_V: -Kv e */
     mehas_num_t v_cons;     /* Q_V: c Kv e */
     mehas_num_t sum_as;     /* Q_V: sum_j a_ij s_j over active neighbours */
+    mehas_num_t e1, e2, e3; /* Q_X1, Q_X2, Q_Z3: e = sum_j a_ij (zc - z_j) */
     mehas_gain_t lii;       /* sum of active weights */
     uint32_t stale_mask;
     uint8_t n_active;
 } cons_t;
 
-/* Consensus sums at offset (2*age + extra_half) half periods from each neighbour's sample.
- * Bounded by the neighbour table size. */
-static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, uint32_t extra_half,
-                      int extrapolate, cons_t *out)
+/* Consensus sums at t_k, each neighbour extrapolated over its age (2*age half periods) when
+ * extrapolate.
+ * sum_as and lii (the paper observer's inputs) only when want_paper. Bounded by the neighbour
+ * table size. */
+static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, int extrapolate,
+                      int want_paper, cons_t *out)
 {
     mh_acc_t e1 = mh_acc_zero(), e2 = mh_acc_zero(), e3 = mh_acc_zero(), as = mh_acc_zero();
     mehas_num_t ev1, ev2, ev3;
     uint32_t k;
     out->stale_mask = 0u;
     out->n_active = 0u;
-    out->lii = mh_gain_from_int(0);
+    out->lii = c->lii;
     for (k = 0; k < c->n_nbrs; k++) {
         const mehas_nbr_t *n = &c->nbr[k];
         int32_t dt = (int32_t)(tick - n->msg.tick);
@@ -256,7 +259,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         z3 = mh_from_raw(n->msg.z3_m_s2_q16, Q_Z3);
         if (extrapolate) {
             /* chain of integrators: z1 += tau z2 + tau^2/2 z3, z2 += tau z3 */
-            mehas_num_t tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age + extra_half), 0), 0,
+            mehas_num_t tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0,
                                       Q_TAU);
             mehas_num_t tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
             z1 = mh_add(z1, mh_add(mh_smul(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
@@ -265,13 +268,26 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         e1 = mh_acc_gmac(e1, n->weight, mh_sub(pt->x1, z1), Q_X1, Q_X1);
         e2 = mh_acc_gmac(e2, n->weight, mh_sub(pt->x2, z2), Q_X2, Q_X2);
         e3 = mh_acc_gmac(e3, n->weight, mh_sub(pt->zc3, z3), Q_Z3, Q_Z3);
-        as = mh_acc_gmac(as, n->weight, mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_V);
-        out->lii = mh_gain_add(out->lii, n->weight);
+        if (want_paper) {
+            as = mh_acc_gmac(as, n->weight, mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_V);
+        }
         out->n_active++;
+    }
+    if (out->stale_mask != 0u) {
+        /* the weights of the neighbours in the sum, added in slot order as configure does */
+        out->lii = mh_gain_from_int(0);
+        for (k = 0; k < c->n_nbrs; k++) {
+            if ((out->stale_mask & ((uint32_t)1u << k)) == 0u) {
+                out->lii = mh_gain_add(out->lii, c->nbr[k].weight);
+            }
+        }
     }
     ev1 = mh_acc_out(e1, Q_X1);
     ev2 = mh_acc_out(e2, Q_X2);
     ev3 = mh_acc_out(e3, Q_Z3);
+    out->e1 = ev1;
+    out->e2 = ev2;
+    out->e3 = ev3;
     {
         mh_acc_t s = mh_acc_zero(), vc = mh_acc_zero();
         s = mh_acc_gmac(s, c->kvneg[0], ev1, Q_X1, Q_V);
@@ -284,6 +300,33 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         out->v_cons = mh_acc_out(vc, Q_V);
     }
     out->sum_as = mh_acc_out(as, Q_V);
+}
+
+/* c Kv e at the predicted mid-period state, from the consensus at t_k (cs, extrapolated). Every
+ * neighbour's extrapolation moves on by h = T/2 along its chain of integrators
+ * (z1 += h z2 + h^2/2 z3, z2 += h z3), so with W = sum of the active weights,
+ * A2 = sum_j a_ij z2_j = W x2 - e2 and A3 = sum_j a_ij z3_j = W zc3 - e3:
+ *   e1' = e1 + W (x1' - x1) - h A2 - h^2/2 A3,   e2' = e2 + W (x2' - x2) - h A3,
+ *   e3' = e3 + W (zc3' - zc3),
+ * which is the sum over the neighbours extrapolated to t_k + T/2, in O(1) instead of O(N). */
+static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node_point_t *pt,
+                              const node_point_t *mid)
+{
+    const mehas_num_t h = c->half_period_s;
+    const mehas_gain_t w = cs->lii;
+    mehas_num_t a2, a3, ha3, e1, e2, e3;
+    mh_acc_t vc = mh_acc_zero();
+    a2 = mh_sub(mh_gmul(w, pt->x2, Q_X2, Q_X2), cs->e2);
+    a3 = mh_sub(mh_gmul(w, pt->zc3, Q_Z3, Q_Z3), cs->e3);
+    ha3 = mh_smul(h, Q_T, a3, Q_Z3, Q_X2);                                  /* h A3 [m/s] */
+    e1 = mh_add(cs->e1, mh_gmul(w, mh_sub(mid->x1, pt->x1), Q_X1, Q_X1));
+    e1 = mh_sub(e1, mh_add(mh_smul(h, Q_T, a2, Q_X2, Q_X1), mh_half(mh_smul(h, Q_T, ha3, Q_X2, Q_X1))));
+    e2 = mh_sub(mh_add(cs->e2, mh_gmul(w, mh_sub(mid->x2, pt->x2), Q_X2, Q_X2)), ha3);
+    e3 = mh_add(cs->e3, mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3));
+    vc = mh_acc_gmac(vc, c->ckv[0], e1, Q_X1, Q_V);
+    vc = mh_acc_gmac(vc, c->ckv[1], e2, Q_X2, Q_V);
+    vc = mh_acc_gmac(vc, c->ckv[2], e3, Q_Z3, Q_V);
+    return mh_acc_out(vc, Q_V);
 }
 
 /* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
@@ -378,7 +421,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         dhat = mh_add(c->xi, mh_gmul(c->l, pt.x2, Q_X2, Q_Z3));
         pt.zc3 = mh_add(z3, dhat);
     }
-    consensus(c, tick, &pt, 0u, predictive, &cs);
+    consensus(c, tick, &pt, predictive, c->observer == OBS_PAPER, &cs);
     if (c->observer == OBS_PAPER) {
         /* eq. 12, distributed: dhat' = -q (l_ii s_i - sum_j a_ij s_j) - Md dhat, forward Euler
          * with last period's own s_i and the neighbours' latest s_j. */
@@ -402,8 +445,8 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     /* ---- state message: sampled at t_k, in control coordinates ---- */
     state_out->tick = tick;
     state_out->node_id = c->node_id;
-    state_out->z1_m_q24 = mh_to_raw(pt.x1, Q_X1);
-    state_out->z2_m_s_q24 = mh_to_raw(pt.x2, Q_X2);
+    state_out->z1_m_q24 = in->x1_m_q24; /* z1 = x1, z2 = x2: the samples as they came in */
+    state_out->z2_m_s_q24 = in->x2_m_s_q24;
     state_out->z3_m_s2_q16 = mh_to_raw(pt.zc3, Q_Z3);
     state_out->s_m_s3_q8 = mh_to_raw(cs.s, Q_V);
     out->stale_mask = cs.stale_mask;
@@ -418,7 +461,6 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         const mehas_num_t h = c->half_period_s;
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
-        cons_t cm;
         mh_acc_t a = mh_acc_zero();
         mehas_num_t x3dot, z3m;
         a = mh_acc_gmac(a, c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
@@ -430,8 +472,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         mid.x3 = mh_add(pt.x3, mh_smul(h, Q_T, x3dot, Q_X3D, Q_X3));
         z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
         mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
-        consensus(c, tick, &mid, 1u, 1, &cm);
-        v = v_of(c, &mid, cm.v_cons, comp);
+        v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
         flags &= ~(MEHAS_LIMIT_VALVE | MEHAS_LIMIT_SQRT); /* the final u decides these */
         u = linearize(c, &mid, v, &flags, &phi);
         if (mh_at_rail(x3dot)) {

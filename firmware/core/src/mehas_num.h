@@ -17,6 +17,14 @@
 #include <stdint.h>
 #include "mehas/mehas.h"
 
+/* The primitives are small and sit on the control step's path: always inline them, also under
+ * -Os (which otherwise outlines the ones used often and pays a call per signal operation). */
+#if defined(__GNUC__)
+#define MH_INLINE static inline __attribute__((always_inline))
+#else
+#define MH_INLINE static inline
+#endif
+
 /* Internal formats beyond the API ones. */
 #define Q_X1 MEHAS_Q_X1
 #define Q_X2 MEHAS_Q_X2
@@ -40,14 +48,14 @@ typedef char mehas_asr_check_[((-8 >> 1) == -4) ? 1 : -1];
 
 typedef int64_t mh_acc_t;
 
-static inline int32_t mh_sat32(int64_t v)
+MH_INLINE int32_t mh_sat32(int64_t v)
 {
     return (v > (int64_t)INT32_MAX) ? INT32_MAX : ((v < (int64_t)INT32_MIN) ? INT32_MIN : (int32_t)v);
 }
 
 /* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
  * Q: any; saturates. */
-static inline int64_t mh_shift64(int64_t v, int32_t sh)
+MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
 {
     const int64_t lim = (int64_t)1 << 62;
     if (sh > 0) {
@@ -75,73 +83,73 @@ static inline int64_t mh_shift64(int64_t v, int32_t sh)
     return v;
 }
 
-static inline int64_t mh_clamp62(int64_t v)
+MH_INLINE int64_t mh_clamp62(int64_t v)
 {
     const int64_t lim = (int64_t)1 << 62;
     return (v > lim) ? lim : ((v < -lim) ? -lim : v);
 }
 
 /* a + b, a - b, -a: same Q in and out; saturate. */
-static inline int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
-static inline int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
-static inline int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
+MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
+MH_INLINE int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
 /* a / 2 (same Q), rounded. */
-static inline int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
+MH_INLINE int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
 
 /* Re-scale Q qa -> Q qr; saturates. */
-static inline int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
+MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
 {
     return mh_sat32(mh_shift64((int64_t)a, qa - qr));
 }
 
 /* Signal * signal: Q qa * Q qb -> Q qr; int64 product, rounds, saturates. */
-static inline int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
+MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
 {
     return mh_sat32(mh_shift64((int64_t)a * (int64_t)b, qa + qb - qr));
 }
 
 /* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
-static inline int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_sat32(mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - qr));
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
-static inline int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32((int64_t)x * (int64_t)n); }
+MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32((int64_t)x * (int64_t)n); }
 
 /* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
  * a few dozen terms are summed, so the sum cannot overflow. */
-static inline mh_acc_t mh_acc_zero(void) { return 0; }
-static inline mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
+MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - (qr + Q_ACC_GUARD)));
 }
-static inline mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
-static inline int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
     (void)qr;
     return mh_sat32(mh_shift64(acc, Q_ACC_GUARD));
 }
 
 /* Saturation test on a result: true when a value sits on the rail of its format. */
-static inline int mh_at_rail(int32_t a) { return (a == INT32_MAX) || (a == INT32_MIN); }
+MH_INLINE int mh_at_rail(int32_t a) { return (a == INT32_MAX) || (a == INT32_MIN); }
 
 /* API raw <-> internal: identical formats in the fixed build. */
-static inline int32_t mh_from_raw(int32_t raw, int32_t q) { (void)q; return raw; }
-static inline int32_t mh_to_raw(int32_t a, int32_t q) { (void)q; return a; }
-static inline int32_t mh_zero(void) { return 0; }
-static inline int mh_is_pos(int32_t a) { return a > 0; }
-static inline int mh_is_neg(int32_t a) { return a < 0; }
-static inline int mh_lt(int32_t a, int32_t b) { return a < b; }
-static inline int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
-static inline int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
+MH_INLINE int32_t mh_from_raw(int32_t raw, int32_t q) { (void)q; return raw; }
+MH_INLINE int32_t mh_to_raw(int32_t a, int32_t q) { (void)q; return a; }
+MH_INLINE int32_t mh_zero(void) { return 0; }
+MH_INLINE int mh_is_pos(int32_t a) { return a > 0; }
+MH_INLINE int mh_is_neg(int32_t a) { return a < 0; }
+MH_INLINE int mh_lt(int32_t a, int32_t b) { return a < b; }
+MH_INLINE int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
+MH_INLINE int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
 
 /* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI. Bit-by-bit integer square root of p * 2^30,
  * 32 iterations, rounded to nearest. Saturates (cannot exceed 2^31 for p < 2^31). */
-static inline int32_t mh_sqrt_pa(int32_t p_pa)
+MH_INLINE int32_t mh_sqrt_pa(int32_t p_pa)
 {
     uint64_t x, r = 0, bit = (uint64_t)1 << 62;
     int i;
@@ -167,7 +175,7 @@ static inline int32_t mh_sqrt_pa(int32_t p_pa)
 /* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
  * normalized first, so the quotient keeps 30 significant bits before the final rounding.
  * Saturates; d*g must be > 0 (else the result is the rail of num's sign). */
-static inline int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
+MH_INLINE int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
                                 int32_t qr)
 {
     int64_t den = (int64_t)g.m * (int64_t)d; /* Q (g.e + qd), |den| < 2^61 */
@@ -201,51 +209,56 @@ static inline int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
 
 typedef float mh_acc_t;
 
-static inline float mh_add(float a, float b) { return a + b; }
-static inline float mh_sub(float a, float b) { return a - b; }
-static inline float mh_neg(float a) { return -a; }
-static inline float mh_half(float a) { return 0.5f * a; }
-static inline float mh_conv(float a, int32_t qa, int32_t qr) { (void)qa; (void)qr; return a; }
-static inline float mh_smul(float a, int32_t qa, float b, int32_t qb, int32_t qr)
+MH_INLINE float mh_add(float a, float b) { return a + b; }
+MH_INLINE float mh_sub(float a, float b) { return a - b; }
+MH_INLINE float mh_neg(float a) { return -a; }
+MH_INLINE float mh_half(float a) { return 0.5f * a; }
+MH_INLINE float mh_conv(float a, int32_t qa, int32_t qr) { (void)qa; (void)qr; return a; }
+MH_INLINE float mh_smul(float a, int32_t qa, float b, int32_t qb, int32_t qr)
 {
     (void)qa; (void)qb; (void)qr;
     return a * b;
 }
-static inline float mh_gmul(float g, float x, int32_t qx, int32_t qr)
+MH_INLINE float mh_gmul(float g, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return g * x;
 }
-static inline float mh_imul(float x, int32_t n) { return x * (float)n; }
-static inline mh_acc_t mh_acc_zero(void) { return 0.0f; }
-static inline mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
+MH_INLINE float mh_imul(float x, int32_t n) { return x * (float)n; }
+MH_INLINE mh_acc_t mh_acc_zero(void) { return 0.0f; }
+MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return acc + g * x;
 }
-static inline mh_acc_t mh_acc_add(mh_acc_t acc, float x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return acc + x;
 }
-static inline float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
-static inline int mh_at_rail(float a) { (void)a; return 0; }
+MH_INLINE float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
+MH_INLINE int mh_at_rail(float a) { (void)a; return 0; }
 
-/* 2^-q for q in [0, 62] without libm: exact powers of two. */
-static inline float mh_pow2_neg(int32_t q)
+/* 2^-q and 2^q for q in [0, 126], exact, built from the binary32 exponent field (no loop, no
+ * libm): a constant when q is (every call site). */
+MH_INLINE float mh_pow2_neg(int32_t q)
 {
-    float r = 1.0f;
-    int32_t i;
-    for (i = 0; i < q && i < 62; i++) {
-        r *= 0.5f;
-    }
-    return r;
+    union { uint32_t u; float f; } p; /* C99 TC3: reading another member reinterprets */
+    p.u = (uint32_t)(127 - q) << 23;
+    return p.f;
 }
-static inline float mh_from_raw(int32_t raw, int32_t q) { return (float)raw * mh_pow2_neg(q); }
-/* Rounds to nearest and saturates to int32 (NaN -> 0). */
-static inline int32_t mh_to_raw(float a, int32_t q)
+MH_INLINE float mh_pow2(int32_t q)
 {
-    float s = a / mh_pow2_neg(q);
+    union { uint32_t u; float f; } p;
+    p.u = (uint32_t)(127 + q) << 23;
+    return p.f;
+}
+MH_INLINE float mh_from_raw(int32_t raw, int32_t q) { return (float)raw * mh_pow2_neg(q); }
+/* Rounds to nearest and saturates to int32 (NaN -> 0). a * 2^q is exact, so it equals the
+ * division a / 2^-q bit for bit. */
+MH_INLINE int32_t mh_to_raw(float a, int32_t q)
+{
+    float s = a * mh_pow2(q);
     if (!(s == s)) {
         return 0;
     }
@@ -257,14 +270,14 @@ static inline int32_t mh_to_raw(float a, int32_t q)
     }
     return (int32_t)((s >= 0.0f) ? (s + 0.5f) : (s - 0.5f));
 }
-static inline float mh_zero(void) { return 0.0f; }
-static inline int mh_is_pos(float a) { return a > 0.0f; }
-static inline int mh_is_neg(float a) { return a < 0.0f; }
-static inline int mh_lt(float a, float b) { return a < b; }
-static inline float mh_min(float a, float b) { return a < b ? a : b; }
-static inline float mh_max(float a, float b) { return a > b ? a : b; }
-static inline float mh_sqrt_pa(float p_pa) { return (p_pa > 0.0f) ? sqrtf(p_pa) : 0.0f; }
-static inline float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, int32_t qr)
+MH_INLINE float mh_zero(void) { return 0.0f; }
+MH_INLINE int mh_is_pos(float a) { return a > 0.0f; }
+MH_INLINE int mh_is_neg(float a) { return a < 0.0f; }
+MH_INLINE int mh_lt(float a, float b) { return a < b; }
+MH_INLINE float mh_min(float a, float b) { return a < b ? a : b; }
+MH_INLINE float mh_max(float a, float b) { return a > b ? a : b; }
+MH_INLINE float mh_sqrt_pa(float p_pa) { return (p_pa > 0.0f) ? sqrtf(p_pa) : 0.0f; }
+MH_INLINE float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, int32_t qr)
 {
     (void)qn; (void)qd; (void)qr;
     return num / (g * d);
