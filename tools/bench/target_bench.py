@@ -229,7 +229,7 @@ STACK_TOP = 0x20100000
 
 
 class Target:
-    def __init__(self, elf: Path, core: str):
+    def __init__(self, elf: Path, core: str, profile: bool = False):
         self.core = core
         self.syms = symbols(elf)
         self.dis = Disasm(elf, core)
@@ -246,7 +246,14 @@ class Target:
             raise SystemExit(f"target_bench: bench_io is {sz} bytes in {elf}, the host expects {IO_SIZE}: "
                              "tools/bench/target/bench_port.c and target_bench.py disagree")
         self.io = self.syms["bench_io"][0]
+        self.prof = {} if profile else None
+        self._funcs = sorted((a & ~1, n) for n, (a, sz) in self.syms.items() if sz > 0)
         self._install_hook()
+
+    def func_of(self, addr: int) -> str:
+        import bisect
+        i = bisect.bisect_right(self._funcs, (addr, "\xff")) - 1
+        return self._funcs[i][1] if i >= 0 else "?"
 
     def w32(self, off: int, *vals: int) -> None:
         self.mu.mem_write(self.io + off, struct.pack(f"<{len(vals)}I", *[v & 0xFFFFFFFF for v in vals]))
@@ -273,6 +280,7 @@ class Target:
         translates it, so a hook added later would miss blocks already translated."""
         st = self.st = {"entry": None, "on": False}
         block = self.dis.block
+        prof = self.prof
 
         def hook(_mu, addr, size, _user):
             if not st["on"]:
@@ -289,6 +297,9 @@ class Target:
             if st["prev_extra"] and addr != st["prev_ft"]:
                 st["cyc"] += st["prev_extra"]
             n, cyc, extra, ft = block(addr, size)
+            if prof is not None:
+                f = self.func_of(addr)
+                prof[f] = prof.get(f, 0) + n
             st["n"] += n
             st["cyc"] += cyc
             st["prev_extra"], st["prev_ft"] = extra, ft
@@ -460,6 +471,8 @@ def main() -> int:
     ap.add_argument("--check", metavar="BASELINE", help="fail (exit 1) when a step's instruction count (mean or "
                     "max) grows more than --tolerance over this baseline")
     ap.add_argument("--tolerance", type=float, default=0.10)
+    ap.add_argument("--profile", action="store_true", help="print where the step's instructions go (by function)")
+    ap.add_argument("--only", nargs="*", help="(development) only these cases; no JSON checks then")
     args = ap.parse_args()
     if args.periods < 10:
         sys.stderr.write("target_bench: --periods must be at least 10\n")
@@ -475,18 +488,28 @@ def main() -> int:
             r: dict = {"image": str(elf.relative_to(ROOT)), "core": "Cortex-M0+" if core == "m0" else "Cortex-M4F",
                        "cases": {}}
             for name, scn, node, nn in CASES:
-                t = Target(elf, core)
+                if args.only and name not in args.only:
+                    continue
+                t = Target(elf, core, profile=args.profile)
                 params, periods = record(tmp, name, scn(), node, numeric, args.periods)
                 b = bench_steps(t, params, periods)
                 c = {"neighbours": nn, "observer": name.split("_")[1], "linearization": "predictive",
                      "steps": b["steps"], "mismatches_vs_sil": b["mismatches_vs_sil"]}
                 c.update(summary(b["instructions"], b["cycles"]))
                 r["cases"][name] = c
+                if t.prof is not None:
+                    tot = sum(t.prof.values())
+                    print(f"profile {key} {name}: " + ", ".join(f"{f} {100 * v / tot:.0f}%" for f, v in
+                          sorted(t.prof.items(), key=lambda kv: -kv[1])[:12]))
                 if name == "nbr2_local":
                     t2 = Target(elf, core)
                     lp = bench_loop(t2, params, periods, paper=False, divider=10)
                     r["period"] = {"periods": lp["periods"], "mismatches_vs_sil": lp["mismatches_vs_sil"]}
                     r["period"].update(summary(lp["instructions"], lp["cycles"]))
+            if args.only:
+                for name, c in r["cases"].items():
+                    print(key, name, c)
+                continue
             c2 = r["cases"]["nbr2_local"]
             r["step_instructions_mean"] = c2["instructions_mean"]
             r["step_instructions_max"] = c2["instructions_max"]
@@ -497,6 +520,8 @@ def main() -> int:
             r["period_cycles_est_mean"] = r["period"]["cycles_est_mean"]
             r["period_cycles_est_max"] = r["period"]["cycles_est_max"]
             result[key] = r
+    if args.only:
+        return 0
     result["method"] = {"emulator": f"unicorn {uc_mod.__version__}", "periods_per_case": args.periods,
                         "cycle_tables": "ARM DDI 0484C (Cortex-M0+ TRM, Table 3-1), ARM DDI 0439B (Cortex-M4 TRM, "
                                         "Tables 3-1 and 7-1); zero wait states; P = 2; docs/targets-perf.md",

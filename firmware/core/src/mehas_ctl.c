@@ -302,26 +302,23 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     out->sum_as = mh_acc_out(as, Q_V);
 }
 
-/* c Kv e at the predicted mid-period state, from the consensus at t_k (cs, extrapolated). Every
- * neighbour's extrapolation moves on by h = T/2 along its chain of integrators
- * (z1 += h z2 + h^2/2 z3, z2 += h z3), so with W = sum of the active weights,
- * A2 = sum_j a_ij z2_j = W x2 - e2 and A3 = sum_j a_ij z3_j = W zc3 - e3:
- *   e1' = e1 + W (x1' - x1) - h A2 - h^2/2 A3,   e2' = e2 + W (x2' - x2) - h A3,
- *   e3' = e3 + W (zc3' - zc3),
- * which is the sum over the neighbours extrapolated to t_k + T/2, in O(1) instead of O(N). */
+/* c Kv e at the predicted mid-period state, from the consensus at t_k (cs, neighbours
+ * extrapolated). Over h = T/2 every neighbour's extrapolation moves on along its chain of
+ * integrators (z1 += h z2 + h^2/2 z3, z2 += h z3), and this node's own prediction is the same
+ * chain for x1 and x2 (x1' = x1 + h x2, x2' = x2 + h zc3, the predictor below), so with
+ * W = sum of the active weights the sums over the neighbours at t_k + T/2 are
+ *   e1' = e1 + h e2 + h^2/2 (e3 - W zc3),   e2' = e2 + h e3,   e3' = e3 + W (zc3' - zc3)
+ * (the same quantity as summing the extrapolated neighbours again, in O(1) instead of O(N)). */
 static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node_point_t *pt,
                               const node_point_t *mid)
 {
     const mehas_num_t h = c->half_period_s;
     const mehas_gain_t w = cs->lii;
-    mehas_num_t a2, a3, ha3, e1, e2, e3;
+    mehas_num_t hd3, e1, e2, e3;
     mh_acc_t vc = mh_acc_zero();
-    a2 = mh_sub(mh_gmul(w, pt->x2, Q_X2, Q_X2), cs->e2);
-    a3 = mh_sub(mh_gmul(w, pt->zc3, Q_Z3, Q_Z3), cs->e3);
-    ha3 = mh_smul(h, Q_T, a3, Q_Z3, Q_X2);                                  /* h A3 [m/s] */
-    e1 = mh_add(cs->e1, mh_gmul(w, mh_sub(mid->x1, pt->x1), Q_X1, Q_X1));
-    e1 = mh_sub(e1, mh_add(mh_smul(h, Q_T, a2, Q_X2, Q_X1), mh_half(mh_smul(h, Q_T, ha3, Q_X2, Q_X1))));
-    e2 = mh_sub(mh_add(cs->e2, mh_gmul(w, mh_sub(mid->x2, pt->x2), Q_X2, Q_X2)), ha3);
+    hd3 = mh_smul(h, Q_T, mh_sub(cs->e3, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3)), Q_Z3, Q_X2); /* h (e3 - W zc3) */
+    e1 = mh_add(cs->e1, mh_add(mh_smul(h, Q_T, cs->e2, Q_X2, Q_X1), mh_half(mh_smul(h, Q_T, hd3, Q_X2, Q_X1))));
+    e2 = mh_add(cs->e2, mh_smul(h, Q_T, cs->e3, Q_Z3, Q_X2));
     e3 = mh_add(cs->e3, mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3));
     vc = mh_acc_gmac(vc, c->ckv[0], e1, Q_X1, Q_V);
     vc = mh_acc_gmac(vc, c->ckv[1], e2, Q_X2, Q_V);
@@ -330,7 +327,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
 }
 
 /* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
-static mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
+MH_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
 {
     mh_acc_t a = mh_acc_zero();
     a = mh_acc_gmac(a, c->th3, x3, Q_X3, Q_Z3);
@@ -340,7 +337,7 @@ static mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, m
 }
 
 /* v = Kp zc + c Kv e + comp, Q_V */
-static mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
+MH_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
 {
     mh_acc_t a = mh_acc_zero();
     a = mh_acc_gmac(a, c->kp[0], pt->x1, Q_X1, Q_V);
@@ -353,7 +350,7 @@ static mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_
 
 /* Feedback linearization (eq. 5-6). sgn(u) = sgn(v - Lf^3 h) because gamma > 0. Returns u in Q_U,
  * clamped to +-umax, and phi (Q_PHI) for the predictor. */
-static mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
+MH_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
                              mehas_num_t *phi_out)
 {
     mh_acc_t a = mh_acc_zero();

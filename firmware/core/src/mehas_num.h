@@ -259,16 +259,13 @@ MH_INLINE float mh_from_raw(int32_t raw, int32_t q) { return (float)raw * mh_pow
 MH_INLINE int32_t mh_to_raw(float a, int32_t q)
 {
     float s = a * mh_pow2(q);
-    if (!(s == s)) {
-        return 0;
+    if (s >= 0.0f) {
+        return (s >= 2147483520.0f) ? INT32_MAX : (int32_t)(s + 0.5f);
     }
-    if (s >= 2147483520.0f) {
-        return INT32_MAX;
+    if (s < 0.0f) {
+        return (s <= -2147483648.0f) ? INT32_MIN : (int32_t)(s - 0.5f);
     }
-    if (s <= -2147483648.0f) {
-        return INT32_MIN;
-    }
-    return (int32_t)((s >= 0.0f) ? (s + 0.5f) : (s - 0.5f));
+    return 0; /* NaN */
 }
 MH_INLINE float mh_zero(void) { return 0.0f; }
 MH_INLINE int mh_is_pos(float a) { return a > 0.0f; }
