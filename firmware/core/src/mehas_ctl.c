@@ -289,11 +289,11 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     out->e2 = ev2;
     out->e3 = ev3;
     {
-        mh_acc_t s = mh_acc_zero(), vc = mh_acc_zero();
-        s = mh_acc_gmac(s, c->kvneg[0], ev1, Q_X1, Q_V);
+        mh_acc_t s, vc;
+        s = mh_acc_gmul(c->kvneg[0], ev1, Q_X1, Q_V);
         s = mh_acc_gmac(s, c->kvneg[1], ev2, Q_X2, Q_V);
         s = mh_acc_gmac(s, c->kvneg[2], ev3, Q_Z3, Q_V);
-        vc = mh_acc_gmac(vc, c->ckv[0], ev1, Q_X1, Q_V);
+        vc = mh_acc_gmul(c->ckv[0], ev1, Q_X1, Q_V);
         vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
         vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
         out->s = mh_acc_out(s, Q_V);
@@ -315,12 +315,12 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
     const mehas_num_t h = c->half_period_s;
     const mehas_gain_t w = cs->lii;
     mehas_num_t hd3, e1, e2, e3;
-    mh_acc_t vc = mh_acc_zero();
+    mh_acc_t vc;
     hd3 = mh_smul(h, Q_T, mh_sub(cs->e3, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3)), Q_Z3, Q_X2); /* h (e3 - W zc3) */
     e1 = mh_add(cs->e1, mh_add(mh_smul(h, Q_T, cs->e2, Q_X2, Q_X1), mh_half(mh_smul(h, Q_T, hd3, Q_X2, Q_X1))));
     e2 = mh_add(cs->e2, mh_smul(h, Q_T, cs->e3, Q_Z3, Q_X2));
     e3 = mh_add(cs->e3, mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3));
-    vc = mh_acc_gmac(vc, c->ckv[0], e1, Q_X1, Q_V);
+    vc = mh_acc_gmul(c->ckv[0], e1, Q_X1, Q_V);
     vc = mh_acc_gmac(vc, c->ckv[1], e2, Q_X2, Q_V);
     vc = mh_acc_gmac(vc, c->ckv[2], e3, Q_Z3, Q_V);
     return mh_acc_out(vc, Q_V);
@@ -329,8 +329,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
 /* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
 MH_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
 {
-    mh_acc_t a = mh_acc_zero();
-    a = mh_acc_gmac(a, c->th3, x3, Q_X3, Q_Z3);
+    mh_acc_t a = mh_acc_gmul(c->th3, x3, Q_X3, Q_Z3);
     a = mh_acc_gmac(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
     a = mh_acc_gmac(a, c->th2, mh_neg(x2), Q_X2, Q_Z3);
     return mh_acc_out(a, Q_Z3);
@@ -339,8 +338,7 @@ MH_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2
 /* v = Kp zc + c Kv e + comp, Q_V */
 MH_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
 {
-    mh_acc_t a = mh_acc_zero();
-    a = mh_acc_gmac(a, c->kp[0], pt->x1, Q_X1, Q_V);
+    mh_acc_t a = mh_acc_gmul(c->kp[0], pt->x1, Q_X1, Q_V);
     a = mh_acc_gmac(a, c->kp[1], pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->kp[2], pt->zc3, Q_Z3, Q_V);
     a = mh_acc_add(a, v_cons, Q_V, Q_V);
@@ -353,9 +351,8 @@ MH_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_n
 MH_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
                              mehas_num_t *phi_out)
 {
-    mh_acc_t a = mh_acc_zero();
+    mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
     mehas_num_t num, pl, dp, phi, u;
-    a = mh_acc_add(a, v, Q_V, Q_V);
     a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
     a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
@@ -458,9 +455,8 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         const mehas_num_t h = c->half_period_s;
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
-        mh_acc_t a = mh_acc_zero();
+        mh_acc_t a = mh_acc_gmul(c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
         mehas_num_t x3dot, z3m;
-        a = mh_acc_gmac(a, c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
         a = mh_acc_gmac(a, c->th5, mh_neg(pt.x3), Q_X3, Q_X3D);
         a = mh_acc_gmac(a, c->th6, mh_smul(phi, Q_PHI, u, Q_U, Q_FLOW), Q_FLOW, Q_X3D);
         x3dot = mh_acc_out(a, Q_X3D);

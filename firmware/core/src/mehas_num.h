@@ -128,6 +128,12 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
+/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero(). */
+MH_INLINE mh_acc_t mh_acc_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_acc_gmac(mh_acc_zero(), g, x, qx, qr);
+}
+MH_INLINE mh_acc_t mh_acc_from(int32_t x, int32_t qx, int32_t qr) { return mh_acc_add(mh_acc_zero(), x, qx, qr); }
 MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
     (void)qr;
@@ -236,6 +242,13 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, float x, int32_t qx, int32_t qr)
     (void)qx; (void)qr;
     return acc + x;
 }
+/* An accumulator that starts with its first term (0 + p = p but for the sign of a zero). */
+MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
+{
+    (void)qx; (void)qr;
+    return g * x;
+}
+MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
 MH_INLINE float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
 MH_INLINE int mh_at_rail(float a) { (void)a; return 0; }
 
