@@ -88,6 +88,29 @@ static void test_signal_ops(void)
     CHECK(mh_half(-3) == -1); /* round half up: -1.5 -> -1 */
 }
 
+/* The word-level helpers the Cortex-M0 build uses (mh_mul64_parts, mh_rshr64) equal the plain
+ * 64-bit expressions, including the rails. */
+static void test_word_helpers(void)
+{
+    static const int32_t edge[] = {INT32_MIN, INT32_MIN + 1, -65536, -65535, -1, 0, 1, 65535, 65536, INT32_MAX};
+    size_t i, j;
+    int k;
+    for (i = 0; i < sizeof edge / sizeof edge[0]; i++) {
+        for (j = 0; j < sizeof edge / sizeof edge[0]; j++) {
+            CHECK(mh_mul64_parts(edge[i], edge[j]) == (int64_t)edge[i] * (int64_t)edge[j]);
+        }
+    }
+    for (k = 0; k < 300000; k++) {
+        int32_t a = rnd32() >> (rnd() % 31), b = rnd32() >> (rnd() % 31);
+        int64_t v = (int64_t)(rnd() >> 2) * ((rnd() & 1u) ? 1 : -1); /* |v| < 2^62 */
+        int32_t sh = 1 + (int32_t)(rnd() % 62);
+        CHECK(mh_mul64_parts(a, b) == (int64_t)a * (int64_t)b);
+        CHECK_MSG(mh_rshr64(v, sh) == ((v + ((int64_t)1 << (sh - 1))) >> sh), "rshr64 %lld %d", (long long)v, sh);
+    }
+    CHECK(mh_rshr64((int64_t)1 << 62, 1) == (int64_t)1 << 61);
+    CHECK(mh_rshr64(-((int64_t)1 << 62), 62) == -1);
+}
+
 static void test_gmul_acc(void)
 {
     int i;
@@ -144,5 +167,6 @@ int main(void)
     test_signal_ops();
     test_gmul_acc();
     test_sqrt_div();
+    test_word_helpers();
     return MTEST_SUMMARY("test_fixed_prims");
 }

@@ -53,6 +53,39 @@ MH_INLINE int32_t mh_sat32(int64_t v)
     return (v > (int64_t)INT32_MAX) ? INT32_MAX : ((v < (int64_t)INT32_MIN) ? INT32_MIN : (int32_t)v);
 }
 
+/* The int32 with the bit pattern u (two's complement), without an implementation-defined
+ * conversion (the compiler makes it a no-op). */
+MH_INLINE int32_t mh_u2s32(uint32_t u)
+{
+    return (u & 0x80000000u) ? (int32_t)(u & 0x7FFFFFFFu) - INT32_MAX - 1 : (int32_t)u;
+}
+
+/* The int64 with high word hi and low word lo (two's complement), without an
+ * implementation-defined conversion. */
+MH_INLINE int64_t mh_i64_words(int32_t hi, uint32_t lo)
+{
+    return (int64_t)hi * ((int64_t)1 << 32) + (int64_t)lo;
+}
+
+/* (v + 2^(sh-1)) >> sh for 0 < sh <= 62 and |v| <= 2^62, on 32-bit words: the compiler's
+ * 64-bit shift by a variable amount is a library call on Cortex-M. Exact (same result as the
+ * 64-bit expression). Q: any; cannot overflow. */
+MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
+{
+    uint32_t lo = (uint32_t)v; /* modulo 2^32: well defined */
+    int32_t hi = (int32_t)(v >> 32); /* |hi| <= 2^30 */
+    if (sh <= 32) {
+        const uint32_t l2 = lo + ((uint32_t)1u << (sh - 1));
+        hi += (l2 < lo) ? 1 : 0; /* carry */
+        if (sh == 32) {
+            return (int64_t)hi;
+        }
+        return mh_i64_words(hi >> sh, (l2 >> sh) | ((uint32_t)hi << (32 - sh)));
+    }
+    hi += (int32_t)((uint32_t)1u << (sh - 33)); /* the rounding bit lies in the high word */
+    return (int64_t)(hi >> (sh - 32));
+}
+
 /* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
  * Q: any; saturates. */
 MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
@@ -62,7 +95,7 @@ MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
         if (sh > 62) {
             return 0;
         }
-        return (v + ((int64_t)1 << (sh - 1))) >> sh;
+        return mh_rshr64(v, sh);
     }
     if (sh < 0) {
         int32_t n = -sh;
@@ -81,6 +114,32 @@ MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
         return v * ((int64_t)1 << n);
     }
     return v;
+}
+
+/* a * b, exact, from four 16 x 16 -> 32-bit products: ARMv6-M (Cortex-M0/M0+) has no long
+ * multiply, and the compiler's 64 x 64 helper does twice this work. Q: any; exact. */
+MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
+{
+    const uint32_t ua = (uint32_t)a, ub = (uint32_t)b;
+    const uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
+    const uint32_t ll = al * bl;
+    const uint32_t mid = al * bh + (ll >> 16);     /* < 2^32 */
+    const uint32_t mid2 = ah * bl + (mid & 0xFFFFu); /* < 2^32 */
+    uint32_t hi = ah * bh + (mid >> 16) + (mid2 >> 16);
+    /* unsigned product of the two's complement patterns -> signed product (mod 2^64) */
+    hi -= (a < 0) ? ub : 0u;
+    hi -= (b < 0) ? ua : 0u;
+    return mh_i64_words(mh_u2s32(hi), (mid2 << 16) | (ll & 0xFFFFu));
+}
+
+/* Signal/gain product, 32 x 32 -> 64 bits, exact. */
+MH_INLINE int64_t mh_mul64(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mh_mul64_parts(a, b);
+#else
+    return (int64_t)a * (int64_t)b; /* one SMULL on ARMv7-M, one IMUL on x86-64 */
+#endif
 }
 
 MH_INLINE int64_t mh_clamp62(int64_t v)
@@ -105,24 +164,24 @@ MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
 /* Signal * signal: Q qa * Q qb -> Q qr; int64 product, rounds, saturates. */
 MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
 {
-    return mh_sat32(mh_shift64((int64_t)a * (int64_t)b, qa + qb - qr));
+    return mh_sat32(mh_shift64(mh_mul64(a, b), qa + qb - qr));
 }
 
 /* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
 MH_INLINE int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
-    return mh_sat32(mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - qr));
+    return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
-MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32((int64_t)x * (int64_t)n); }
+MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)); }
 
 /* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
  * a few dozen terms are summed, so the sum cannot overflow. */
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
 MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
-    return mh_clamp62(acc + mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - (qr + Q_ACC_GUARD)));
+    return mh_clamp62(acc + mh_shift64(mh_mul64(g.m, x), g.e + qx - (qr + Q_ACC_GUARD)));
 }
 MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
