@@ -212,60 +212,127 @@ MH_INLINE int mh_lt(int32_t a, int32_t b) { return a < b; }
 MH_INLINE int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
 MH_INLINE int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
 
-/* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI. Bit-by-bit integer square root of p * 2^30,
- * 32 iterations, rounded to nearest. Saturates (cannot exceed 2^31 for p < 2^31). */
+/* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI: round(sqrt(p * 2^30)), correctly rounded.
+ * Digit by digit on 32-bit words (no 64-bit arithmetic): 16 steps bring down the bit pairs of
+ * p, 15 more bring down the 30 zero bits of the scaling, a last half step rounds to nearest.
+ * The remainder stays below 2 root + 1 < 2^32 (root < 2^30.5), so every step fits in uint32;
+ * (rem - root) * 4 - 1 is computed modulo 2^32 and its true value fits. Saturates (cannot
+ * exceed 2^31 for p < 2^31). */
 MH_INLINE int32_t mh_sqrt_pa(int32_t p_pa)
 {
-    uint64_t x, r = 0, bit = (uint64_t)1 << 62;
+    uint32_t x, rem = 0u, root = 0u;
     int i;
     if (p_pa <= 0) {
         return 0;
     }
-    x = (uint64_t)(uint32_t)p_pa << (2 * Q_PHI);
-    for (i = 0; i < 32; i++) {
-        if (x >= r + bit) {
-            x -= r + bit;
-            r = (r >> 1) + bit;
-        } else {
-            r >>= 1;
+    x = (uint32_t)p_pa;
+    for (i = 30; i >= 0; i -= 2) { /* integer part: the 16 bit pairs of p */
+        uint32_t trial;
+        rem = (rem << 2) | ((x >> i) & 3u);
+        trial = (root << 2) | 1u;
+        root <<= 1;
+        if (rem >= trial) {
+            rem -= trial;
+            root |= 1u;
         }
-        bit >>= 2;
     }
-    if (x > r) {
-        r++; /* round to nearest */
+    for (i = 0; i < Q_PHI; i++) { /* fraction: a zero pair each; 4 rem >= 4 root + 1 <=> rem > root */
+        if (rem > root) {
+            rem = ((rem - root) << 2) - 1u;
+            root = (root << 1) | 1u;
+        } else {
+            rem <<= 2;
+            root <<= 1;
+        }
     }
-    return mh_sat32((int64_t)r);
+    if (rem > root) {
+        root++; /* round to nearest: sqrt >= root + 1/2 <=> rem > root */
+    }
+    return mh_sat32((int64_t)root);
+}
+
+/* Number of leading zero bits of a non-zero uint32. */
+MH_INLINE int32_t mh_clz32(uint32_t v)
+{
+#if defined(__GNUC__)
+    return (int32_t)__builtin_clz(v);
+#else
+    int32_t n = 0;
+    while ((v & 0x80000000u) == 0u) {
+        v <<= 1;
+        n++;
+    }
+    return n;
+#endif
 }
 
 /* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
  * normalized first, so the quotient keeps 30 significant bits before the final rounding.
- * Saturates; d*g must be > 0 (else the result is the rail of num's sign). */
+ * Saturates; d*g must be > 0 (else the result is the rail of num's sign).
+ * The divisor is normalized to 31 bits and the dividend to [2^30, 2^31) with a count of
+ * leading zeros, and the 62-by-31-bit quotient comes from a 32-step restoring division on
+ * 32-bit words (no 64-bit division): the same quotient as (an * 2^31) / den. */
 MH_INLINE int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
                                 int32_t qr)
 {
-    int64_t den = (int64_t)g.m * (int64_t)d; /* Q (g.e + qd), |den| < 2^61 */
+    int64_t den = mh_mul64(g.m, d); /* Q (g.e + qd), |den| < 2^61 */
     int32_t qden = g.e + qd;
-    int64_t an, q;
-    int neg;
+    uint32_t an, dn, rem, q;
+    int32_t k;
+    int neg, i;
     if (den <= 0) {
         return (num >= 0) ? INT32_MAX : INT32_MIN;
     }
-    while (den >= ((int64_t)1 << 31)) { /* normalize the divisor to 31 bits: at most 30 passes */
-        den >>= 1;
-        qden--;
+    /* normalize the divisor to 31 bits: den >> k with den >> k < 2^31 (truncating, k <= 30) */
+    {
+        const uint32_t hi = (uint32_t)(den >> 32), lo = (uint32_t)den;
+        if (hi != 0u) {
+            k = 33 - mh_clz32(hi); /* bit length of den is 64 - clz(hi); keep 31 bits */
+            dn = (hi << (32 - k)) | (lo >> k);
+        } else if (lo >= 0x80000000u) {
+            k = 1;
+            dn = lo >> 1;
+        } else {
+            k = 0;
+            dn = lo;
+        }
+        qden -= k;
     }
     neg = num < 0;
-    an = neg ? -(int64_t)num : (int64_t)num;
-    if (an == 0) {
+    an = neg ? (uint32_t)0u - (uint32_t)num : (uint32_t)num;
+    if (an == 0u) {
         return 0;
     }
-    while (an < ((int64_t)1 << 30)) { /* normalize the dividend too: at most 30 passes */
-        an <<= 1;
-        qn++;
+    if (an < 0x40000000u) { /* normalize the dividend into [2^30, 2^31) */
+        const int32_t j = mh_clz32(an) - 1;
+        an <<= j;
+        qn += j;
     }
-    q = (an * ((int64_t)1 << 31)) / den; /* Q (qn + 31 - qden), in [2^30, 2^32) */
-    q = mh_shift64(q, qn + 31 - qden - qr);
-    return mh_sat32(neg ? -q : q);
+    if (an >= 0x80000000u || dn < 0x40000000u) {
+        /* |num| = 2^31, or a divisor below 2^30: the quotient may need 33 bits */
+        int64_t qq = ((int64_t)an * ((int64_t)1 << 31)) / (int64_t)dn;
+        qq = mh_shift64(qq, qn + 31 - qden - qr);
+        return mh_sat32(neg ? -qq : qq);
+    }
+    /* an, dn in [2^30, 2^31): q = floor(an 2^31 / dn) in [2^30, 2^32) */
+    rem = an;
+    q = 0u;
+    if (rem >= dn) {
+        rem -= dn;
+        q = 1u;
+    }
+    for (i = 0; i < 31; i++) { /* rem < dn < 2^31, so 2 rem fits */
+        rem <<= 1;
+        q <<= 1;
+        if (rem >= dn) {
+            rem -= dn;
+            q |= 1u;
+        }
+    }
+    {
+        int64_t qq = mh_shift64((int64_t)q, qn + 31 - qden - qr);
+        return mh_sat32(neg ? -qq : qq);
+    }
 }
 
 #else /* float32 build */
