@@ -898,9 +898,41 @@ static void test_ids(void)
     CHECK(MEHAS_ID_ESTOP == 0u && MEHAS_ID_SUP_HEARTBEAT == 0x700u);
 }
 
+/* The codec's table CRC-8 equals the bitwise definition (poly 0x1D, init and xorout 0xFF). */
+static uint8_t crc8_bitwise(const uint8_t *p, uint32_t n)
+{
+    uint32_t c = 0xFFu, i, k;
+    for (i = 0; i < n; i++) {
+        c ^= p[i];
+        for (k = 0; k < 8u; k++) c = (c & 0x80u) ? ((c << 1) ^ 0x1Du) & 0xFFu : (c << 1) & 0xFFu;
+    }
+    return (uint8_t)(c ^ 0xFFu);
+}
+
+static void test_crc_table(void)
+{
+    uint8_t b[64];
+    uint32_t seed = 12345u, n, i;
+    int t;
+    for (i = 0; i < 256u; i++) {
+        b[0] = (uint8_t)i;
+        CHECK(mehas_crc8_j1850(b, 1u) == crc8_bitwise(b, 1u));
+    }
+    for (t = 0; t < 20000; t++) {
+        seed = seed * 1103515245u + 12345u;
+        n = 1u + (seed >> 16) % 64u;
+        for (i = 0; i < n; i++) {
+            seed = seed * 1103515245u + 12345u;
+            b[i] = (uint8_t)(seed >> 16);
+        }
+        CHECK(mehas_crc8_j1850(b, n) == crc8_bitwise(b, n));
+    }
+}
+
 int main(void)
 {
     test_crc();
+    test_crc_table();
     test_ids();
     test_state();
     test_saturation();
