@@ -1,5 +1,6 @@
 /* mehas_node.c - see mehas_node.h. */
 #include "mehas_node.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 /* ---- small helpers: integer <-> binary32 without floating-point code ---------------------- */
 static uint32_t u32_to_f32(uint32_t v) /* exact for v < 2^24 */

@@ -2,6 +2,7 @@
 #include "mehas_node_loop.h"
 
 #include "port.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 #define NV_MAGIC 0x4D454853u /* "MEHS" */
 

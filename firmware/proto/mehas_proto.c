@@ -9,6 +9,7 @@
  * saturation at the signal's range; unpacking sign-extends and scales back by 2^k (exact).
  */
 #include "mehas_proto.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 /* ---- bit fields ----------------------------------------------------------------------------- */
 static void put_bits(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)

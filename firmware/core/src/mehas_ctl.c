@@ -15,8 +15,17 @@
  */
 #include "mehas_num.h"
 #include "mehas_params_internal.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
+
+/* The step's helpers: inlined in the float build (a few FPU instructions each); in the fixed
+ * build the compiler decides, for code size on a Cortex-M0+. */
+#ifdef MEHAS_NUMERIC_FIXED
+#define CTL_INLINE static
+#else
+#define CTL_INLINE MH_INLINE
+#endif
 enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
 
 const char *mehas_numeric_name(void)
@@ -327,7 +336,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
 }
 
 /* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
-MH_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
+CTL_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
 {
     mh_acc_t a = mh_acc_gmul(c->th3, x3, Q_X3, Q_Z3);
     a = mh_acc_gmac(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
@@ -336,7 +345,7 @@ MH_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2
 }
 
 /* v = Kp zc + c Kv e + comp, Q_V */
-MH_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
+CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
 {
     mh_acc_t a = mh_acc_gmul(c->kp[0], pt->x1, Q_X1, Q_V);
     a = mh_acc_gmac(a, c->kp[1], pt->x2, Q_X2, Q_V);
@@ -348,7 +357,7 @@ MH_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_n
 
 /* Feedback linearization (eq. 5-6). sgn(u) = sgn(v - Lf^3 h) because gamma > 0. Returns u in Q_U,
  * clamped to +-umax, and phi (Q_PHI) for the predictor. */
-MH_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
+CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
                              mehas_num_t *phi_out)
 {
     mh_acc_t a = mh_acc_from(v, Q_V, Q_V);

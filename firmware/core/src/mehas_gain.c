@@ -6,6 +6,7 @@
  * Float build: plain float32.
  */
 #include "mehas_num.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 #ifdef MEHAS_NUMERIC_FIXED
 

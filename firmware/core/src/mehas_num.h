@@ -17,13 +17,16 @@
 #include <stdint.h>
 #include "mehas/mehas.h"
 
-/* The primitives are small and sit on the control step's path: always inline them, also under
- * -Os (which otherwise outlines the ones used often and pays a call per signal operation). */
+/* The primitives are a few instructions each and sit on the control step's path: always
+ * inline them, also under -Os (which otherwise outlines the ones used often and pays a call per
+ * signal operation). The larger fixed-point ones (square root, division, left shifts) are
+ * MH_INLINE_BIG: the compiler decides (code size matters on a Cortex-M0+). */
 #if defined(__GNUC__)
 #define MH_INLINE static inline __attribute__((always_inline))
 #else
 #define MH_INLINE static inline
 #endif
+#define MH_INLINE_BIG static inline
 
 /* Internal formats beyond the API ones. */
 #define Q_X1 MEHAS_Q_X1
@@ -86,19 +89,11 @@ MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
     return (int64_t)(hi >> (sh - 32));
 }
 
-/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
- * Q: any; saturates. */
-MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
+/* v * 2^n for n > 0, saturating to +-(2^62). |v| must be < 2^62. Q: any; saturates. */
+MH_INLINE_BIG int64_t mh_shl64_sat(int64_t v, int32_t n)
 {
     const int64_t lim = (int64_t)1 << 62;
-    if (sh > 0) {
-        if (sh > 62) {
-            return 0;
-        }
-        return mh_rshr64(v, sh);
-    }
-    if (sh < 0) {
-        int32_t n = -sh;
+    {
         if (v == 0) {
             return 0;
         }
@@ -113,7 +108,16 @@ MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
         }
         return v * ((int64_t)1 << n);
     }
-    return v;
+}
+
+/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
+ * Q: any; saturates. */
+MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
+{
+    if (sh > 0) {
+        return (sh > 62) ? 0 : mh_rshr64(v, sh);
+    }
+    return (sh < 0) ? mh_shl64_sat(v, -sh) : v;
 }
 
 /* a * b, exact, from four 16 x 16 -> 32-bit products: ARMv6-M (Cortex-M0/M0+) has no long
@@ -168,7 +172,7 @@ MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t 
 }
 
 /* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
-MH_INLINE int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
 }
@@ -179,7 +183,7 @@ MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)
 /* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
  * a few dozen terms are summed, so the sum cannot overflow. */
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
-MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE_BIG mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64(mh_mul64(g.m, x), g.e + qx - (qr + Q_ACC_GUARD)));
 }
@@ -218,7 +222,7 @@ MH_INLINE int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
  * The remainder stays below 2 root + 1 < 2^32 (root < 2^30.5), so every step fits in uint32;
  * (rem - root) * 4 - 1 is computed modulo 2^32 and its true value fits. Saturates (cannot
  * exceed 2^31 for p < 2^31). */
-MH_INLINE int32_t mh_sqrt_pa(int32_t p_pa)
+MH_INLINE_BIG int32_t mh_sqrt_pa(int32_t p_pa)
 {
     uint32_t x, rem = 0u, root = 0u;
     int i;
@@ -272,7 +276,7 @@ MH_INLINE int32_t mh_clz32(uint32_t v)
  * The divisor is normalized to 31 bits and the dividend to [2^30, 2^31) with a count of
  * leading zeros, and the 62-by-31-bit quotient comes from a 32-step restoring division on
  * 32-bit words (no 64-bit division): the same quotient as (an * 2^31) / den. */
-MH_INLINE int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
+MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
                                 int32_t qr)
 {
     int64_t den = mh_mul64(g.m, d); /* Q (g.e + qd), |den| < 2^61 */

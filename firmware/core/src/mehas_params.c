@@ -6,6 +6,7 @@
  */
 #include "mehas/mehas.h"
 #include "mehas_params_internal.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 /* Bounds are binary32 bit patterns; the comment gives the value (checked by tests/c/test_core.c). */
 static const mehas_param_info_t param_table[MEHAS_PARAM_COUNT] = {

@@ -4,6 +4,7 @@
  * real port replaces each stub with its timer, ADC, DAC, CAN controller and flash. */
 #include "mehas_node_loop.h"
 #include "port.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 int mehas_port_init(void) { return MEHAS_OK; }
 uint64_t mehas_port_time_us(void) { return 0u; }

@@ -1,6 +1,7 @@
 /* mehas_core_vt_impl.c - compiled once per numeric build and bundled with that build of the core
  * (see mehas_core_vt.h). MEHAS_VT_NAME is mehas_core_float or mehas_core_fixed. */
 #include "mehas_core_vt.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 #ifndef MEHAS_VT_NAME
 #error "define MEHAS_VT_NAME"

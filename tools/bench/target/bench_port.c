@@ -10,6 +10,7 @@
  * CAN controller, so it happens outside the measured call. */
 #include "mehas_node_loop.h"
 #include "port.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 #define BENCH_MAX_MSGS 32u
 #define BENCH_MAX_FRAMES 80u
