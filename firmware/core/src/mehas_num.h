@@ -56,18 +56,16 @@ MH_INLINE int32_t mh_sat32(int64_t v)
     return (v > (int64_t)INT32_MAX) ? INT32_MAX : ((v < (int64_t)INT32_MIN) ? INT32_MIN : (int32_t)v);
 }
 
-/* The int32 with the bit pattern u (two's complement), without an implementation-defined
- * conversion (the compiler makes it a no-op). */
-MH_INLINE int32_t mh_u2s32(uint32_t u)
-{
-    return (u & 0x80000000u) ? (int32_t)(u & 0x7FFFFFFFu) - INT32_MAX - 1 : (int32_t)u;
-}
+/* Converting an unsigned value above the signed maximum to the signed type is
+ * implementation-defined in C99; the core needs it to be modulo 2^N (two's complement: GCC,
+ * Clang, IAR, armcc), so that a pair of 32-bit words is an int64 for free. Fails to compile
+ * otherwise. */
+typedef char mehas_mod_conv_check_[((int64_t)(uint64_t)0xFFFFFFFF00000000ull == -((int64_t)1 << 32)) ? 1 : -1];
 
-/* The int64 with high word hi and low word lo (two's complement), without an
- * implementation-defined conversion. */
-MH_INLINE int64_t mh_i64_words(int32_t hi, uint32_t lo)
+/* The int64 with high word hi and low word lo (two's complement). */
+MH_INLINE int64_t mh_i64_words(uint32_t hi, uint32_t lo)
 {
-    return (int64_t)hi * ((int64_t)1 << 32) + (int64_t)lo;
+    return (int64_t)(((uint64_t)hi << 32) | (uint64_t)lo);
 }
 
 /* (v + 2^(sh-1)) >> sh for 0 < sh <= 62 and |v| <= 2^62, on 32-bit words: the compiler's
@@ -83,7 +81,7 @@ MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
         if (sh == 32) {
             return (int64_t)hi;
         }
-        return mh_i64_words(hi >> sh, (l2 >> sh) | ((uint32_t)hi << (32 - sh)));
+        return mh_i64_words((uint32_t)(hi >> sh), (l2 >> sh) | ((uint32_t)hi << (32 - sh)));
     }
     hi += (int32_t)((uint32_t)1u << (sh - 33)); /* the rounding bit lies in the high word */
     return (int64_t)(hi >> (sh - 32));
@@ -133,7 +131,7 @@ MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
     /* unsigned product of the two's complement patterns -> signed product (mod 2^64) */
     hi -= (a < 0) ? ub : 0u;
     hi -= (b < 0) ? ua : 0u;
-    return mh_i64_words(mh_u2s32(hi), (mid2 << 16) | (ll & 0xFFFFu));
+    return mh_i64_words(hi, (mid2 << 16) | (ll & 0xFFFFu));
 }
 
 /* Signal/gain product, 32 x 32 -> 64 bits, exact. */
