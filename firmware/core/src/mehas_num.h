@@ -88,7 +88,7 @@ MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
 }
 
 /* v * 2^n for n > 0, saturating to +-(2^62). |v| must be < 2^62. Q: any; saturates. */
-MH_INLINE_BIG int64_t mh_shl64_sat(int64_t v, int32_t n)
+MH_INLINE int64_t mh_shl64_sat(int64_t v, int32_t n)
 {
     const int64_t lim = (int64_t)1 << 62;
     {
