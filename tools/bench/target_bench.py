@@ -128,8 +128,6 @@ class Disasm:
     LINE = re.compile(r"^\s*([0-9a-f]+):\s+([0-9a-f]{4})(?: ([0-9a-f]{4}))?\s+(\S+)\s*([^;]*)")
 
     def __init__(self, elf: Path, core: str):
-        text = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], check=True,
-                              capture_output=True, text=True).stdout
         raw = subprocess.run(["arm-none-eabi-objdump", "-d", str(elf)], check=True, capture_output=True,
                              text=True).stdout
         self.ins: dict[int, tuple[int, int, int, str]] = {}
@@ -155,7 +153,6 @@ class Disasm:
             if in_it and kind == "br":  # a conditional return/branch inside an IT block
                 kind, extra, cyc = "cb", cyc - 1, 1
             self.ins[addr] = (size, cyc, extra, kind)
-        del text
         self.cache: dict[tuple[int, int], tuple[int, int, int, int]] = {}
 
     def block(self, addr: int, size: int) -> tuple[int, int, int, int]:
