@@ -107,6 +107,26 @@ static void test_word_helpers(void)
         CHECK(mh_mul64_parts(a, b) == (int64_t)a * (int64_t)b);
         CHECK_MSG(mh_rshr64(v, sh) == ((v + ((int64_t)1 << (sh - 1))) >> sh), "rshr64 %lld %d", (long long)v, sh);
     }
+    /* the division's edges: |num| = 2^31, and a divisor below 2^30 after normalization */
+    {
+        static const double gs[] = {1e-3, 0.7, 565.0, 1e5};
+        static const int32_t ds[] = {1, 3, 32768, 65536, 1 << 20, INT32_MAX};
+        size_t gi, di;
+        for (gi = 0; gi < sizeof gs / sizeof gs[0]; gi++) {
+            for (di = 0; di < sizeof ds / sizeof ds[0]; di++) {
+                mehas_gain_t g;
+                int32_t nums[2] = {INT32_MIN, INT32_MAX};
+                int n;
+                CHECK(mh_gain_from_f32(mtest_f32(gs[gi]), &g) == MEHAS_OK);
+                for (n = 0; n < 2; n++) {
+                    double ref = sat(ldexp((double)nums[n], Q_U - Q_V) / (gval(g) * ldexp((double)ds[di], -Q_PHI)));
+                    double got = (double)mh_div_gs(nums[n], Q_V, g, ds[di], Q_PHI, Q_U);
+                    CHECK_MSG(fabs(got - ref) <= 1.0 + 2e-9 * fabs(ref), "div edge %d / (%.9g*%d): %.17g vs %.17g",
+                              nums[n], gval(g), ds[di], got, ref);
+                }
+            }
+        }
+    }
     CHECK(mh_rshr64((int64_t)1 << 62, 1) == (int64_t)1 << 61);
     CHECK(mh_rshr64(-((int64_t)1 << 62), 62) == -1);
 }

@@ -271,9 +271,9 @@ MH_INLINE int32_t mh_clz32(uint32_t v)
 /* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
  * normalized first, so the quotient keeps 30 significant bits before the final rounding.
  * Saturates; d*g must be > 0 (else the result is the rail of num's sign).
- * The divisor is normalized to 31 bits and the dividend to [2^30, 2^31) with a count of
- * leading zeros, and the 62-by-31-bit quotient comes from a 32-step restoring division on
- * 32-bit words (no 64-bit division): the same quotient as (an * 2^31) / den. */
+ * Dividend and divisor are normalized into [2^30, 2^31) with a count of leading zeros, and
+ * the quotient floor(an 2^31 / dn), in [2^30, 2^32), comes from a 32-step restoring division on
+ * 32-bit words: no 64-bit division and no data-dependent loop, so the time is bounded. */
 MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
                                 int32_t qr)
 {
@@ -309,12 +309,14 @@ MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
         const int32_t j = mh_clz32(an) - 1;
         an <<= j;
         qn += j;
+    } else if (an == 0x80000000u) { /* num = INT32_MIN: the same value as 2^30 in Q (qn - 1) */
+        an = 0x40000000u;
+        qn--;
     }
-    if (an >= 0x80000000u || dn < 0x40000000u) {
-        /* |num| = 2^31, or a divisor below 2^30: the quotient may need 33 bits */
-        int64_t qq = ((int64_t)an * ((int64_t)1 << 31)) / (int64_t)dn;
-        qq = mh_shift64(qq, qn + 31 - qden - qr);
-        return mh_sat32(neg ? -qq : qq);
+    if (dn < 0x40000000u) { /* a small divisor (not reached with phi >= 2^15): normalize it up */
+        const int32_t j = mh_clz32(dn) - 1;
+        dn <<= j;
+        qden += j;
     }
     /* an, dn in [2^30, 2^31): q = floor(an 2^31 / dn) in [2^30, 2^32) */
     rem = an;
