@@ -18,6 +18,7 @@
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
+enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
 
 /* The step's helpers: inlined in the float build (a few FPU instructions each); in the fixed
  * build the compiler decides, for code size on a Cortex-M0+. */
@@ -26,7 +27,6 @@ enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
 #else
 #define CTL_INLINE MH_INLINE
 #endif
-enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
 
 const char *mehas_numeric_name(void)
 {
@@ -242,9 +242,8 @@ typedef struct {
 } cons_t;
 
 /* Consensus sums at t_k, each neighbour extrapolated over its age (2*age half periods) when
- * extrapolate.
- * sum_as and lii (the paper observer's inputs) only when want_paper. Bounded by the neighbour
- * table size. */
+ * extrapolate; sum_as (the paper observer's input) only when want_paper. lii is the sum of the
+ * active weights. Bounded by the neighbour table size. */
 static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, int extrapolate,
                       int want_paper, cons_t *out)
 {
@@ -358,7 +357,7 @@ CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_
 /* Feedback linearization (eq. 5-6). sgn(u) = sgn(v - Lf^3 h) because gamma > 0. Returns u in Q_U,
  * clamped to +-umax, and phi (Q_PHI) for the predictor. */
 CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
-                             mehas_num_t *phi_out)
+                                 mehas_num_t *phi_out)
 {
     mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
     mehas_num_t num, pl, dp, phi, u;

@@ -134,7 +134,7 @@ MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
     return mh_i64_words(hi, (mid2 << 16) | (ll & 0xFFFFu));
 }
 
-/* Signal/gain product, 32 x 32 -> 64 bits, exact. */
+/* Signal/gain product, 32 x 32 -> 64 bits. Q: qa + qb; exact (cannot overflow). */
 MH_INLINE int64_t mh_mul64(int32_t a, int32_t b)
 {
 #if defined(__ARM_ARCH_6M__)
@@ -189,7 +189,8 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
-/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero(). */
+/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero().
+ * Q: as mh_acc_gmac / mh_acc_add; clamps to +-2^62. */
 MH_INLINE mh_acc_t mh_acc_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_acc_gmac(mh_acc_zero(), g, x, qx, qr);
