@@ -470,6 +470,8 @@ def main() -> int:
     ap.add_argument("--tolerance", type=float, default=0.10)
     ap.add_argument("--profile", action="store_true", help="print where the step's instructions go (by function)")
     ap.add_argument("--only", nargs="*", help="(development) only these cases; no JSON checks then")
+    ap.add_argument("--validate-counting", action="store_true", help="compare the block-hook count with a "
+                    "per-instruction code hook over 30 steps of each build, and exit")
     args = ap.parse_args()
     if args.periods < 10:
         sys.stderr.write("target_bench: --periods must be at least 10\n")
@@ -478,6 +480,8 @@ def main() -> int:
         if not p.is_file():
             sys.stderr.write(f"target_bench: {p} is missing (make bench-target-images builds it)\n")
             return 2
+    if args.validate_counting:
+        return validate_counting()
     result: dict = {}
     with tempfile.TemporaryDirectory(prefix="mehas-tb-") as td:
         tmp = Path(td)
@@ -535,6 +539,27 @@ def main() -> int:
         return 1
     if args.check:
         return check(result, Path(args.check), args.tolerance)
+    return 0
+
+
+def validate_counting() -> int:
+    """The block-hook count against unicorn's per-instruction code hook, 30 steps per build."""
+    for key, numeric, core, elf, _hz in BUILDS:
+        t = Target(elf, core)
+        per_insn = {"n": 0}
+
+        def code_hook(_mu, _addr, _size, _user, st=t.st, c=per_insn):
+            if st["on"]:
+                c["n"] += 1
+
+        t.mu.hook_add(uc_mod.UC_HOOK_CODE, code_hook)
+        with tempfile.TemporaryDirectory(prefix="mehas-tb-") as td:
+            params, periods = record(Path(td), "nbr2_local", ring4("local"), 2, numeric, 30)
+        b = bench_steps(t, params, periods)
+        blocks = sum(b["instructions"])
+        print(f"{key}: 30 steps: block count {blocks}, code-hook count {per_insn['n']} "
+              f"({100.0 * (blocks - per_insn['n']) / per_insn['n']:+.2f} %: IT-block instructions whose condition "
+              f"failed are counted by the block count only)")
     return 0
 
 
