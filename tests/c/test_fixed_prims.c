@@ -88,6 +88,67 @@ static void test_signal_ops(void)
     CHECK(mh_half(-3) == -1); /* round half up: -1.5 -> -1 */
 }
 
+/* The earlier 64-bit implementations of the square root and the division, kept here as
+ * references: the 32-bit-word versions in mehas_num.h must return exactly the same values. */
+static int32_t sqrt_ref64(int32_t p_pa)
+{
+    uint64_t x, r = 0, bit = (uint64_t)1 << 62;
+    int i;
+    if (p_pa <= 0) return 0;
+    x = (uint64_t)(uint32_t)p_pa << (2 * Q_PHI);
+    for (i = 0; i < 32; i++) {
+        if (x >= r + bit) {
+            x -= r + bit;
+            r = (r >> 1) + bit;
+        } else {
+            r >>= 1;
+        }
+        bit >>= 2;
+    }
+    if (x > r) r++;
+    return mh_sat32((int64_t)r);
+}
+
+static int32_t div_ref64(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd, int32_t qr)
+{
+    int64_t den = (int64_t)g.m * (int64_t)d, an, q;
+    int32_t qden = g.e + qd;
+    int neg;
+    if (den <= 0) return (num >= 0) ? INT32_MAX : INT32_MIN;
+    while (den >= ((int64_t)1 << 31)) {
+        den >>= 1;
+        qden--;
+    }
+    neg = num < 0;
+    an = neg ? -(int64_t)num : (int64_t)num;
+    if (an == 0) return 0;
+    while (an < ((int64_t)1 << 30)) {
+        an <<= 1;
+        qn++;
+    }
+    q = (an * ((int64_t)1 << 31)) / den;
+    q = mh_shift64(q, qn + 31 - qden - qr);
+    return mh_sat32(neg ? -q : q);
+}
+
+static void test_sqrt_div_exact(void)
+{
+    int i;
+    for (i = 0; i < 300000; i++) {
+        int32_t p = (int32_t)(rnd() % 2147483648u) >> (rnd() % 31);
+        double gv = pow(10.0, -3 + 8 * urand());
+        mehas_gain_t g;
+        int32_t num = rnd32() >> (rnd() % 31);
+        int32_t d = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u)) >> (rnd() % 16);
+        int32_t qr = (int32_t)(rnd() % 32);
+        CHECK_MSG(mh_sqrt_pa(p) == sqrt_ref64(p), "sqrt(%d)", p);
+        CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
+        if (num == INT32_MIN || d < 32768) continue; /* normalized differently (within 1 LSB, tested below) */
+        CHECK_MSG(mh_div_gs(num, Q_V, g, d, Q_PHI, qr) == div_ref64(num, Q_V, g, d, Q_PHI, qr), "div %d / (%.9g*%d) q%d",
+                  num, gval(g), d, qr);
+    }
+}
+
 /* The word-level helpers the Cortex-M0 build uses (mh_mul64_parts, mh_rshr64) equal the plain
  * 64-bit expressions, including the rails. */
 static void test_word_helpers(void)
@@ -188,5 +249,6 @@ int main(void)
     test_gmul_acc();
     test_sqrt_div();
     test_word_helpers();
+    test_sqrt_div_exact();
     return MTEST_SUMMARY("test_fixed_prims");
 }

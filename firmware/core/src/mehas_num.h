@@ -181,7 +181,7 @@ MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)
 /* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
  * a few dozen terms are summed, so the sum cannot overflow. */
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
-MH_INLINE_BIG mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64(mh_mul64(g.m, x), g.e + qx - (qr + Q_ACC_GUARD)));
 }
@@ -273,8 +273,8 @@ MH_INLINE int32_t mh_clz32(uint32_t v)
  * normalized first, so the quotient keeps 30 significant bits before the final rounding.
  * Saturates; d*g must be > 0 (else the result is the rail of num's sign).
  * Dividend and divisor are normalized into [2^30, 2^31) with a count of leading zeros, and
- * the quotient floor(an 2^31 / dn), in [2^30, 2^32), comes from a 32-step restoring division on
- * 32-bit words: no 64-bit division and no data-dependent loop, so the time is bounded. */
+ * the quotient comes from a restoring division on 32-bit words, at most 32 steps: no 64-bit
+ * division, and the time is bounded. */
 MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
                                 int32_t qr)
 {
@@ -319,23 +319,32 @@ MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
         dn <<= j;
         qden += j;
     }
-    /* an, dn in [2^30, 2^31): q = floor(an 2^31 / dn) in [2^30, 2^32) */
-    rem = an;
-    q = 0u;
-    if (rem >= dn) {
-        rem -= dn;
-        q = 1u;
-    }
-    for (i = 0; i < 31; i++) { /* rem < dn < 2^31, so 2 rem fits */
-        rem <<= 1;
-        q <<= 1;
+    /* an, dn in [2^30, 2^31): the result is round(q 2^-sh) with q = floor(an 2^31 / dn) in
+     * [2^30, 2^32). Only the bits of q down to the rounding bit count:
+     * (q + 2^(sh-1)) >> sh = (floor(q / 2^(sh-1)) + 1) >> 1, and floor(q / 2^(sh-1)) is the
+     * quotient with 32 - sh fraction bits, so the division stops there (same result). */
+    {
+        const int32_t sh = qn + 31 - qden - qr;
+        const int32_t nfrac = (sh >= 1) ? 32 - sh : 31;
+        int64_t qq;
+        if (sh >= 33) {
+            return 0; /* below half an LSB of the result */
+        }
+        rem = an;
+        q = 0u;
         if (rem >= dn) {
             rem -= dn;
-            q |= 1u;
+            q = 1u;
         }
-    }
-    {
-        int64_t qq = mh_shift64((int64_t)q, qn + 31 - qden - qr);
+        for (i = 0; i < nfrac; i++) { /* rem < dn < 2^31, so 2 rem fits */
+            rem <<= 1;
+            q <<= 1;
+            if (rem >= dn) {
+                rem -= dn;
+                q |= 1u;
+            }
+        }
+        qq = (sh >= 1) ? (((int64_t)q + 1) >> 1) : mh_shift64((int64_t)q, sh);
         return mh_sat32(neg ? -qq : qq);
     }
 }
