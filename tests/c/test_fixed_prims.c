@@ -88,6 +88,110 @@ static void test_signal_ops(void)
     CHECK(mh_half(-3) == -1); /* round half up: -1.5 -> -1 */
 }
 
+/* The earlier 64-bit implementations of the square root and the division, kept here as
+ * references: the 32-bit-word versions in mehas_num.h must return exactly the same values. */
+static int32_t sqrt_ref64(int32_t p_pa)
+{
+    uint64_t x, r = 0, bit = (uint64_t)1 << 62;
+    int i;
+    if (p_pa <= 0) return 0;
+    x = (uint64_t)(uint32_t)p_pa << (2 * Q_PHI);
+    for (i = 0; i < 32; i++) {
+        if (x >= r + bit) {
+            x -= r + bit;
+            r = (r >> 1) + bit;
+        } else {
+            r >>= 1;
+        }
+        bit >>= 2;
+    }
+    if (x > r) r++;
+    return mh_sat32((int64_t)r);
+}
+
+static int32_t div_ref64(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd, int32_t qr)
+{
+    int64_t den = (int64_t)g.m * (int64_t)d, an, q;
+    int32_t qden = g.e + qd;
+    int neg;
+    if (den <= 0) return (num >= 0) ? INT32_MAX : INT32_MIN;
+    while (den >= ((int64_t)1 << 31)) {
+        den >>= 1;
+        qden--;
+    }
+    neg = num < 0;
+    an = neg ? -(int64_t)num : (int64_t)num;
+    if (an == 0) return 0;
+    while (an < ((int64_t)1 << 30)) {
+        an <<= 1;
+        qn++;
+    }
+    q = (an * ((int64_t)1 << 31)) / den;
+    q = mh_shift64(q, qn + 31 - qden - qr);
+    return mh_sat32(neg ? -q : q);
+}
+
+static void test_sqrt_div_exact(void)
+{
+    int i;
+    for (i = 0; i < 300000; i++) {
+        int32_t p = (int32_t)(rnd() % 2147483648u) >> (rnd() % 31);
+        double gv = pow(10.0, -3 + 8 * urand());
+        mehas_gain_t g;
+        int32_t num = rnd32() >> (rnd() % 31);
+        int32_t d = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u)) >> (rnd() % 16);
+        int32_t qr = (int32_t)(rnd() % 32);
+        CHECK_MSG(mh_sqrt_pa(p) == sqrt_ref64(p), "sqrt(%d)", p);
+        CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
+        if (num == INT32_MIN || d < 32768) continue; /* normalized differently (within 1 LSB, tested below) */
+        CHECK_MSG(mh_div_gs(num, Q_V, g, d, Q_PHI, qr) == div_ref64(num, Q_V, g, d, Q_PHI, qr), "div %d / (%.9g*%d) q%d",
+                  num, gval(g), d, qr);
+    }
+}
+
+/* The word-level helpers the Cortex-M0 build uses (mh_mul64_parts, mh_rshr64) equal the plain
+ * 64-bit expressions, including the rails. */
+static void test_word_helpers(void)
+{
+    static const int32_t edge[] = {INT32_MIN, INT32_MIN + 1, -65536, -65535, -1, 0, 1, 65535, 65536, INT32_MAX};
+    size_t i, j;
+    int k;
+    for (i = 0; i < sizeof edge / sizeof edge[0]; i++) {
+        for (j = 0; j < sizeof edge / sizeof edge[0]; j++) {
+            CHECK(mh_mul64_parts(edge[i], edge[j]) == (int64_t)edge[i] * (int64_t)edge[j]);
+        }
+    }
+    for (k = 0; k < 300000; k++) {
+        int32_t a = rnd32() >> (rnd() % 31), b = rnd32() >> (rnd() % 31);
+        int64_t v = (int64_t)(rnd() >> 2) * ((rnd() & 1u) ? 1 : -1); /* |v| < 2^62 */
+        int32_t sh = 1 + (int32_t)(rnd() % 62);
+        CHECK(mh_mul64_parts(a, b) == (int64_t)a * (int64_t)b);
+        CHECK_MSG(mh_rshr64(v, sh) == ((v + ((int64_t)1 << (sh - 1))) >> sh), "rshr64 %lld %d", (long long)v, sh);
+    }
+    /* the division's edges: |num| = 2^31, and a divisor below 2^30 after normalization */
+    {
+        static const double gs[] = {1e-3, 0.7, 565.0, 1e5};
+        static const int32_t ds[] = {1, 3, 32768, 65536, 1 << 20, INT32_MAX};
+        size_t gi, di;
+        for (gi = 0; gi < sizeof gs / sizeof gs[0]; gi++) {
+            for (di = 0; di < sizeof ds / sizeof ds[0]; di++) {
+                mehas_gain_t g;
+                int32_t nums[2] = {INT32_MIN, INT32_MAX};
+                int n;
+                CHECK(mh_gain_from_f32(mtest_f32(gs[gi]), &g) == MEHAS_OK);
+                for (n = 0; n < 2; n++) {
+                    double ref = sat(ldexp((double)nums[n], Q_U - Q_V) / (gval(g) * ldexp((double)ds[di], -Q_PHI)));
+                    double got = (double)mh_div_gs(nums[n], Q_V, g, ds[di], Q_PHI, Q_U);
+                    CHECK_MSG(fabs(got - ref) <= 1.0 + 2e-9 * fabs(ref), "div edge %d / (%.9g*%d): %.17g vs %.17g",
+                              nums[n], gval(g), ds[di], got, ref);
+                }
+            }
+        }
+    }
+    CHECK(mh_rshr64((int64_t)1 << 62, 1) == (int64_t)1 << 61);
+    CHECK(mh_rshr64(-((int64_t)1 << 62), 62) == -1);
+}
+
 static void test_gmul_acc(void)
 {
     int i;
@@ -144,5 +248,7 @@ int main(void)
     test_signal_ops();
     test_gmul_acc();
     test_sqrt_div();
+    test_word_helpers();
+    test_sqrt_div_exact();
     return MTEST_SUMMARY("test_fixed_prims");
 }

@@ -15,9 +15,18 @@
  */
 #include "mehas_num.h"
 #include "mehas_params_internal.h"
+#include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
 enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
+
+/* The step's helpers: inlined in the float build (a few FPU instructions each); in the fixed
+ * build the compiler decides, for code size on a Cortex-M0+. */
+#ifdef MEHAS_NUMERIC_FIXED
+#define CTL_INLINE static
+#else
+#define CTL_INLINE MH_INLINE
+#endif
 
 const char *mehas_numeric_name(void)
 {
@@ -226,22 +235,24 @@ typedef struct {
     mehas_num_t s;          /* Q_V: -Kv e */
     mehas_num_t v_cons;     /* Q_V: c Kv e */
     mehas_num_t sum_as;     /* Q_V: sum_j a_ij s_j over active neighbours */
+    mehas_num_t e1, e2, e3; /* Q_X1, Q_X2, Q_Z3: e = sum_j a_ij (zc - z_j) */
     mehas_gain_t lii;       /* sum of active weights */
     uint32_t stale_mask;
     uint8_t n_active;
 } cons_t;
 
-/* Consensus sums at offset (2*age + extra_half) half periods from each neighbour's sample.
- * Bounded by the neighbour table size. */
-static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, uint32_t extra_half,
-                      int extrapolate, cons_t *out)
+/* Consensus sums at t_k, each neighbour extrapolated over its age (2*age half periods) when
+ * extrapolate; sum_as (the paper observer's input) only when want_paper. lii is the sum of the
+ * active weights. Bounded by the neighbour table size. */
+static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, int extrapolate,
+                      int want_paper, cons_t *out)
 {
     mh_acc_t e1 = mh_acc_zero(), e2 = mh_acc_zero(), e3 = mh_acc_zero(), as = mh_acc_zero();
     mehas_num_t ev1, ev2, ev3;
     uint32_t k;
     out->stale_mask = 0u;
     out->n_active = 0u;
-    out->lii = mh_gain_from_int(0);
+    out->lii = c->lii;
     for (k = 0; k < c->n_nbrs; k++) {
         const mehas_nbr_t *n = &c->nbr[k];
         int32_t dt = (int32_t)(tick - n->msg.tick);
@@ -256,7 +267,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         z3 = mh_from_raw(n->msg.z3_m_s2_q16, Q_Z3);
         if (extrapolate) {
             /* chain of integrators: z1 += tau z2 + tau^2/2 z3, z2 += tau z3 */
-            mehas_num_t tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age + extra_half), 0), 0,
+            mehas_num_t tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0,
                                       Q_TAU);
             mehas_num_t tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
             z1 = mh_add(z1, mh_add(mh_smul(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
@@ -265,19 +276,32 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         e1 = mh_acc_gmac(e1, n->weight, mh_sub(pt->x1, z1), Q_X1, Q_X1);
         e2 = mh_acc_gmac(e2, n->weight, mh_sub(pt->x2, z2), Q_X2, Q_X2);
         e3 = mh_acc_gmac(e3, n->weight, mh_sub(pt->zc3, z3), Q_Z3, Q_Z3);
-        as = mh_acc_gmac(as, n->weight, mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_V);
-        out->lii = mh_gain_add(out->lii, n->weight);
+        if (want_paper) {
+            as = mh_acc_gmac(as, n->weight, mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_V);
+        }
         out->n_active++;
+    }
+    if (out->stale_mask != 0u) {
+        /* the weights of the neighbours in the sum, added in slot order as configure does */
+        out->lii = mh_gain_from_int(0);
+        for (k = 0; k < c->n_nbrs; k++) {
+            if ((out->stale_mask & ((uint32_t)1u << k)) == 0u) {
+                out->lii = mh_gain_add(out->lii, c->nbr[k].weight);
+            }
+        }
     }
     ev1 = mh_acc_out(e1, Q_X1);
     ev2 = mh_acc_out(e2, Q_X2);
     ev3 = mh_acc_out(e3, Q_Z3);
+    out->e1 = ev1;
+    out->e2 = ev2;
+    out->e3 = ev3;
     {
-        mh_acc_t s = mh_acc_zero(), vc = mh_acc_zero();
-        s = mh_acc_gmac(s, c->kvneg[0], ev1, Q_X1, Q_V);
+        mh_acc_t s, vc;
+        s = mh_acc_gmul(c->kvneg[0], ev1, Q_X1, Q_V);
         s = mh_acc_gmac(s, c->kvneg[1], ev2, Q_X2, Q_V);
         s = mh_acc_gmac(s, c->kvneg[2], ev3, Q_Z3, Q_V);
-        vc = mh_acc_gmac(vc, c->ckv[0], ev1, Q_X1, Q_V);
+        vc = mh_acc_gmul(c->ckv[0], ev1, Q_X1, Q_V);
         vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
         vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
         out->s = mh_acc_out(s, Q_V);
@@ -286,21 +310,43 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     out->sum_as = mh_acc_out(as, Q_V);
 }
 
-/* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
-static mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
+/* c Kv e at the predicted mid-period state, from the consensus at t_k (cs, neighbours
+ * extrapolated). Over h = T/2 every neighbour's extrapolation moves on along its chain of
+ * integrators (z1 += h z2 + h^2/2 z3, z2 += h z3), and this node's own prediction is the same
+ * chain for x1 and x2 (x1' = x1 + h x2, x2' = x2 + h zc3, the predictor below), so with
+ * W = sum of the active weights the sums over the neighbours at t_k + T/2 are
+ *   e1' = e1 + h e2 + h^2/2 (e3 - W zc3),   e2' = e2 + h e3,   e3' = e3 + W (zc3' - zc3)
+ * (the same quantity as summing the extrapolated neighbours again, in O(1) instead of O(N)). */
+static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node_point_t *pt,
+                              const node_point_t *mid)
 {
-    mh_acc_t a = mh_acc_zero();
-    a = mh_acc_gmac(a, c->th3, x3, Q_X3, Q_Z3);
+    const mehas_num_t h = c->half_period_s;
+    const mehas_gain_t w = cs->lii;
+    mehas_num_t hd3, e1, e2, e3;
+    mh_acc_t vc;
+    hd3 = mh_smul(h, Q_T, mh_sub(cs->e3, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3)), Q_Z3, Q_X2); /* h (e3 - W zc3) */
+    e1 = mh_add(cs->e1, mh_add(mh_smul(h, Q_T, cs->e2, Q_X2, Q_X1), mh_half(mh_smul(h, Q_T, hd3, Q_X2, Q_X1))));
+    e2 = mh_add(cs->e2, mh_smul(h, Q_T, cs->e3, Q_Z3, Q_X2));
+    e3 = mh_add(cs->e3, mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3));
+    vc = mh_acc_gmul(c->ckv[0], e1, Q_X1, Q_V);
+    vc = mh_acc_gmac(vc, c->ckv[1], e2, Q_X2, Q_V);
+    vc = mh_acc_gmac(vc, c->ckv[2], e3, Q_Z3, Q_V);
+    return mh_acc_out(vc, Q_V);
+}
+
+/* z3 = th3 x3 - th1 x1 - th2 x2, Q_Z3 */
+CTL_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
+{
+    mh_acc_t a = mh_acc_gmul(c->th3, x3, Q_X3, Q_Z3);
     a = mh_acc_gmac(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
     a = mh_acc_gmac(a, c->th2, mh_neg(x2), Q_X2, Q_Z3);
     return mh_acc_out(a, Q_Z3);
 }
 
 /* v = Kp zc + c Kv e + comp, Q_V */
-static mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
+CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
 {
-    mh_acc_t a = mh_acc_zero();
-    a = mh_acc_gmac(a, c->kp[0], pt->x1, Q_X1, Q_V);
+    mh_acc_t a = mh_acc_gmul(c->kp[0], pt->x1, Q_X1, Q_V);
     a = mh_acc_gmac(a, c->kp[1], pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->kp[2], pt->zc3, Q_Z3, Q_V);
     a = mh_acc_add(a, v_cons, Q_V, Q_V);
@@ -310,12 +356,11 @@ static mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_
 
 /* Feedback linearization (eq. 5-6). sgn(u) = sgn(v - Lf^3 h) because gamma > 0. Returns u in Q_U,
  * clamped to +-umax, and phi (Q_PHI) for the predictor. */
-static mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
-                             mehas_num_t *phi_out)
+CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
+                                 mehas_num_t *phi_out)
 {
-    mh_acc_t a = mh_acc_zero();
+    mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
     mehas_num_t num, pl, dp, phi, u;
-    a = mh_acc_add(a, v, Q_V, Q_V);
     a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
     a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
@@ -378,7 +423,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         dhat = mh_add(c->xi, mh_gmul(c->l, pt.x2, Q_X2, Q_Z3));
         pt.zc3 = mh_add(z3, dhat);
     }
-    consensus(c, tick, &pt, 0u, predictive, &cs);
+    consensus(c, tick, &pt, predictive, c->observer == OBS_PAPER, &cs);
     if (c->observer == OBS_PAPER) {
         /* eq. 12, distributed: dhat' = -q (l_ii s_i - sum_j a_ij s_j) - Md dhat, forward Euler
          * with last period's own s_i and the neighbours' latest s_j. */
@@ -402,8 +447,8 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     /* ---- state message: sampled at t_k, in control coordinates ---- */
     state_out->tick = tick;
     state_out->node_id = c->node_id;
-    state_out->z1_m_q24 = mh_to_raw(pt.x1, Q_X1);
-    state_out->z2_m_s_q24 = mh_to_raw(pt.x2, Q_X2);
+    state_out->z1_m_q24 = in->x1_m_q24; /* z1 = x1, z2 = x2: the samples as they came in */
+    state_out->z2_m_s_q24 = in->x2_m_s_q24;
     state_out->z3_m_s2_q16 = mh_to_raw(pt.zc3, Q_Z3);
     state_out->s_m_s3_q8 = mh_to_raw(cs.s, Q_V);
     out->stale_mask = cs.stale_mask;
@@ -418,10 +463,8 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         const mehas_num_t h = c->half_period_s;
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
-        cons_t cm;
-        mh_acc_t a = mh_acc_zero();
+        mh_acc_t a = mh_acc_gmul(c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
         mehas_num_t x3dot, z3m;
-        a = mh_acc_gmac(a, c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
         a = mh_acc_gmac(a, c->th5, mh_neg(pt.x3), Q_X3, Q_X3D);
         a = mh_acc_gmac(a, c->th6, mh_smul(phi, Q_PHI, u, Q_U, Q_FLOW), Q_FLOW, Q_X3D);
         x3dot = mh_acc_out(a, Q_X3D);
@@ -430,8 +473,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         mid.x3 = mh_add(pt.x3, mh_smul(h, Q_T, x3dot, Q_X3D, Q_X3));
         z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
         mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
-        consensus(c, tick, &mid, 1u, 1, &cm);
-        v = v_of(c, &mid, cm.v_cons, comp);
+        v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
         flags &= ~(MEHAS_LIMIT_VALVE | MEHAS_LIMIT_SQRT); /* the final u decides these */
         u = linearize(c, &mid, v, &flags, &phi);
         if (mh_at_rail(x3dot)) {

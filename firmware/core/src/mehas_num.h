@@ -17,6 +17,17 @@
 #include <stdint.h>
 #include "mehas/mehas.h"
 
+/* The primitives are a few instructions each and sit on the control step's path: always
+ * inline them, also under -Os (which otherwise outlines the ones used often and pays a call per
+ * signal operation). The larger fixed-point ones (square root, division, left shifts) are
+ * MH_INLINE_BIG: the compiler decides (code size matters on a Cortex-M0+). */
+#if defined(__GNUC__)
+#define MH_INLINE static inline __attribute__((always_inline))
+#else
+#define MH_INLINE static inline
+#endif
+#define MH_INLINE_BIG static inline
+
 /* Internal formats beyond the API ones. */
 #define Q_X1 MEHAS_Q_X1
 #define Q_X2 MEHAS_Q_X2
@@ -40,24 +51,47 @@ typedef char mehas_asr_check_[((-8 >> 1) == -4) ? 1 : -1];
 
 typedef int64_t mh_acc_t;
 
-static inline int32_t mh_sat32(int64_t v)
+MH_INLINE int32_t mh_sat32(int64_t v)
 {
     return (v > (int64_t)INT32_MAX) ? INT32_MAX : ((v < (int64_t)INT32_MIN) ? INT32_MIN : (int32_t)v);
 }
 
-/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
- * Q: any; saturates. */
-static inline int64_t mh_shift64(int64_t v, int32_t sh)
+/* Converting an unsigned value above the signed maximum to the signed type is
+ * implementation-defined in C99; the core needs it to be modulo 2^N (two's complement: GCC,
+ * Clang, IAR, armcc), so that a pair of 32-bit words is an int64 for free. Fails to compile
+ * otherwise. */
+typedef char mehas_mod_conv_check_[((int64_t)(uint64_t)0xFFFFFFFF00000000ull == -((int64_t)1 << 32)) ? 1 : -1];
+
+/* The int64 with high word hi and low word lo (two's complement). */
+MH_INLINE int64_t mh_i64_words(uint32_t hi, uint32_t lo)
+{
+    return (int64_t)(((uint64_t)hi << 32) | (uint64_t)lo);
+}
+
+/* (v + 2^(sh-1)) >> sh for 0 < sh <= 62 and |v| <= 2^62, on 32-bit words: the compiler's
+ * 64-bit shift by a variable amount is a library call on Cortex-M. Exact (same result as the
+ * 64-bit expression). Q: any; cannot overflow. */
+MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
+{
+    uint32_t lo = (uint32_t)v; /* modulo 2^32: well defined */
+    int32_t hi = (int32_t)(v >> 32); /* |hi| <= 2^30 */
+    if (sh <= 32) {
+        const uint32_t l2 = lo + ((uint32_t)1u << (sh - 1));
+        hi += (l2 < lo) ? 1 : 0; /* carry */
+        if (sh == 32) {
+            return (int64_t)hi;
+        }
+        return mh_i64_words((uint32_t)(hi >> sh), (l2 >> sh) | ((uint32_t)hi << (32 - sh)));
+    }
+    hi += (int32_t)((uint32_t)1u << (sh - 33)); /* the rounding bit lies in the high word */
+    return (int64_t)(hi >> (sh - 32));
+}
+
+/* v * 2^n for n > 0, saturating to +-(2^62). |v| must be < 2^62. Q: any; saturates. */
+MH_INLINE int64_t mh_shl64_sat(int64_t v, int32_t n)
 {
     const int64_t lim = (int64_t)1 << 62;
-    if (sh > 0) {
-        if (sh > 62) {
-            return 0;
-        }
-        return (v + ((int64_t)1 << (sh - 1))) >> sh;
-    }
-    if (sh < 0) {
-        int32_t n = -sh;
+    {
         if (v == 0) {
             return 0;
         }
@@ -72,127 +106,247 @@ static inline int64_t mh_shift64(int64_t v, int32_t sh)
         }
         return v * ((int64_t)1 << n);
     }
-    return v;
 }
 
-static inline int64_t mh_clamp62(int64_t v)
+/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
+ * Q: any; saturates. */
+MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
+{
+    if (sh > 0) {
+        return (sh > 62) ? 0 : mh_rshr64(v, sh);
+    }
+    return (sh < 0) ? mh_shl64_sat(v, -sh) : v;
+}
+
+/* a * b, exact, from four 16 x 16 -> 32-bit products: ARMv6-M (Cortex-M0/M0+) has no long
+ * multiply, and the compiler's 64 x 64 helper does twice this work. Q: any; exact. */
+MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
+{
+    const uint32_t ua = (uint32_t)a, ub = (uint32_t)b;
+    const uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
+    const uint32_t ll = al * bl;
+    const uint32_t mid = al * bh + (ll >> 16);     /* < 2^32 */
+    const uint32_t mid2 = ah * bl + (mid & 0xFFFFu); /* < 2^32 */
+    uint32_t hi = ah * bh + (mid >> 16) + (mid2 >> 16);
+    /* unsigned product of the two's complement patterns -> signed product (mod 2^64) */
+    hi -= (a < 0) ? ub : 0u;
+    hi -= (b < 0) ? ua : 0u;
+    return mh_i64_words(hi, (mid2 << 16) | (ll & 0xFFFFu));
+}
+
+/* Signal/gain product, 32 x 32 -> 64 bits. Q: qa + qb; exact (cannot overflow). */
+MH_INLINE int64_t mh_mul64(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mh_mul64_parts(a, b);
+#else
+    return (int64_t)a * (int64_t)b; /* one SMULL on ARMv7-M, one IMUL on x86-64 */
+#endif
+}
+
+MH_INLINE int64_t mh_clamp62(int64_t v)
 {
     const int64_t lim = (int64_t)1 << 62;
     return (v > lim) ? lim : ((v < -lim) ? -lim : v);
 }
 
 /* a + b, a - b, -a: same Q in and out; saturate. */
-static inline int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
-static inline int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
-static inline int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
+MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
+MH_INLINE int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
 /* a / 2 (same Q), rounded. */
-static inline int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
+MH_INLINE int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
 
 /* Re-scale Q qa -> Q qr; saturates. */
-static inline int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
+MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
 {
     return mh_sat32(mh_shift64((int64_t)a, qa - qr));
 }
 
 /* Signal * signal: Q qa * Q qb -> Q qr; int64 product, rounds, saturates. */
-static inline int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
+MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
 {
-    return mh_sat32(mh_shift64((int64_t)a * (int64_t)b, qa + qb - qr));
+    return mh_sat32(mh_shift64(mh_mul64(a, b), qa + qb - qr));
 }
 
 /* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
-static inline int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
-    return mh_sat32(mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - qr));
+    return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
-static inline int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32((int64_t)x * (int64_t)n); }
+MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)); }
 
 /* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
  * a few dozen terms are summed, so the sum cannot overflow. */
-static inline mh_acc_t mh_acc_zero(void) { return 0; }
-static inline mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
+MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
-    return mh_clamp62(acc + mh_shift64((int64_t)g.m * (int64_t)x, g.e + qx - (qr + Q_ACC_GUARD)));
+    return mh_clamp62(acc + mh_shift64(mh_mul64(g.m, x), g.e + qx - (qr + Q_ACC_GUARD)));
 }
-static inline mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
-static inline int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero().
+ * Q: as mh_acc_gmac / mh_acc_add; clamps to +-2^62. */
+MH_INLINE mh_acc_t mh_acc_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_acc_gmac(mh_acc_zero(), g, x, qx, qr);
+}
+MH_INLINE mh_acc_t mh_acc_from(int32_t x, int32_t qx, int32_t qr) { return mh_acc_add(mh_acc_zero(), x, qx, qr); }
+MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
     (void)qr;
     return mh_sat32(mh_shift64(acc, Q_ACC_GUARD));
 }
 
 /* Saturation test on a result: true when a value sits on the rail of its format. */
-static inline int mh_at_rail(int32_t a) { return (a == INT32_MAX) || (a == INT32_MIN); }
+MH_INLINE int mh_at_rail(int32_t a) { return (a == INT32_MAX) || (a == INT32_MIN); }
 
 /* API raw <-> internal: identical formats in the fixed build. */
-static inline int32_t mh_from_raw(int32_t raw, int32_t q) { (void)q; return raw; }
-static inline int32_t mh_to_raw(int32_t a, int32_t q) { (void)q; return a; }
-static inline int32_t mh_zero(void) { return 0; }
-static inline int mh_is_pos(int32_t a) { return a > 0; }
-static inline int mh_is_neg(int32_t a) { return a < 0; }
-static inline int mh_lt(int32_t a, int32_t b) { return a < b; }
-static inline int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
-static inline int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
+MH_INLINE int32_t mh_from_raw(int32_t raw, int32_t q) { (void)q; return raw; }
+MH_INLINE int32_t mh_to_raw(int32_t a, int32_t q) { (void)q; return a; }
+MH_INLINE int32_t mh_zero(void) { return 0; }
+MH_INLINE int mh_is_pos(int32_t a) { return a > 0; }
+MH_INLINE int mh_is_neg(int32_t a) { return a < 0; }
+MH_INLINE int mh_lt(int32_t a, int32_t b) { return a < b; }
+MH_INLINE int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
+MH_INLINE int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
 
-/* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI. Bit-by-bit integer square root of p * 2^30,
- * 32 iterations, rounded to nearest. Saturates (cannot exceed 2^31 for p < 2^31). */
-static inline int32_t mh_sqrt_pa(int32_t p_pa)
+/* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI: round(sqrt(p * 2^30)), correctly rounded.
+ * Digit by digit on 32-bit words (no 64-bit arithmetic): 16 steps bring down the bit pairs of
+ * p, 15 more bring down the 30 zero bits of the scaling, a last half step rounds to nearest.
+ * The remainder stays below 2 root + 1 < 2^32 (root < 2^30.5), so every step fits in uint32;
+ * (rem - root) * 4 - 1 is computed modulo 2^32 and its true value fits. Saturates (cannot
+ * exceed 2^31 for p < 2^31). */
+MH_INLINE_BIG int32_t mh_sqrt_pa(int32_t p_pa)
 {
-    uint64_t x, r = 0, bit = (uint64_t)1 << 62;
+    uint32_t x, rem = 0u, root = 0u;
     int i;
     if (p_pa <= 0) {
         return 0;
     }
-    x = (uint64_t)(uint32_t)p_pa << (2 * Q_PHI);
-    for (i = 0; i < 32; i++) {
-        if (x >= r + bit) {
-            x -= r + bit;
-            r = (r >> 1) + bit;
-        } else {
-            r >>= 1;
+    x = (uint32_t)p_pa;
+    for (i = 30; i >= 0; i -= 2) { /* integer part: the 16 bit pairs of p */
+        uint32_t trial;
+        rem = (rem << 2) | ((x >> i) & 3u);
+        trial = (root << 2) | 1u;
+        root <<= 1;
+        if (rem >= trial) {
+            rem -= trial;
+            root |= 1u;
         }
-        bit >>= 2;
     }
-    if (x > r) {
-        r++; /* round to nearest */
+    for (i = 0; i < Q_PHI; i++) { /* fraction: a zero pair each; 4 rem >= 4 root + 1 <=> rem > root */
+        if (rem > root) {
+            rem = ((rem - root) << 2) - 1u;
+            root = (root << 1) | 1u;
+        } else {
+            rem <<= 2;
+            root <<= 1;
+        }
     }
-    return mh_sat32((int64_t)r);
+    if (rem > root) {
+        root++; /* round to nearest: sqrt >= root + 1/2 <=> rem > root */
+    }
+    return mh_sat32((int64_t)root);
+}
+
+/* Number of leading zero bits of a non-zero uint32. */
+MH_INLINE int32_t mh_clz32(uint32_t v)
+{
+#if defined(__GNUC__)
+    return (int32_t)__builtin_clz(v);
+#else
+    int32_t n = 0;
+    while ((v & 0x80000000u) == 0u) {
+        v <<= 1;
+        n++;
+    }
+    return n;
+#endif
 }
 
 /* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
  * normalized first, so the quotient keeps 30 significant bits before the final rounding.
- * Saturates; d*g must be > 0 (else the result is the rail of num's sign). */
-static inline int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
+ * Saturates; d*g must be > 0 (else the result is the rail of num's sign).
+ * Dividend and divisor are normalized into [2^30, 2^31) with a count of leading zeros, and
+ * the quotient comes from a restoring division on 32-bit words, at most 32 steps: no 64-bit
+ * division, and the time is bounded. */
+MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t d, int32_t qd,
                                 int32_t qr)
 {
-    int64_t den = (int64_t)g.m * (int64_t)d; /* Q (g.e + qd), |den| < 2^61 */
+    int64_t den = mh_mul64(g.m, d); /* Q (g.e + qd), |den| < 2^61 */
     int32_t qden = g.e + qd;
-    int64_t an, q;
-    int neg;
+    uint32_t an, dn, rem, q;
+    int32_t k;
+    int neg, i;
     if (den <= 0) {
         return (num >= 0) ? INT32_MAX : INT32_MIN;
     }
-    while (den >= ((int64_t)1 << 31)) { /* normalize the divisor to 31 bits: at most 30 passes */
-        den >>= 1;
-        qden--;
+    /* normalize the divisor to 31 bits: den >> k with den >> k < 2^31 (truncating, k <= 30) */
+    {
+        const uint32_t hi = (uint32_t)(den >> 32), lo = (uint32_t)den;
+        if (hi != 0u) {
+            k = 33 - mh_clz32(hi); /* bit length of den is 64 - clz(hi); keep 31 bits */
+            dn = (hi << (32 - k)) | (lo >> k);
+        } else if (lo >= 0x80000000u) {
+            k = 1;
+            dn = lo >> 1;
+        } else {
+            k = 0;
+            dn = lo;
+        }
+        qden -= k;
     }
     neg = num < 0;
-    an = neg ? -(int64_t)num : (int64_t)num;
-    if (an == 0) {
+    an = neg ? (uint32_t)0u - (uint32_t)num : (uint32_t)num;
+    if (an == 0u) {
         return 0;
     }
-    while (an < ((int64_t)1 << 30)) { /* normalize the dividend too: at most 30 passes */
-        an <<= 1;
-        qn++;
+    if (an < 0x40000000u) { /* normalize the dividend into [2^30, 2^31) */
+        const int32_t j = mh_clz32(an) - 1;
+        an <<= j;
+        qn += j;
+    } else if (an == 0x80000000u) { /* num = INT32_MIN: the same value as 2^30 in Q (qn - 1) */
+        an = 0x40000000u;
+        qn--;
     }
-    q = (an * ((int64_t)1 << 31)) / den; /* Q (qn + 31 - qden), in [2^30, 2^32) */
-    q = mh_shift64(q, qn + 31 - qden - qr);
-    return mh_sat32(neg ? -q : q);
+    if (dn < 0x40000000u) { /* a small divisor (not reached with phi >= 2^15): normalize it up */
+        const int32_t j = mh_clz32(dn) - 1;
+        dn <<= j;
+        qden += j;
+    }
+    /* an, dn in [2^30, 2^31): the result is round(q 2^-sh) with q = floor(an 2^31 / dn) in
+     * [2^30, 2^32). Only the bits of q down to the rounding bit count:
+     * (q + 2^(sh-1)) >> sh = (floor(q / 2^(sh-1)) + 1) >> 1, and floor(q / 2^(sh-1)) is the
+     * quotient with 32 - sh fraction bits, so the division stops there (same result). */
+    {
+        const int32_t sh = qn + 31 - qden - qr;
+        const int32_t nfrac = (sh >= 1) ? 32 - sh : 31;
+        int64_t qq;
+        if (sh >= 33) {
+            return 0; /* below half an LSB of the result */
+        }
+        rem = an;
+        q = 0u;
+        if (rem >= dn) {
+            rem -= dn;
+            q = 1u;
+        }
+        for (i = 0; i < nfrac; i++) { /* rem < dn < 2^31, so 2 rem fits */
+            rem <<= 1;
+            q <<= 1;
+            if (rem >= dn) {
+                rem -= dn;
+                q |= 1u;
+            }
+        }
+        qq = (sh >= 1) ? (((int64_t)q + 1) >> 1) : mh_shift64((int64_t)q, sh);
+        return mh_sat32(neg ? -qq : qq);
+    }
 }
 
 #else /* float32 build */
@@ -201,70 +355,79 @@ static inline int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
 
 typedef float mh_acc_t;
 
-static inline float mh_add(float a, float b) { return a + b; }
-static inline float mh_sub(float a, float b) { return a - b; }
-static inline float mh_neg(float a) { return -a; }
-static inline float mh_half(float a) { return 0.5f * a; }
-static inline float mh_conv(float a, int32_t qa, int32_t qr) { (void)qa; (void)qr; return a; }
-static inline float mh_smul(float a, int32_t qa, float b, int32_t qb, int32_t qr)
+MH_INLINE float mh_add(float a, float b) { return a + b; }
+MH_INLINE float mh_sub(float a, float b) { return a - b; }
+MH_INLINE float mh_neg(float a) { return -a; }
+MH_INLINE float mh_half(float a) { return 0.5f * a; }
+MH_INLINE float mh_conv(float a, int32_t qa, int32_t qr) { (void)qa; (void)qr; return a; }
+MH_INLINE float mh_smul(float a, int32_t qa, float b, int32_t qb, int32_t qr)
 {
     (void)qa; (void)qb; (void)qr;
     return a * b;
 }
-static inline float mh_gmul(float g, float x, int32_t qx, int32_t qr)
+MH_INLINE float mh_gmul(float g, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return g * x;
 }
-static inline float mh_imul(float x, int32_t n) { return x * (float)n; }
-static inline mh_acc_t mh_acc_zero(void) { return 0.0f; }
-static inline mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
+MH_INLINE float mh_imul(float x, int32_t n) { return x * (float)n; }
+MH_INLINE mh_acc_t mh_acc_zero(void) { return 0.0f; }
+MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return acc + g * x;
 }
-static inline mh_acc_t mh_acc_add(mh_acc_t acc, float x, int32_t qx, int32_t qr)
+MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return acc + x;
 }
-static inline float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
-static inline int mh_at_rail(float a) { (void)a; return 0; }
+/* An accumulator that starts with its first term (0 + p = p but for the sign of a zero). */
+MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
+{
+    (void)qx; (void)qr;
+    return g * x;
+}
+MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
+MH_INLINE float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
+MH_INLINE int mh_at_rail(float a) { (void)a; return 0; }
 
-/* 2^-q for q in [0, 62] without libm: exact powers of two. */
-static inline float mh_pow2_neg(int32_t q)
+/* 2^-q and 2^q for q in [0, 126], exact, built from the binary32 exponent field (no loop, no
+ * libm): a constant when q is (every call site). */
+MH_INLINE float mh_pow2_neg(int32_t q)
 {
-    float r = 1.0f;
-    int32_t i;
-    for (i = 0; i < q && i < 62; i++) {
-        r *= 0.5f;
-    }
-    return r;
+    union { uint32_t u; float f; } p; /* C99 TC3: reading another member reinterprets */
+    p.u = (uint32_t)(127 - q) << 23;
+    return p.f;
 }
-static inline float mh_from_raw(int32_t raw, int32_t q) { return (float)raw * mh_pow2_neg(q); }
-/* Rounds to nearest and saturates to int32 (NaN -> 0). */
-static inline int32_t mh_to_raw(float a, int32_t q)
+MH_INLINE float mh_pow2(int32_t q)
 {
-    float s = a / mh_pow2_neg(q);
-    if (!(s == s)) {
-        return 0;
-    }
-    if (s >= 2147483520.0f) {
-        return INT32_MAX;
-    }
-    if (s <= -2147483648.0f) {
-        return INT32_MIN;
-    }
-    return (int32_t)((s >= 0.0f) ? (s + 0.5f) : (s - 0.5f));
+    union { uint32_t u; float f; } p;
+    p.u = (uint32_t)(127 + q) << 23;
+    return p.f;
 }
-static inline float mh_zero(void) { return 0.0f; }
-static inline int mh_is_pos(float a) { return a > 0.0f; }
-static inline int mh_is_neg(float a) { return a < 0.0f; }
-static inline int mh_lt(float a, float b) { return a < b; }
-static inline float mh_min(float a, float b) { return a < b ? a : b; }
-static inline float mh_max(float a, float b) { return a > b ? a : b; }
-static inline float mh_sqrt_pa(float p_pa) { return (p_pa > 0.0f) ? sqrtf(p_pa) : 0.0f; }
-static inline float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, int32_t qr)
+MH_INLINE float mh_from_raw(int32_t raw, int32_t q) { return (float)raw * mh_pow2_neg(q); }
+/* Rounds to nearest and saturates to int32 (NaN -> 0). a * 2^q is exact, so it equals the
+ * division a / 2^-q bit for bit. */
+MH_INLINE int32_t mh_to_raw(float a, int32_t q)
+{
+    float s = a * mh_pow2(q);
+    if (s >= 0.0f) {
+        return (s >= 2147483520.0f) ? INT32_MAX : (int32_t)(s + 0.5f);
+    }
+    if (s < 0.0f) {
+        return (s <= -2147483648.0f) ? INT32_MIN : (int32_t)(s - 0.5f);
+    }
+    return 0; /* NaN */
+}
+MH_INLINE float mh_zero(void) { return 0.0f; }
+MH_INLINE int mh_is_pos(float a) { return a > 0.0f; }
+MH_INLINE int mh_is_neg(float a) { return a < 0.0f; }
+MH_INLINE int mh_lt(float a, float b) { return a < b; }
+MH_INLINE float mh_min(float a, float b) { return a < b ? a : b; }
+MH_INLINE float mh_max(float a, float b) { return a > b ? a : b; }
+MH_INLINE float mh_sqrt_pa(float p_pa) { return (p_pa > 0.0f) ? sqrtf(p_pa) : 0.0f; }
+MH_INLINE float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, int32_t qr)
 {
     (void)qn; (void)qd; (void)qr;
     return num / (g * d);
