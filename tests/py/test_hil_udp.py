@@ -117,7 +117,8 @@ def test_killed_node_is_dropped_and_the_rest_run_on(tmp_path):
         lt.join(timeout=5)
 
     # the emulator waits longer for a node (1.5 s) than a node waits for a neighbour (0.5 s)
-    res = hil.run_bench(scn, tmp_path, emu_args=["--node-timeout-ms", "1500"], during=during)
+    res = hil.run_bench(scn, tmp_path, emu_args=["--node-timeout-ms", str(int(1500 * harness.time_scale()))],
+                        during=during)
     assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
     assert "node 3 sent no valve command" in res.emu_log and "1 nodes dropped" in res.emu_log, res.emu_log
     for nb in (2, 4):
