@@ -16,6 +16,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "scenario_json.h"
 #include "sil_run.h"
 
 static const char *const usage =
@@ -28,7 +29,11 @@ static const char *const usage =
     "  --every N     write every N-th period only (default 1)\n"
     "  --digits D    significant digits per CSV value, 6..17 (default 10; 17 round-trips every double exactly)\n"
     "  --quiet       no summary line on stderr\n"
-    "  --print-params  print each node's core parameter set (parameter-file format, docs/node.md) and exit\n";
+    "  --print-params  print each node's core parameter set (parameter-file format, docs/node.md) and exit\n"
+    "  --check       validate only: the loader, then every node's parameter set through both core builds'\n"
+    "                parameter path and configure; exit 0 (valid) or 2 with one line naming the key\n"
+    "  --json        with --check: print the resolved scenario and every node's parameter set as JSON\n"
+    "  --P p00,...,p22  with --check: replace control.P (row-major, 9 numbers; the design tool's synthesized P)\n";
 
 typedef struct {
     FILE *f;
@@ -78,7 +83,9 @@ int main(int argc, char **argv)
     double duration_override = -1.0;
     unsigned every = 1;
     int digits = 10;
-    int quiet = 0, print_params = 0, a;
+    int quiet = 0, print_params = 0, check = 0, json = 0, a;
+    int have_P = 0;
+    double P_override[3][3];
     static scenario_t scn;
     char err[512], tmp_path[4096];
     const mehas_core_vt_t *core;
@@ -120,6 +127,22 @@ int main(int argc, char **argv)
             quiet = 1;
         } else if (strcmp(s, "--print-params") == 0) {
             print_params = 1;
+        } else if (strcmp(s, "--check") == 0) {
+            check = 1;
+        } else if (strcmp(s, "--json") == 0) {
+            json = 1;
+        } else if (strcmp(s, "--P") == 0 && a + 1 < argc) {
+            const char *q = argv[++a];
+            int r;
+            for (r = 0; r < 9; r++) {
+                char *end;
+                P_override[r / 3][r % 3] = strtod(q, &end);
+                if (end == q || !isfinite(P_override[r / 3][r % 3]) || (r < 8 ? *end != ',' : *end != '\0')) {
+                    return bad_input("--P: nine comma-separated finite numbers, row-major");
+                }
+                q = end + 1;
+            }
+            have_P = 1;
         } else if (s[0] == '-' && s[1] != '\0') {
             snprintf(err, sizeof err, "%s: unknown option or missing value (see --help)", s);
             return bad_input(err);
@@ -144,6 +167,27 @@ int main(int argc, char **argv)
     }
     if (duration_override > 0.0) {
         scn.duration_s = duration_override;
+    }
+    if ((json || have_P) && !check) {
+        return bad_input("--json and --P go with --check");
+    }
+    if (have_P && scenario_set_P(&scn, (const double(*)[3])P_override, err, sizeof err) != 0) {
+        return bad_input(err);
+    }
+    if (check) {
+        /* every node through both builds' parameter path and configure: a node of either kind
+         * must accept its set */
+        static const char *const builds[] = {"float", "fixed"};
+        size_t b;
+        for (b = 0; b < 2; b++) {
+            if (sil_run(&scn, mehas_core_by_name(builds[b]), 1, NULL, NULL, err, sizeof err) != 0) {
+                char e2[1024];
+                snprintf(e2, sizeof e2, "%s: %s", scn_path, err);
+                return bad_input(e2);
+            }
+        }
+        if (json) scenario_write_json(stdout, scn_path, &scn);
+        return fflush(stdout) == 0 ? 0 : 1;
     }
     if (print_params) {
         size_t i;

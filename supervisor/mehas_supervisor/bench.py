@@ -7,9 +7,9 @@ import os
 import signal
 import subprocess
 import time
-import tomllib
 from pathlib import Path
 
+from . import scenario as S
 from .link import Link, LinkError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -19,8 +19,8 @@ DEFAULT_LCM = "udpm://239.255.76.67:7667?ttl=0"
 
 
 def n_nodes(scenario: Path) -> int:
-    scn = tomllib.loads(Path(scenario).read_text())
-    return len(scn["initial"]["x"])
+    """The scenario's node count, from the C loader (raises ScenarioError for a bad file)."""
+    return int(S.check(scenario)["n_nodes"])
 
 
 def _alive(pid: int) -> bool:

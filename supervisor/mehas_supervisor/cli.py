@@ -136,8 +136,16 @@ def main(argv: list[str] | None = None) -> int:
     if cmd is None:
         print(f"mehas: unknown command '{argv[0]}' (one of: {', '.join(COMMANDS)})", file=sys.stderr)
         return 2
+    from .canbus import BusSpecError
+    from .scenario import ScenarioError
     try:
         return int(cmd(argv[1:]) or 0)
+    except ScenarioError as exc:   # the C loader's one line: file, key, problem
+        print(f"mehas {argv[0]}: {exc}", file=sys.stderr)
+        return 2
+    except BusSpecError as exc:
+        print(f"mehas {argv[0]}: --bus: {exc}", file=sys.stderr)
+        return 2
     except SystemExit as exc:
         if isinstance(exc.code, str):
             print(exc.code, file=sys.stderr)

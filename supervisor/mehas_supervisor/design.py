@@ -13,8 +13,11 @@ Everything follows Qi et al. (Sections 3-5) with the corrections of docs/sources
   command along it, with warnings when it leaves the stroke or the valve range;
 - the per-node core parameter sets exactly as ``sim/sil/sil_run.c`` ``sil_node_params`` maps them.
 
-The scenario is validated like the C loader (``sim/sil/scenario.c``); a problem raises
-:class:`DesignError` whose text is ``section.key: problem``. See docs/design.md.
+The scenario is read and validated by the C loader (``sim/sil/scenario.c``, through
+``mehas-sil --check --json``): there is no second implementation of the format here. A problem
+raises :class:`DesignError` whose text is the loader's line, ``file: section.key: problem``. The
+design maths on top (LMI, SDP, the oracle's transient) is numpy, scipy and cvxpy. See
+docs/design.md.
 """
 from __future__ import annotations
 
@@ -23,9 +26,10 @@ import json
 import math
 import os
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any, Sequence
+
+from . import scenario as S
 
 import numpy as np
 import scipy.linalg
@@ -38,9 +42,6 @@ except ImportError:  # run as a plain script
 AC = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
 BC = np.array([[0.0], [0.0], [1.0]])
 
-MAX_NODES = 64                 # SCN_MAX_NODES
-MAX_NEIGHBOURS = 16            # MEHAS_MAX_NEIGHBOURS (the core's neighbour table)
-NBR_UNUSED = 255
 DEFAULT_DELTA = 0.1
 DEFAULT_K = 1.0
 PAPER_STROKE_M = 0.080         # paper Section 5: "The range of the hydraulic cylinder is 80 mm"
@@ -48,49 +49,18 @@ PREDICT_HORIZON_S = 3.0
 PREDICT_DT_S = 2.5e-4
 SYNTH_EPS = 1e-6               # P >= eps I
 SYNTH_TRACE_MAX = 1e3          # trace(P) <= 1e3
-JACOBI_MAX_SWEEPS = 100
-P_SYM_RTOL = 1e-9
-DIVIDER_RTOL = 1e-9
-
-# ------------------------------------------------------------------------------------------------
-# The core's parameter table (firmware/core/src/mehas_params.c): name -> (integer?, min, max).
-# Values are compared as binary32, like mehas_param_check.
-# ------------------------------------------------------------------------------------------------
-PARAM_RANGES: dict[str, tuple[bool, float, float]] = {
-    "node_id": (True, 0, 127),
-    "period_us": (True, 10, 100000),
-    "consensus_divider": (True, 1, 1000),
-    "linearization": (True, 0, 1),
-    "observer": (True, 0, 2),
-    "theta1": (False, 0, 1e7),
-    "theta2": (False, 0, 1e5),
-    "theta3": (False, 1e-6, 1e3),
-    "theta4": (False, 0, 1e9),
-    "theta5": (False, 0, 1e5),
-    "theta6": (False, 1e-3, 1e7),
-    "supply_pressure_Pa": (False, 1e4, 2e9),
-    "piston_area_m2": (False, 1e-7, 1.0),
-    "kp0": (False, -1e8, 0), "kp1": (False, -1e7, 0), "kp2": (False, -1e5, 0),
-    "kv0": (False, -1e7, 1e7), "kv1": (False, -1e7, 1e7), "kv2": (False, -1e7, 1e7),
-    "c": (False, 0, 1e4),
-    "qd": (False, 0, 1e4),
-    "md": (False, 0, 1e4),
-    "local_gain_per_s": (False, 1e-2, 1e4),
-    "valve_limit_V": (False, 1e-2, 100),
-    "sqrt_margin_Pa": (False, 1, 1e9),
-    "nbr_timeout_us": (True, 0, 1e7),
-    "nbr_id": (True, 0, 255),
-    "nbr_weight": (False, 0, 1e4),
-}
-
 
 class DesignError(ValueError):
-    """A scenario problem. ``str(e)`` is ``"<section>.<key>: <problem>"`` (one line)."""
+    """A scenario problem: ``str(e)`` is the C loader's one line, ``"<file>: <section>.<key>: <problem>"``."""
 
-    def __init__(self, key: str, problem: str):
-        self.key = key
-        self.problem = problem
-        super().__init__(f"{key}: {problem}")
+    @property
+    def key(self) -> str:
+        parts = str(self).split(": ", 2)
+        return parts[1] if len(parts) == 3 else ""
+
+    @property
+    def problem(self) -> str:
+        return str(self).split(": ", 2)[-1]
 
 
 class SynthesisError(RuntimeError):
@@ -98,189 +68,12 @@ class SynthesisError(RuntimeError):
 
 
 # ================================================================================================
-# Scenario reading and validation (mirrors sim/sil/scenario.c; the same keys, defaults and checks)
+# The scenario, from the C loader (mehas_supervisor.scenario: `mehas-sil --check --json`)
 # ================================================================================================
-_ROOT_KEYS = ("plant", "load", "topology", "control", "initial", "run", "sensors")
-_TABLE_KEYS = {
-    "plant": ("theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2", "valve_limit_V",
-              "end_stops_m", "substeps"),
-    "load": ("kind", "amplitude_N", "omega_rad_s"),
-    "topology": ("adjacency",),
-    "control": ("rate_hz", "consensus_rate_hz", "Kp", "poles", "P", "c", "observer", "Qd", "Md",
-                "local_observer_gain_per_s", "linearization", "valve_limit_V", "sqrt_margin_Pa",
-                "neighbour_delay_periods", "neighbour_timeout_s", "delta", "k"),
-    "initial": ("x",),
-    "run": ("duration_s",),
-    "sensors": ("position_quantum_m", "velocity_quantum_m_s", "force_quantum_N", "position_noise_m",
-                "velocity_noise_m_s", "force_noise_N", "seed"),
-}
-
-
-def _type_name(v: Any) -> str:
-    if isinstance(v, bool):
-        return "boolean"
-    if isinstance(v, int):
-        return "integer"
-    if isinstance(v, float):
-        return "float"
-    if isinstance(v, str):
-        return "string"
-    if isinstance(v, list):
-        return "array"
-    if isinstance(v, dict):
-        return "table"
-    return type(v).__name__
-
-
-def _quote(s: str) -> str:
-    return "".join(f"\\x{ord(ch):02X}" if ord(ch) < 0x20 or ord(ch) == 0x7F else ch for ch in s)
-
-
-def _nonfinite(f: float) -> str:
-    return "nan" if math.isnan(f) else ("inf" if f > 0 else "-inf")
-
-
-class _Reader:
-    """Typed access to one table, with C-loader error messages."""
-
-    def __init__(self, scn: dict, sect: str):
-        self.sect = sect
-        self.present = sect in scn
-        self.t = scn.get(sect) or {}
-
-    def fail(self, key: str | None, problem: str) -> DesignError:
-        return DesignError(f"{self.sect}.{key}" if key is not None else self.sect, problem)
-
-    def missing(self, key: str) -> DesignError:
-        if not self.present:
-            return self.fail(key, f"missing required key (no [{self.sect}] table)")
-        return self.fail(key, "missing required key")
-
-    def number(self, key: str, v: Any, where: str = "") -> float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(key, f"{where}expected a number, got {_type_name(v)}")
-        f = float(v)
-        if not math.isfinite(f):
-            raise self.fail(key, f"{where}must be finite, got {_nonfinite(f)}")
-        return f
-
-    def req_number(self, key: str) -> float:
-        if key not in self.t:
-            raise self.missing(key)
-        return self.number(key, self.t[key])
-
-    def opt_number(self, key: str, default: float) -> tuple[float, bool]:
-        if key not in self.t:
-            return default, False
-        return self.number(key, self.t[key]), True
-
-    def opt_positive(self, key: str, default: float) -> float:
-        v, _ = self.opt_number(key, default)
-        if not v > 0.0:
-            raise self.fail(key, f"must be > 0, got {v:g}")
-        return v
-
-    def opt_uint(self, key: str, default: int, lo: int, hi: int) -> int:
-        if key not in self.t:
-            return default
-        v = self.t[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(key, f"expected an integer, got {_type_name(v)}")
-        if isinstance(v, int):
-            if v < lo or v > hi:
-                raise self.fail(key, f"must be an integer in [{lo}, {hi}], got {v}")
-            return v
-        if not math.isfinite(v):
-            raise self.fail(key, f"must be finite, got {_nonfinite(v)}")
-        if math.floor(v) != v:
-            raise self.fail(key, f"expected an integer, got {v:g}")
-        if v < lo or v > hi:
-            raise self.fail(key, f"must be an integer in [{lo}, {hi}], got {v:g}")
-        return int(v)
-
-    def opt_choice(self, key: str, names: Sequence[str], default: str) -> str:
-        if key not in self.t:
-            return default
-        v = self.t[key]
-        if not isinstance(v, str):
-            raise self.fail(key, f"expected a string, got {_type_name(v)}")
-        if v not in names:
-            allowed = ", ".join(f'"{n}"' for n in names)
-            raise self.fail(key, f'unknown value "{_quote(v)}" (allowed: {allowed})')
-        return v
-
-    def vector(self, key: str, v: Any, want: int, what: str) -> list[float]:
-        if not isinstance(v, list):
-            raise self.fail(key, f"expected an array of {want} numbers ({what}), got {_type_name(v)}")
-        if len(v) != want:
-            raise self.fail(key, f"wrong length: expected {want} elements ({what}), got {len(v)}")
-        return [self.number(key, x, f"element [{i}]: ") for i, x in enumerate(v)]
-
-    def row(self, key: str, mname: str, row: Any, r: int, cols: int, what: str) -> list[float]:
-        if not isinstance(row, list):
-            raise self.fail(key, f"row {r}: expected an array of {cols} numbers, got {_type_name(row)}")
-        if len(row) != cols:
-            raise self.fail(key, f"row {r}: wrong length: expected {cols} elements ({what}), got {len(row)}")
-        return [self.number(key, x, f"{mname}[{r}][{j}]: ") for j, x in enumerate(row)]
-
-
-def _jacobi_eigenvalues(a: list[list[float]]) -> list[float]:
-    """Cyclic Jacobi, the same operations in the same order as scenario.c (so lambda2 and the default
-    c = 1/lambda2 are the very doubles the C loader computes)."""
-    n = len(a)
-    a = [list(r) for r in a]
-    norm2 = 0.0
-    for p in range(n):
-        for q in range(n):
-            norm2 += a[p][q] * a[p][q]
-    for _ in range(JACOBI_MAX_SWEEPS):
-        off2 = 0.0
-        for p in range(n):
-            for q in range(p + 1, n):
-                off2 += 2.0 * a[p][q] * a[p][q]
-        if off2 <= 1e-32 * norm2 or off2 == 0.0:
-            break
-        for p in range(n):
-            for q in range(p + 1, n):
-                apq = a[p][q]
-                if apq == 0.0:
-                    continue
-                theta = (a[q][q] - a[p][p]) / (2.0 * apq)
-                if abs(theta) > 1e150:
-                    t = 0.5 / theta
-                else:
-                    t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
-                cs = 1.0 / math.sqrt(t * t + 1.0)
-                sn = t * cs
-                a[p][p] -= t * apq
-                a[q][q] += t * apq
-                a[p][q] = 0.0
-                a[q][p] = 0.0
-                ap, aq = a[p], a[q]
-                for r in range(n):
-                    if r == p or r == q:
-                        continue
-                    ar = a[r]
-                    arp = ar[p]
-                    arq = ar[q]
-                    ar[p] = cs * arp - sn * arq
-                    ap[r] = ar[p]
-                    ar[q] = sn * arp + cs * arq
-                    aq[r] = ar[q]
-    return sorted(a[i][i] for i in range(n))
-
-
 def laplacian(adj: Sequence[Sequence[float]]) -> list[list[float]]:
-    """L = D - A (diagonal of A is zero), as scenario.c builds it."""
-    n = len(adj)
-    lap = [[0.0] * n for _ in range(n)]
-    for i in range(n):
-        d = 0.0
-        for j in range(n):
-            lap[i][j] = -adj[i][j]
-            d += adj[i][j]
-        lap[i][i] = d
-    return lap
+    """L = D - A of the weighted undirected graph."""
+    a = np.asarray(adj, dtype=float)
+    return (np.diag(a.sum(axis=1)) - a).tolist()
 
 
 def kp_from_poles(poles: Sequence[float]) -> list[float]:
@@ -298,286 +91,46 @@ def kp_poles(kp: Sequence[float]) -> np.ndarray:
     return r[np.lexsort((r.imag, -r.real))]
 
 
-def kv_from_P(P: Sequence[Sequence[float]]) -> list[float]:
-    """Kv = -Bc^T P^-1: Cholesky P = Lc Lc^T and two triangular solves, exactly as scenario.c.
-    Raises ValueError when P is not positive definite."""
-    Lc = [[0.0] * 3 for _ in range(3)]
-    for j in range(3):
-        d = P[j][j]
-        for k in range(j):
-            d -= Lc[j][k] * Lc[j][k]
-        if not d > 0.0:
-            raise ValueError(f"not positive definite (Cholesky pivot {j} = {d:g})")
-        Lc[j][j] = math.sqrt(d)
-        for i in range(j + 1, 3):
-            e = P[i][j]
-            for k in range(j):
-                e -= Lc[i][k] * Lc[j][k]
-            Lc[i][j] = e / Lc[j][j]
-    z = [0.0] * 3
-    y = [0.0] * 3
-    for i in range(3):
-        e = 1.0 if i == 2 else 0.0
-        for k in range(i):
-            e -= Lc[i][k] * z[k]
-        z[i] = e / Lc[i][i]
-    for i in (2, 1, 0):
-        e = z[i]
-        for k in range(i + 1, 3):
-            e -= Lc[k][i] * y[k]
-        y[i] = e / Lc[i][i]
-    kv = [-v for v in y]
-    if not all(math.isfinite(v) for v in kv):
-        raise ValueError("inverse is not finite (P is near singular)")
-    return kv
-
-
-def load_scenario(scn: dict, require_P: bool = True) -> dict:
-    """Validate a parsed scenario (tomllib dict) like scenario.c and return it resolved (defaults
-    applied, Kp computed, P symmetrised, lambda2 computed). Raises DesignError."""
-    if not isinstance(scn, dict):
-        raise DesignError("scenario", f"expected a table, got {_type_name(scn)}")
-    for key, val in scn.items():
-        if key not in _ROOT_KEYS:
-            raise DesignError(_quote(key), "unknown table" if isinstance(val, dict) else "unknown key")
-        if not isinstance(val, dict):
-            raise DesignError(key, f"expected a table, got {_type_name(val)}")
-    for sect in _ROOT_KEYS:
-        for key in (scn.get(sect) or {}):
-            if key not in _TABLE_KEYS[sect]:
-                raise DesignError(f"{sect}.{_quote(key)}", "unknown key")
-    out: dict[str, Any] = {}
-
-    # ---- [plant]
-    r = _Reader(scn, "plant")
-    if "theta" not in r.t:
-        raise r.missing("theta")
-    theta = r.vector("theta", r.t["theta"], 6, "theta1..theta6")
-    for i, th in enumerate(theta):
-        if th < 0.0:
-            raise r.fail("theta", f"element [{i}]: theta{i + 1} must be >= 0, got {th:g}")
-    if not theta[2] > 0.0:
-        raise r.fail("theta", f"element [2]: theta3 = 1/m must be > 0, got {theta[2]:g}")
-    if not theta[5] > 0.0:
-        raise r.fail("theta", f"element [5]: theta6 must be > 0, got {theta[5]:g}")
-    ps = r.req_number("supply_pressure_Pa")
-    pr = r.req_number("return_pressure_Pa")
-    if pr < 0.0:
-        raise r.fail("return_pressure_Pa", f"must be >= 0, got {pr:g}")
-    if not ps > pr:
-        raise r.fail("supply_pressure_Pa", f"must be greater than plant.return_pressure_Pa ({pr:g}), got {ps:g}")
-    ap = r.req_number("piston_area_m2")
-    if not ap > 0.0:
-        raise r.fail("piston_area_m2", f"must be > 0, got {ap:g}")
-    plant_valve = r.opt_positive("valve_limit_V", 10.0)
-    end_stops = None
-    if "end_stops_m" in r.t:
-        es = r.vector("end_stops_m", r.t["end_stops_m"], 2, "[min, max]")
-        if not es[0] < es[1]:
-            raise r.fail("end_stops_m", f"min must be < max, got [{es[0]:g}, {es[1]:g}]")
-        end_stops = es
-    r.opt_uint("substeps", 4, 1, 10000)
-    out.update(theta=theta, supply_pressure_Pa=ps, return_pressure_Pa=pr, piston_area_m2=ap,
-               plant_valve_limit_V=plant_valve, end_stops_m=end_stops)
-
-    # ---- [topology]
-    r = _Reader(scn, "topology")
-    K = "adjacency"
-    if K not in r.t:
-        raise r.missing(K)
-    v = r.t[K]
-    if not isinstance(v, list):
-        raise r.fail(K, f"expected an array of rows (N x N numbers), got {_type_name(v)}")
-    n = len(v)
-    if n < 2:
-        raise r.fail(K, f"need at least 2 nodes, got {n}")
-    if n > MAX_NODES:
-        raise r.fail(K, f"too many nodes: {n} (limit {MAX_NODES})")
-    a = []
-    for i, row in enumerate(v):
-        if isinstance(row, list) and len(row) != n:
-            raise r.fail(K, f"not square: row {i} has {len(row)} elements but there are {n} rows")
-        a.append(r.row(K, "a", row, i, n, "one per node"))
-    for i in range(n):
-        if a[i][i] != 0.0:
-            raise r.fail(K, f"nonzero diagonal: a[{i}][{i}] = {a[i][i]:g}")
-    for i in range(n):
-        for j in range(n):
-            if a[i][j] < 0.0:
-                raise r.fail(K, f"negative weight: a[{i}][{j}] = {a[i][j]:g}")
-    for i in range(n):
-        for j in range(i + 1, n):
-            if a[i][j] != a[j][i]:
-                raise r.fail(K, f"not symmetric: a[{i}][{j}] = {a[i][j]:.12g} but a[{j}][{i}] = {a[j][i]:.12g}")
-    seen = [False] * n
-    seen[0] = True
-    queue = [0]
-    while queue:
-        u = queue.pop(0)
-        for j in range(n):
-            if a[u][j] > 0.0 and not seen[j]:
-                seen[j] = True
-                queue.append(j)
-    for i in range(n):
-        if not seen[i]:
-            raise r.fail(K, f"graph is disconnected: node {i} is not reachable from node 0")
-    lap = laplacian(a)
-    lambda2 = _jacobi_eigenvalues(lap)[1]
-    if not (lambda2 > 0.0 and math.isfinite(lambda2)):
-        raise r.fail(K, f"graph is numerically disconnected (lambda2 = {lambda2:g})")
-    out.update(n_nodes=n, adjacency=a, laplacian=lap, lambda2=lambda2)
-
-    # ---- [load]
-    r = _Reader(scn, "load")
-    kind = r.opt_choice("kind", ("none", "sine", "constant"), "none")
-    if "amplitude_N" not in r.t and kind != "none":
-        raise r.fail("amplitude_N", f'missing required key (needed for kind "{kind}")')
-    amp = r.vector("amplitude_N", r.t["amplitude_N"], n, "one per node") if "amplitude_N" in r.t else None
-    if "omega_rad_s" not in r.t and kind == "sine":
-        raise r.fail("omega_rad_s", 'missing required key (needed for kind "sine")')
-    omega = None
-    if "omega_rad_s" in r.t:
-        omega = r.number("omega_rad_s", r.t["omega_rad_s"])
-        if not omega > 0.0:
-            raise r.fail("omega_rad_s", f"must be > 0, got {omega:g}")
-    out.update(load_kind=kind, load_amplitude_N=amp, load_omega_rad_s=omega)
-
-    # ---- [control]
-    r = _Reader(scn, "control")
-    S = "control"
-    rate = r.req_number("rate_hz")
-    if not rate > 0.0:
-        raise r.fail("rate_hz", f"must be > 0, got {rate:g}")
-    crate, _ = r.opt_number("consensus_rate_hz", rate)
-    if not crate > 0.0:
-        raise r.fail("consensus_rate_hz", f"must be > 0, got {crate:g}")
-    ratio = rate / crate
-    div = math.floor(ratio + 0.5)
-    if ratio < 1.0 - DIVIDER_RTOL:
-        raise r.fail("consensus_rate_hz", f"must not exceed control.rate_hz ({rate:g}), got {crate:g}")
-    if abs(ratio - div) > DIVIDER_RTOL * ratio:
-        raise r.fail("consensus_rate_hz", f"must divide control.rate_hz to an integer: {rate:g} / {crate:g} = {ratio:.10g}")
-    if div > 1000000:
-        raise r.fail("consensus_rate_hz", f"rate_hz / consensus_rate_hz = {div:g} exceeds 1000000")
-    out.update(rate_hz=rate, consensus_rate_hz=crate, consensus_divider=int(div))
-
-    has_kp, has_poles = "Kp" in r.t, "poles" in r.t
-    if has_kp and has_poles:
-        raise r.fail("Kp", f"give exactly one of {S}.Kp and {S}.poles, not both")
-    if not has_kp and not has_poles:
-        raise r.fail("Kp", "missing required key (or give control.poles)")
-    poles_given = None
-    if has_poles:
-        q = r.vector("poles", r.t["poles"], 3, "three real closed-loop poles")
-        for i, p in enumerate(q):
-            if not p < 0.0:
-                raise r.fail("poles", f"element [{i}]: pole {p:g} is not in the open left half-plane (must be < 0)")
-        kp = kp_from_poles(q)
-        if not all(math.isfinite(x) for x in kp):
-            raise r.fail("poles", "resulting Kp is not finite")
-        poles_given = q
+def resolve(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | None = None) -> dict:
+    """The scenario as the C loader resolves it (defaults, Kp, lambda2, c, Kv, node parameter
+    sets checked by both core builds). scn is a dict (written out as TOML), or a file path.
+    With synthesize, a missing control.P is allowed (an identity placeholder stands in for the
+    loader's check; "P_given" is then None). Raises DesignError with the loader's line."""
+    if isinstance(scn, dict):
+        text, label = S.to_toml(scn), name or "scenario"
     else:
-        kp = r.vector("Kp", r.t["Kp"], 3, "Kp[0..2]")
-        a0, a1, a2 = -kp[0], -kp[1], -kp[2]
-        if not (a2 > 0.0 and a0 > 0.0 and a2 * a1 > a0):
-            roots = ", ".join(_fmt_complex(z) for z in kp_poles(kp))
-            raise r.fail("Kp", f"not Hurwitz: s^3 + ({a2:g}) s^2 + ({a1:g}) s + ({a0:g}) needs a2 = -Kp[2] > 0, "
-                               f"a0 = -Kp[0] > 0 and a2*a1 > a0 (poles {roots})")
-    out.update(Kp=kp, Kp_from_poles=has_poles, poles_given=poles_given)
-
-    P = None
-    if "P" not in r.t:
-        if require_P:
-            raise r.fail("P", "missing required key (or use --synthesize)")
-    else:
-        v = r.t["P"]
-        if not isinstance(v, list):
-            raise r.fail("P", f"expected a 3 x 3 array of numbers, got {_type_name(v)}")
-        if len(v) != 3:
-            raise r.fail("P", f"wrong length: expected 3 rows, got {len(v)}")
-        P = [r.row("P", "P", v[i], i, 3, "3 x 3") for i in range(3)]
-        scale = max(abs(x) for row in P for x in row)
-        for i in range(3):
-            for j in range(i + 1, 3):
-                if abs(P[i][j] - P[j][i]) > P_SYM_RTOL * scale:
-                    raise r.fail("P", f"not symmetric: P[{i}][{j}] = {P[i][j]:.12g} but P[{j}][{i}] = {P[j][i]:.12g}")
-                P[i][j] = P[j][i] = 0.5 * (P[i][j] + P[j][i])
+        label = name or str(scn)
         try:
-            kv_from_P(P)
-        except ValueError as exc:
-            raise r.fail("P", str(exc)) from None
-    out["P_given"] = P
+            text = Path(scn).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise DesignError(f"{label}: cannot open: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise DesignError(f"{label}: not a text file (UTF-8)") from None
+    try:
+        s = S.check_text(text, label)
+        s["P_given"] = s["P"]
+    except S.ScenarioError as exc:
+        if not (synthesize and str(exc).endswith("control.P: missing required key")):
+            raise DesignError(str(exc)) from None
+        try:
+            s = S.check_text(S.with_placeholder_P(text), label)
+        except S.ScenarioError as exc2:
+            raise DesignError(str(exc2)) from None
+        s["P_given"] = None
+    s["text"] = text
+    s["laplacian"] = laplacian(s["adjacency"])
+    return s
 
-    c, c_given = r.opt_number("c", 1.0 / lambda2)
-    if not c > 0.0:
-        raise r.fail("c", f"must be > 0, got {c:g}")
-    out.update(c=c, c_given=c_given)
-    out["observer"] = r.opt_choice("observer", ("paper", "local", "none"), "local")
-    qd = [10.0] * n
-    md = [4.0] * n
-    if "Qd" in r.t:
-        qd = r.vector("Qd", r.t["Qd"], n, "one per node")
-    if "Md" in r.t:
-        md = r.vector("Md", r.t["Md"], n, "one per node")
-    for i in range(n):
-        if qd[i] < 0.0:
-            raise r.fail("Qd", f"element [{i}]: must be >= 0, got {qd[i]:g}")
-        if md[i] < 0.0:
-            raise r.fail("Md", f"element [{i}]: must be >= 0, got {md[i]:g}")
-    out.update(Qd=qd, Md=md)
-    out["local_observer_gain_per_s"] = r.opt_positive("local_observer_gain_per_s", 50.0)
-    out["linearization"] = r.opt_choice("linearization", ("predictive", "naive"), "predictive")
-    out["valve_limit_V"] = r.opt_positive("valve_limit_V", plant_valve)
-    margin = r.opt_positive("sqrt_margin_Pa", 1e4)
-    if not margin < ps:
-        raise r.fail("sqrt_margin_Pa", f"must be < plant.supply_pressure_Pa ({ps:g}), got {margin:g}")
-    out["sqrt_margin_Pa"] = margin
-    out["neighbour_delay_periods"] = r.opt_uint("neighbour_delay_periods", 1, 1, 100000)
-    out["neighbour_timeout_s"] = r.opt_positive("neighbour_timeout_s", 0.05)
-    out["delta"] = r.opt_positive("delta", DEFAULT_DELTA)
-    out["k"] = r.opt_positive("k", DEFAULT_K)
 
-    # ---- [initial]
-    r = _Reader(scn, "initial")
-    K = "x"
-    fmax = ap * (ps - pr)
-    if K not in r.t:
-        raise r.missing(K)
-    v = r.t[K]
-    if not isinstance(v, list):
-        raise r.fail(K, f"expected an array of rows [m, m/s, N], one per node, got {_type_name(v)}")
-    if len(v) > MAX_NODES:
-        raise r.fail(K, f"too many nodes: {len(v)} rows (limit {MAX_NODES})")
-    if len(v) != n:
-        raise r.fail(K, f"{len(v)} rows but topology.adjacency has {n} nodes")
-    x0 = []
-    for i in range(n):
-        row = r.row(K, "x", v[i], i, 3, "m, m/s, N")
-        if end_stops is not None and (row[0] < end_stops[0] or row[0] > end_stops[1]):
-            raise r.fail(K, f"row {i}: position {row[0]:g} m is outside plant.end_stops_m "
-                            f"[{end_stops[0]:g}, {end_stops[1]:g}]")
-        if abs(row[2]) > fmax:
-            raise r.fail(K, f"row {i}: force {row[2]:g} N exceeds the pressure bound Ap*(ps - pr) = {fmax:g} N")
-        x0.append(row)
-    out["x0"] = x0
-
-    # ---- [run]
-    r = _Reader(scn, "run")
-    dur = r.req_number("duration_s")
-    if not dur > 0.0:
-        raise r.fail("duration_s", f"must be > 0, got {dur:g}")
-    out["duration_s"] = dur
-
-    # ---- [sensors] (validated only)
-    r = _Reader(scn, "sensors")
-    for key in _TABLE_KEYS["sensors"][:6]:
-        val, _ = r.opt_number(key, 0.0)
-        if val < 0.0:
-            raise r.fail(key, f"must be >= 0, got {val:g}")
-    seed, _ = r.opt_number("seed", 1.0)
-    if seed < 0.0 or seed > 4294967295.0 or seed != math.floor(seed):
-        raise r.fail("seed", f"must be an integer 0..4294967295, got {seed:g}")
-    return out
+def kv_for(s: dict, P: Sequence[Sequence[float]]) -> tuple[list[float], list[dict]]:
+    """Kv and the node parameter sets for P in place of the scenario's control.P, through the C
+    loader and both core builds (`mehas-sil --check --P`). Raises DesignError."""
+    try:
+        r = S.check_text(s["text"] if s["P_given"] is not None else S.with_placeholder_P(s["text"]),
+                         s["scenario"], P=P)
+    except S.ScenarioError as exc:
+        raise DesignError(str(exc)) from None
+    return r["Kv"], r["node_params"]
 
 
 # ================================================================================================
@@ -712,87 +265,13 @@ def f32(v: float) -> float:
     return float(np.float32(v))
 
 
-def _core_check(name: str, value: float, key: str) -> None:
-    is_int, lo, hi = PARAM_RANGES[name]
-    with np.errstate(over="ignore"):
-        fv = np.float32(value)
-    if not np.isfinite(fv):
-        problem = "value not finite"
-    elif is_int and not float(fv).is_integer():
-        problem = "value must be an integer"
-    elif not np.float32(lo) <= fv <= np.float32(hi) or (name == "nbr_id" and 127 < fv < NBR_UNUSED):
-        problem = "value out of range"
-    else:
-        return
-    raise DesignError(key, f"{value:.9g} rejected by the controller core (parameter {name}): {problem}")
-
-
-def node_params(s: dict, kv: Sequence[float], i: int) -> list[tuple[str, float]]:
-    """Node i's (0-based) core parameters in the order of sil_node_params, as
-    [(name or name[index], binary32 value)]. Raises DesignError like sil_node_params."""
-    period_us = 1e6 / s["rate_hz"]
-    if abs(period_us - math.floor(period_us + 0.5)) > 1e-6:
-        raise DesignError("control.rate_hz", f"the period 1e6/rate_hz = {period_us:.6g} us must be a whole "
-                                             "number of microseconds")
-    obs = {"paper": 0, "local": 1, "none": 2}[s["observer"]]
-    kp_key = "control.poles" if s["Kp_from_poles"] else "control.Kp"
-    items: list[tuple[str, float, str]] = [
-        ("node_id", float(i + 1), "topology.adjacency (node id)"),
-        ("period_us", float(math.floor(period_us + 0.5)), "control.rate_hz"),
-        ("consensus_divider", float(s["consensus_divider"]), "control.consensus_rate_hz"),
-        ("linearization", 1.0 if s["linearization"] == "naive" else 0.0, "control.linearization"),
-        ("observer", float(obs), "control.observer"),
-    ]
-    items += [(f"theta{k + 1}", s["theta"][k], f"plant.theta[{k}]") for k in range(6)]
-    items += [("supply_pressure_Pa", s["supply_pressure_Pa"], "plant.supply_pressure_Pa"),
-              ("piston_area_m2", s["piston_area_m2"], "plant.piston_area_m2")]
-    items += [(f"kp{k}", s["Kp"][k], kp_key) for k in range(3)]
-    items += [(f"kv{k}", kv[k], "control.P") for k in range(3)]
-    items += [("c", s["c"], "control.c"), ("qd", s["Qd"][i], "control.Qd"), ("md", s["Md"][i], "control.Md"),
-              ("local_gain_per_s", s["local_observer_gain_per_s"], "control.local_observer_gain_per_s"),
-              ("valve_limit_V", s["valve_limit_V"], "control.valve_limit_V"),
-              ("sqrt_margin_Pa", s["sqrt_margin_Pa"], "control.sqrt_margin_Pa"),
-              ("nbr_timeout_us", float(math.floor(s["neighbour_timeout_s"] * 1e6 + 0.5)),
-               "control.neighbour_timeout_s")]
-    nbrs = [(j + 1, s["adjacency"][i][j]) for j in range(s["n_nodes"]) if j != i and s["adjacency"][i][j] > 0.0]
-    if len(nbrs) > MAX_NEIGHBOURS:
-        raise DesignError("topology.adjacency", f"node {i + 1} has more than {MAX_NEIGHBOURS} neighbours "
-                                                "(the core's table)")
-    for name, value, key in items:
-        _core_check(name, value, key)
-    for j, w in nbrs:
-        _core_check("nbr_id", float(j), "topology.adjacency")
-        _core_check("nbr_weight", w, "topology.adjacency")
-    out = [(name, f32(value)) for name, value, _ in items]
-    ids = [float(j) for j, _ in nbrs] + [float(NBR_UNUSED)] * (MAX_NEIGHBOURS - len(nbrs))
-    wts = [f32(w) for _, w in nbrs] + [0.0] * (MAX_NEIGHBOURS - len(nbrs))
-    out += [(f"nbr_id[{k}]", ids[k]) for k in range(MAX_NEIGHBOURS)]
-    out += [(f"nbr_weight[{k}]", wts[k]) for k in range(MAX_NEIGHBOURS)]
-    return out
-
-
-def _configure_checks(s: dict, params: list[tuple[str, float]]) -> None:
-    """The whole-set checks of mehas_ctl_configure (on the binary32 values): a node would refuse to arm."""
-    p = dict(params)
-    a0, a1, a2 = -p["kp0"], -p["kp1"], -p["kp2"]
-    if not (a0 > 0 and a2 > 0 and a1 * a2 > a0):
-        raise DesignError("control.poles" if s["Kp_from_poles"] else "control.Kp",
-                          "not Hurwitz after rounding to binary32 (the core would refuse to arm)")
-    T = p["period_us"] * 1e-6
-    if p["local_gain_per_s"] * T > 0.5:
-        raise DesignError("control.local_observer_gain_per_s",
-                          f"gain * period = {p['local_gain_per_s'] * T:g} > 0.5: the core refuses it (Euler step)")
-    if p["md"] * T > 1.0:
-        raise DesignError("control.Md", f"Md * period = {p['md'] * T:g} > 1: the core refuses it")
-
-
 # ================================================================================================
 # The design
 # ================================================================================================
-def design(scn: dict, synthesize: bool = False) -> dict:
-    """Compute the design for a parsed scenario (the dict tomllib returns). Raises DesignError for a
-    bad scenario and SynthesisError when the SDP solvers fail. The result is JSON-serialisable."""
-    s = load_scenario(scn, require_P=not synthesize)
+def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | None = None) -> dict:
+    """Compute the design for a scenario (a dict of tables, or a file path). Raises DesignError
+    for a bad scenario and SynthesisError when the SDP solvers fail. The result is JSON-serialisable."""
+    s = resolve(scn, synthesize, name)
     n = s["n_nodes"]
     kp, delta, k = s["Kp"], s["delta"], s["k"]
     warnings: list[str] = []
@@ -818,7 +297,7 @@ def design(scn: dict, synthesize: bool = False) -> dict:
     given = None
     if s["P_given"] is not None:
         Pg = s["P_given"]
-        given = {"P": Pg, "P_eigenvalues": np.linalg.eigvalsh(np.asarray(Pg)).tolist(), "Kv": kv_from_P(Pg),
+        given = {"P": Pg, "P_eigenvalues": np.linalg.eigvalsh(np.asarray(Pg)).tolist(), "Kv": s["Kv"],
                  **lmi_report(kp, Pg, delta, k)}
     res["given"] = given
 
@@ -826,10 +305,9 @@ def design(scn: dict, synthesize: bool = False) -> dict:
     if synthesize:
         sol = synthesize_P(kp, delta, k)
         Ps = sol["P"]
-        try:
-            kvs = kv_from_P(Ps)
-        except ValueError as exc:
-            raise SynthesisError(f"the synthesized P is unusable: {exc}") from None
+        if not np.all(np.linalg.eigvalsh(np.asarray(Ps)) > 0.0):
+            raise SynthesisError("the synthesized P is not positive definite")
+        kvs, synth_sets = kv_for(s, Ps)
         synth = {**sol, "P_eigenvalues": np.linalg.eigvalsh(np.asarray(Ps)).tolist(), "Kv": kvs,
                  **lmi_report(kp, Ps, delta, k)}
         used, res["P_source"] = synth, "synthesized"
@@ -859,11 +337,8 @@ def design(scn: dict, synthesize: bool = False) -> dict:
             warnings.append(f"control.Md[{bad[0]}] = {s['Md'][bad[0]]:g} <= 1: the paper's alpha = min(k lambda_min(P), "
                             "2 lambda_min(Md - I)) is not positive, so Theorem 1's bound does not apply")
 
-    # parameter sets (errors here are scenario errors, exit 2)
-    node_sets = [node_params(s, res["Kv"], i) for i in range(n)]
-    for ps_ in node_sets:
-        _configure_checks(s, ps_)
-    res["node_params"] = [dict(p) for p in node_sets]
+    # the parameter sets the C mapping gives and both core builds accept (the loader checked them)
+    res["node_params"] = synth_sets if synthesize else s["node_params"]
 
     # predicted initial transient
     pred = predict_transient(s, res["Kv"], np.asarray(res["P"], dtype=float))
@@ -1003,21 +478,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     path = args.scenario
     try:
-        with open(path, "rb") as fh:
-            scn = tomllib.load(fh)
-    except OSError as exc:
-        print(f"mehas design: {path}: cannot open: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except tomllib.TOMLDecodeError as exc:
-        print(f"mehas design: {path}: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
-    try:
-        res = design(scn, synthesize=args.synthesize)
+        res = design(Path(path), synthesize=args.synthesize, name=path)
     except DesignError as exc:
-        print(f"mehas design: {path}: {exc}", file=sys.stderr)
+        print(f"mehas design: {exc}", file=sys.stderr)
         return 2
     except SynthesisError as exc:
         print(f"mehas design: {path}: control.P: LMI synthesis failed: {exc}", file=sys.stderr)
+        return 1
+    except RuntimeError as exc:  # mehas-sil missing
+        print(f"mehas design: {exc}", file=sys.stderr)
         return 1
     res["scenario"] = str(path)
     res["files"] = []

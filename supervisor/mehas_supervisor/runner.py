@@ -16,7 +16,6 @@ import subprocess
 import sys
 import threading
 import time
-import tomllib
 from pathlib import Path
 
 import lcm
@@ -27,6 +26,8 @@ from .lcmtypes import (can_frame_t, fault_t, node_state_t, param_set_t, run_meta
                        truth_t)
 from .link import Link, LinkError
 from .params import parse_key
+from .scenario import ScenarioError
+from .scenario import check as scenario_check
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(os.environ.get("MEHAS_BIN_DIR", REPO / "build" / "bin"))
@@ -40,22 +41,6 @@ def software_version() -> str:
     except (OSError, subprocess.TimeoutExpired):
         g = ""
     return f"mehas {__version__}" + (f" ({g})" if g else "")
-
-
-def node_param_sets(scenario: Path) -> dict[int, dict[str, float]]:
-    """Per-node core parameters, from the C scenario loader (the one implementation of the mapping)."""
-    cp = subprocess.run([str(BIN / "mehas-sil"), str(scenario), "--print-params"], capture_output=True, text=True)
-    if cp.returncode != 0:
-        raise SystemExit(cp.stderr.strip() or f"mehas-sil --print-params failed ({cp.returncode})")
-    sets: dict[int, dict[str, float]] = {}
-    cur = None
-    for line in cp.stdout.splitlines():
-        if line.startswith("# node "):
-            cur = sets.setdefault(int(line.split()[2]), {})
-        elif "=" in line and cur is not None:
-            k, _, v = line.partition("=")
-            cur[k.strip()] = float(v)
-    return sets
 
 
 class Progress:
@@ -84,16 +69,20 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         bench_dir: Path | None = None) -> int:
     scenario = Path(scenario).resolve()
     text = scenario.read_text()
-    scn = tomllib.loads(text)
-    n = len(scn["initial"]["x"])
+    try:
+        scn = scenario_check(scenario)   # the C loader decides what is valid (scenario.py)
+    except ScenarioError as exc:
+        sys.stderr.write(f"mehas run: {exc}\n")
+        return 2
+    n = int(scn["n_nodes"])
     nodes = list(range(1, n + 1))
-    rate = float(scn["control"]["rate_hz"])
-    crate = float(scn["control"].get("consensus_rate_hz", rate))
-    divider = int(round(rate / crate))
-    duration = float(scn["run"]["duration_s"])
+    rate = float(scn["rate_hz"])
+    crate = float(scn["consensus_rate_hz"])
+    divider = int(scn["consensus_divider"])
+    duration = float(scn["duration_s"])
     periods = int(round(duration * rate))
     run_id = run_id if run_id is not None else int(time.time()) % 65535 + 1
-    sets = node_param_sets(scenario) if push else {}
+    sets = {i + 1: dict(p) for i, p in enumerate(scn["node_params"])} if push else {}
 
     # the lossless truth: the local emulated bench's own log of every period (truthlog.py)
     from .bench import DEFAULT_DIR as _BENCH_DIR
@@ -122,7 +111,7 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
     meta.bus = bus
     meta.numeric = ""
     meta.n_nodes = n
-    meta.adjacency = [[float(v) for v in row] for row in scn["topology"]["adjacency"]]
+    meta.adjacency = [[float(v) for v in row] for row in scn["adjacency"]]
     meta.rate_hz, meta.consensus_rate_hz, meta.duration_s = rate, crate, duration
     meta.t0_tick = 0
     meta.start_utime = 0

@@ -5,11 +5,11 @@ from __future__ import annotations
 import subprocess
 import sys
 import tempfile
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
+from . import scenario as S
 from .lcmlog import LogWriter, now_us
 from .lcmtypes import run_meta_t, run_stats_t, truth_t
 from .runner import BIN, software_version
@@ -26,10 +26,10 @@ def main(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     scn_path = Path(a.scenario)
     try:
+        scn = S.check(scn_path)          # the C loader decides what is valid
         text = scn_path.read_text()
-        scn = tomllib.loads(text)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        print(f"mehas sim: {scn_path}: {exc}", file=sys.stderr)
+    except S.ScenarioError as exc:
+        print(f"mehas sim: {exc}", file=sys.stderr)
         return 2
     log = Path(a.log) if a.log else Path("out") / f"{scn_path.stem}.sil.lcmlog"
     with tempfile.TemporaryDirectory() as td:
@@ -41,21 +41,20 @@ def main(argv: list[str]) -> int:
             return cp.returncode
         data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     n = (data.shape[1] - 1) // 5
-    rate = float(scn["control"]["rate_hz"])
-    ld = scn.get("load", {})
-    amp = np.array(ld.get("amplitude_N", [0.0] * n), dtype=float)
-    om = float(ld.get("omega_rad_s", 0.0))
-    kind = ld.get("kind", "none")
+    rate = float(scn["rate_hz"])
+    amp = np.array(scn["load_amplitude_N"], dtype=float)
+    om = float(scn["load_omega_rad_s"])
+    kind = scn["load_kind"]
     meta = run_meta_t()
     meta.utime = meta.start_utime = now_us()
     meta.run_id = 0
     meta.scenario_path, meta.scenario_toml = str(scn_path.resolve()), text
     meta.software_version = software_version() + " SIL"
     meta.bus, meta.numeric, meta.n_nodes = "sil", a.numeric, n
-    meta.adjacency = [[float(v) for v in r] for r in scn["topology"]["adjacency"]]
+    meta.adjacency = [[float(v) for v in r] for r in scn["adjacency"]]
     meta.rate_hz = rate
-    meta.consensus_rate_hz = float(scn["control"].get("consensus_rate_hz", rate))
-    meta.duration_s = float(scn["run"]["duration_s"])
+    meta.consensus_rate_hz = float(scn["consensus_rate_hz"])
+    meta.duration_s = float(scn["duration_s"])
     meta.t0_tick, meta.end_utime, meta.design_json = 0, 0, ""
     count = 0
     with LogWriter(log) as w:

@@ -260,81 +260,12 @@ def resolved_control(scn: Mapping[str, Any]) -> dict:
 
 
 # --------------------------------------------------------------------------------------------
-# A tiny TOML writer (enough for scenario files; round-trip checked against tomli in tests)
+# The TOML writer lives in the supervisor (mehas_supervisor.scenario), one copy for both
 # --------------------------------------------------------------------------------------------
-TABLE_ORDER = ("plant", "load", "topology", "control", "initial", "run")
+import sys as _sys  # noqa: E402
 
-
-def _toml_key(k: str) -> str:
-    if k and all(ch.isalnum() or ch in "_-" for ch in k):
-        return k
-    return _toml_str(k)
-
-
-def _toml_str(s: str) -> str:
-    out = ['"']
-    for ch in s:
-        if ch == '"':
-            out.append('\\"')
-        elif ch == "\\":
-            out.append("\\\\")
-        elif ch == "\n":
-            out.append("\\n")
-        elif ch == "\t":
-            out.append("\\t")
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append("\\u%04x" % ord(ch))
-        else:
-            out.append(ch)
-    out.append('"')
-    return "".join(out)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        if math.isnan(f):
-            return "nan"
-        if math.isinf(f):
-            return "inf" if f > 0 else "-inf"
-        r = repr(f)
-        if "e" not in r and "." not in r:
-            r += ".0"
-        return r
-    if isinstance(v, str):
-        return _toml_str(v)
-    if isinstance(v, np.ndarray):
-        v = v.tolist()
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} as a TOML value")
-
-
-def to_toml(scn: Mapping[str, Any]) -> str:
-    """Serialize a two-level scenario dict: top-level scalars first, then one [table] per
-    dict value (known tables in the canonical order, unknown ones after)."""
-    lines: list[str] = []
-    for k, v in scn.items():
-        if not isinstance(v, Mapping):
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-    names = [t for t in TABLE_ORDER if t in scn] + [
-        t for t in scn if t not in TABLE_ORDER and isinstance(scn[t], Mapping)]
-    for name in names:
-        table = scn[name]
-        if not isinstance(table, Mapping):
-            continue
-        if lines:
-            lines.append("")
-        lines.append(f"[{_toml_key(name)}]")
-        for k, v in table.items():
-            if isinstance(v, Mapping):
-                raise TypeError("nested tables are not used by the scenario format")
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
+_sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "supervisor"))
+from mehas_supervisor.scenario import TABLE_ORDER, to_toml  # noqa: E402,F401
 
 
 def write_scenario(path: str | Path, scn: Mapping[str, Any]) -> Path:

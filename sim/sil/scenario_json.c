@@ -1,0 +1,217 @@
+/* scenario_json.c - the resolved scenario as JSON, for the programs that are not C.
+ *
+ * The C loader (scenario.c) is the one authority on what a valid scenario is and on every value
+ * derived from it (defaults, Kp from poles, lambda2, c, Kv, the per-node parameter sets that the
+ * core accepts). `mehas-sil SCENARIO --check --json` prints this object, and the supervisor
+ * (mehas_supervisor/scenario.py) reads it instead of parsing TOML itself. docs/scenario.md
+ * describes the fields.
+ */
+#include "scenario_json.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "sil_run.h"
+
+static void jnum(FILE *f, double v)
+{
+    if (isfinite(v))
+        fprintf(f, "%.17g", v);
+    else
+        fputs("null", f);
+}
+
+static void jvec(FILE *f, const double *v, size_t n)
+{
+    size_t i;
+    fputc('[', f);
+    for (i = 0; i < n; i++) {
+        if (i) fputs(", ", f);
+        jnum(f, v[i]);
+    }
+    fputc(']', f);
+}
+
+static void jstr(FILE *f, const char *s)
+{
+    fputc('"', f);
+    for (; *s; s++) {
+        unsigned char ch = (unsigned char)*s;
+        if (ch == '"' || ch == '\\')
+            fprintf(f, "\\%c", ch);
+        else if (ch < 0x20)
+            fprintf(f, "\\u%04x", ch);
+        else
+            fputc(ch, f);
+    }
+    fputc('"', f);
+}
+
+static const char *load_kind_name(eha_load_kind_t k)
+{
+    switch (k) {
+    case EHA_LOAD_NONE: return "none";
+    case EHA_LOAD_SINE: return "sine";
+    case EHA_LOAD_CONSTANT: return "constant";
+    default: return "other";
+    }
+}
+
+int scenario_set_P(scenario_t *s, const double P[3][3], char *err, size_t err_len)
+{
+    /* Kv = -Bc^T P^-1: minus the third row of the inverse, by cofactors */
+    const double a = P[0][0], b = P[0][1], c = P[0][2], d = P[1][0], e = P[1][1], f = P[1][2], g = P[2][0],
+                 h = P[2][1], k = P[2][2];
+    const double det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
+    size_t i, j;
+    for (i = 0; i < 3; i++)
+        for (j = 0; j < 3; j++)
+            if (!isfinite(P[i][j]) || P[i][j] != P[j][i]) {
+                snprintf(err, err_len, "--P: not a finite symmetric 3 x 3 matrix");
+                return -1;
+            }
+    if (!(fabs(det) > 0.0) || !isfinite(det)) {
+        snprintf(err, err_len, "--P: singular");
+        return -1;
+    }
+    memcpy(s->P, P, sizeof s->P);
+    s->Kv[0] = -(d * h - e * g) / det;
+    s->Kv[1] = -(-(a * h - b * g)) / det;
+    s->Kv[2] = -(a * e - b * d) / det;
+    return 0;
+}
+
+void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
+{
+    size_t i, j, n = s->n_nodes;
+    static const char *const obs[] = {"paper", "local", "none"};
+    fputs("{\n \"scenario\": ", f);
+    jstr(f, path);
+    fprintf(f, ",\n \"n_nodes\": %zu,\n", n);
+    /* [plant] */
+    fputs(" \"theta\": ", f);
+    jvec(f, s->plant.theta, 6);
+    fputs(",\n \"supply_pressure_Pa\": ", f);
+    jnum(f, s->plant.supply_pressure_Pa);
+    fputs(",\n \"return_pressure_Pa\": ", f);
+    jnum(f, s->plant.return_pressure_Pa);
+    fputs(",\n \"piston_area_m2\": ", f);
+    jnum(f, s->plant.piston_area_m2);
+    fputs(",\n \"plant_valve_limit_V\": ", f);
+    jnum(f, s->plant.valve_limit_V);
+    fputs(",\n \"end_stops_m\": ", f);
+    if (s->plant.has_end_stops) {
+        double es[2];
+        es[0] = s->plant.stroke_min_m;
+        es[1] = s->plant.stroke_max_m;
+        jvec(f, es, 2);
+    } else {
+        fputs("null", f);
+    }
+    fprintf(f, ",\n \"plant_substeps\": %u,\n", s->plant_substeps);
+    /* [load] */
+    fputs(" \"load_kind\": ", f);
+    jstr(f, load_kind_name(s->load.kind));
+    fputs(",\n \"load_amplitude_N\": ", f);
+    jvec(f, s->load.amplitude_N, n);
+    fputs(",\n \"load_omega_rad_s\": ", f);
+    jnum(f, s->load.omega_rad_s);
+    /* [topology] */
+    fputs(",\n \"adjacency\": [", f);
+    for (i = 0; i < n; i++) {
+        if (i) fputs(", ", f);
+        jvec(f, s->adjacency[i], n);
+    }
+    fputs("],\n \"lambda2\": ", f);
+    jnum(f, s->lambda2);
+    /* [control] */
+    fputs(",\n \"rate_hz\": ", f);
+    jnum(f, s->rate_hz);
+    fputs(",\n \"consensus_rate_hz\": ", f);
+    jnum(f, s->consensus_rate_hz);
+    fprintf(f, ",\n \"consensus_divider\": %u,\n \"Kp\": ", s->consensus_divider);
+    jvec(f, s->Kp, 3);
+    fprintf(f, ",\n \"Kp_from_poles\": %s,\n \"poles_given\": ", s->Kp_from_poles ? "true" : "false");
+    if (s->Kp_from_poles)
+        jvec(f, s->poles, 3);
+    else
+        fputs("null", f);
+    fputs(",\n \"P\": [", f);
+    for (i = 0; i < 3; i++) {
+        if (i) fputs(", ", f);
+        jvec(f, s->P[i], 3);
+    }
+    fputs("],\n \"Kv\": ", f);
+    jvec(f, s->Kv, 3);
+    fputs(",\n \"c\": ", f);
+    jnum(f, s->c);
+    fprintf(f, ",\n \"c_given\": %s,\n \"observer\": ", s->c_given ? "true" : "false");
+    jstr(f, (unsigned)s->observer < 3u ? obs[s->observer] : "?");
+    fputs(",\n \"Qd\": ", f);
+    jvec(f, s->Qd, n);
+    fputs(",\n \"Md\": ", f);
+    jvec(f, s->Md, n);
+    fputs(",\n \"local_observer_gain_per_s\": ", f);
+    jnum(f, s->local_observer_gain_per_s);
+    fputs(",\n \"linearization\": ", f);
+    jstr(f, s->linearization == SCN_LIN_NAIVE ? "naive" : "predictive");
+    fputs(",\n \"valve_limit_V\": ", f);
+    jnum(f, s->valve_limit_V);
+    fputs(",\n \"sqrt_margin_Pa\": ", f);
+    jnum(f, s->sqrt_margin_Pa);
+    fprintf(f, ",\n \"neighbour_delay_periods\": %u,\n \"neighbour_timeout_s\": ", s->neighbour_delay_periods);
+    jnum(f, s->neighbour_timeout_s);
+    fputs(",\n \"delta\": ", f);
+    jnum(f, s->delta);
+    fputs(",\n \"k\": ", f);
+    jnum(f, s->k);
+    /* [initial], [run], [sensors] */
+    fputs(",\n \"x0\": [", f);
+    for (i = 0; i < n; i++) {
+        if (i) fputs(", ", f);
+        jvec(f, s->x0[i], 3);
+    }
+    fputs("],\n \"duration_s\": ", f);
+    jnum(f, s->duration_s);
+    fputs(",\n \"sensor_quantum\": ", f);
+    jvec(f, s->sensor_quantum, 3);
+    fputs(",\n \"sensor_noise\": ", f);
+    jvec(f, s->sensor_noise, 3);
+    fprintf(f, ",\n \"sensor_seed\": %lu,\n", s->sensor_seed);
+    /* the per-node core parameter sets, as binary32 values (the core's own table and names) */
+    fputs(" \"node_params\": [", f);
+    for (i = 0; i < n; i++) {
+        mehas_params_t p;
+        char err[256];
+        uint32_t id, k;
+        int first = 1;
+        fputs(i ? ",\n  {" : "\n  {", f);
+        if (sil_node_params(s, i, &p, err, sizeof err) != MEHAS_OK) {
+            fputs("}", f);
+            continue;
+        }
+        for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
+            const mehas_param_info_t *info = mehas_param_info((mehas_param_id_t)id);
+            for (k = 0; k < info->count; k++) {
+                uint32_t bits;
+                float fv;
+                char name[64];
+                (void)mehas_params_get(&p, (mehas_param_id_t)id, k, &bits);
+                memcpy(&fv, &bits, sizeof fv);
+                if (info->count > 1)
+                    snprintf(name, sizeof name, "%s[%u]", info->name, k);
+                else
+                    snprintf(name, sizeof name, "%s", info->name);
+                if (!first) fputs(", ", f);
+                first = 0;
+                jstr(f, name);
+                fputs(": ", f);
+                jnum(f, (double)fv);
+            }
+        }
+        fputs("}", f);
+    }
+    fputs("\n ]\n}\n", f);
+    (void)j;
+}
