@@ -1,0 +1,38 @@
+# mk/pil.mk - bootable Cortex-M node images (firmware/port/<board>), the link allowlist of the
+# M0+ image, and the processor-in-the-loop tests on QEMU (docs/targets.md).
+#
+#   build/arm/mps2-an386.elf        Cortex-M4F, float core     (QEMU machine mps2-an386)
+#   build/arm/microbit.elf          Cortex-M0+ code, fixed core (QEMU machine microbit, a Cortex-M0)
+#   build/arm/<board>-test.elf      the same with MEHAS_TEST_BUILD: semihosting exit, forced fault
+#
+# The objects are the ones a board links: the core, the protocol, the node application and its
+# target loop, the common Cortex-M layer (firmware/port/cortexm) and the board file.
+
+PIL_COMMON := firmware/port/cortexm/cm_startup.c firmware/port/cortexm/cm_time.c firmware/port/cortexm/cm_line.c \
+              firmware/port/cortexm/cm_fault.c firmware/port/cortexm/cm_port.c firmware/port/cortexm/cm_nv.c \
+              firmware/port/cortexm/cm_semihost.c firmware/port/cortexm/cm_main.c
+PIL_FW_SRC := $(CORE_SRC) $(PROTO_SRC) firmware/proto/mehas_slcan.c $(APP_SRC) $(LOOP_SRC) firmware/port/host/mehas_core_vt_impl.c $(PIL_COMMON)
+PIL_FW_HDR := $(ALL_HDR) firmware/port/port.h $(wildcard firmware/port/cortexm/*.h) $(wildcard firmware/port/cortexm/*.ld)
+PIL_INC    := $(CROSS_INC) -Ifirmware/port/cortexm
+# -ffp-contract=off: no fused multiply-add, so the M4F rounds like the host's float build
+PIL_M4     := $(M4_FLAGS) -ffp-contract=off -DMEHAS_VT_NAME=mehas_core_float
+PIL_M0     := $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed
+PIL_LD     := -nostartfiles --specs=nano.specs -Wl,--gc-sections -Lfirmware/port/cortexm
+
+# $(1) image name, $(2) board folder, $(3) cpu flags, $(4) extra defines
+define pil_image
+$(BUILD)/arm/$(1).elf: $(PIL_FW_SRC) firmware/port/$(2)/board.c firmware/port/$(2)/$(2).ld $(PIL_FW_HDR) mk/pil.mk
+	@mkdir -p $(BUILD)/arm/$(1)
+	@rm -f $(BUILD)/arm/$(1)/*.o
+	@for f in $(PIL_FW_SRC) firmware/port/$(2)/board.c; do \
+	  $(ARM_CC) $(ARM_WARN) $(3) $(4) $(PIL_INC) -c $$$$f -o $(BUILD)/arm/$(1)/$$$$(basename $$$$f .c).o || exit 1; done
+	$(ARM_CC) $(3) $(PIL_LD) -T firmware/port/$(2)/$(2).ld -Wl,-Map,$(BUILD)/arm/$(1).map $(BUILD)/arm/$(1)/*.o -lgcc -o $$@
+	@arm-none-eabi-size $$@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$$@", $$$$1, $$$$2, $$$$3}'
+endef
+$(eval $(call pil_image,mps2-an386,mps2-an386,$(PIL_M4),))
+$(eval $(call pil_image,mps2-an386-test,mps2-an386,$(PIL_M4),-DMEHAS_TEST_BUILD))
+$(eval $(call pil_image,microbit,microbit,$(PIL_M0),))
+$(eval $(call pil_image,microbit-test,microbit,$(PIL_M0),-DMEHAS_TEST_BUILD))
+
+PIL_IMAGES := $(BUILD)/arm/mps2-an386.elf $(BUILD)/arm/mps2-an386-test.elf $(BUILD)/arm/microbit.elf $(BUILD)/arm/microbit-test.elf
+cross: $(PIL_IMAGES)
