@@ -36,3 +36,20 @@ $(eval $(call pil_image,microbit-test,microbit,$(PIL_M0),-DMEHAS_TEST_BUILD))
 
 PIL_IMAGES := $(BUILD)/arm/mps2-an386.elf $(BUILD)/arm/mps2-an386-test.elf $(BUILD)/arm/microbit.elf $(BUILD)/arm/microbit-test.elf
 cross: $(PIL_IMAGES)
+
+# The allowlist's self-check: the M0+ image plus a probe that uses float conversions and sinf
+# must be rejected (tools/cross/probe_float.c), so the check is known to bite.
+$(BUILD)/arm/probe-m0.map: $(BUILD)/arm/microbit.elf tools/cross/probe_float.c
+	@$(ARM_CC) -std=c99 -Os $(M0_FLAGS) -ffunction-sections -c tools/cross/probe_float.c -o $(BUILD)/arm/probe_float.o
+	@$(ARM_CC) $(M0_FLAGS) $(PIL_LD) -T firmware/port/microbit/microbit.ld -Wl,--undefined=mehas_probe_float \
+	  -Wl,-Map,$@ $(BUILD)/arm/microbit/*.o $(BUILD)/arm/probe_float.o -lm -lgcc -o $(BUILD)/arm/probe-m0.elf
+
+.PHONY: test-cross-allowlist
+test-cross-allowlist: $(BUILD)/arm/microbit.elf $(BUILD)/arm/microbit-test.elf $(BUILD)/arm/probe-m0.map
+	@tools/cross/link_allowlist.sh $(BUILD)/arm/microbit.map $(BUILD)/arm/microbit-test.map
+	@if tools/cross/link_allowlist.sh $(BUILD)/arm/probe-m0.map > $(BUILD)/arm/probe-m0.verdict; then \
+	  echo "test-cross: FAIL: the allowlist accepted the float probe"; exit 1; fi
+	@echo "test-cross: the allowlist rejects the float probe: $$(sed 's/.*allowlist: //' $(BUILD)/arm/probe-m0.verdict)"
+	@if arm-none-eabi-objdump -d $(BUILD)/arm/microbit.elf | grep -qE '\bv(add|mul|div|sqrt|mov|cvt)\.'; then \
+	  echo "test-cross: FAIL: FPU instructions in the M0+ image"; exit 1; fi
+test-cross: test-cross-allowlist
