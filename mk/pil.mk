@@ -53,3 +53,9 @@ test-cross-allowlist: $(BUILD)/arm/microbit.elf $(BUILD)/arm/microbit-test.elf $
 	@if arm-none-eabi-objdump -d $(BUILD)/arm/microbit.elf | grep -qE '\bv(add|mul|div|sqrt|mov|cvt)\.'; then \
 	  echo "test-cross: FAIL: FPU instructions in the M0+ image"; exit 1; fi
 test-cross: test-cross-allowlist
+
+# ---- the host side of PIL -----------------------------------------------------------------------
+$(BIN)/mehas-slcan-link: tools/pil/mehas_slcan_link.c firmware/proto/mehas_slcan.c $(BUS_SRC) $(PROTO_SRC) $(ALL_HDR)
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) tools/pil/mehas_slcan_link.c firmware/proto/mehas_slcan.c $(BUS_SRC) $(PROTO_SRC) -o $@
+bins: $(BIN)/mehas-slcan-link

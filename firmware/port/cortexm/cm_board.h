@@ -25,4 +25,11 @@ int cm_board_uart_tx_ready(void);
 /* Writes one byte; call only when cm_board_uart_tx_ready() said 1. */
 void cm_board_uart_tx(uint8_t b);
 
+/* Wake-up on receive: the UART's RX interrupt is used only to end a WFI. arm enables it (and
+ * returns 1 when a byte is already waiting), the ISR disarms it. cm_board_uart_irqn is its
+ * NVIC line. */
+extern const uint32_t cm_board_uart_irqn;
+int cm_board_uart_wake_arm(void);
+void cm_board_uart_wake_isr(void);
+
 #endif

@@ -150,6 +150,16 @@ int cm_line_recv(uint8_t bus, mehas_frame_t *f)
     return q_get(bus == CM_BUS_IO ? &q_io : &q_field, f);
 }
 
+void cm_line_idle(void)
+{
+    __asm__ volatile("cpsid i" ::: "memory");
+    /* with interrupts masked, a wake-up that fires now stays pending and WFI returns at once */
+    if (q_field.count == 0u && q_io.count == 0u && reply_len == 0u && !cm_board_uart_wake_arm()) {
+        __asm__ volatile("wfi" ::: "memory");
+    }
+    __asm__ volatile("cpsie i" ::: "memory");
+}
+
 int cm_line_is_open(void) { return is_open; }
 uint32_t cm_line_dropped(void) { return n_dropped; }
 uint32_t cm_line_bad_lines(void) { return n_bad; }

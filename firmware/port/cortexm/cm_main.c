@@ -99,6 +99,7 @@ static void lockstep_wait(uint32_t k, uint8_t missing[128])
             return;
         }
         drain_field();
+        cm_line_idle();
     }
 }
 
@@ -140,6 +141,7 @@ static void run_lockstep(void)
         mehas_node_poll(n, mehas_port_time_us(), &out);
         if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
         flush();
+        cm_line_idle();
     }
 }
 

@@ -3,6 +3,7 @@
  * The linker script (board folder, cm_sections.ld) places .isr_vector at the image base. */
 #include <stdint.h>
 
+#include "cm_board.h"
 #include "cm_sys.h"
 
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
@@ -16,6 +17,7 @@ void cm_busfault_handler(void);
 void cm_usagefault_handler(void);
 void cm_default_handler(void);
 void cm_systick_handler(void);
+void cm_irq_handler(void);
 
 typedef void (*cm_vector_t)(void);
 
@@ -32,17 +34,12 @@ __attribute__((section(".isr_vector"), used)) const cm_vector_table_t cm_vector_
         cm_reset_handler, cm_nmi_handler, cm_hardfault_handler, cm_memmanage_handler, cm_busfault_handler,
         cm_usagefault_handler, 0, 0, 0, 0, cm_default_handler /* SVCall */, cm_default_handler /* DebugMon */, 0,
         cm_default_handler /* PendSV */, cm_systick_handler,
-        /* IRQ 0..31 */
-        cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler,
-        cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler,
-        cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler,
-        cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler,
-        cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler,
-        cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler, cm_default_handler,
-        cm_default_handler, cm_default_handler,
+        /* IRQ 0..31: the board's UART wake-up, or an unexpected interrupt */
+        cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler, cm_irq_handler,
     },
 };
 
+#define NVIC_ISER0 (*(volatile uint32_t *)0xE000E100u)
 #define SCB_CPACR (*(volatile uint32_t *)0xE000ED88u)
 
 void cm_reset_handler(void)
@@ -55,6 +52,7 @@ void cm_reset_handler(void)
     SCB_CPACR |= (0xFu << 20);
     __asm__ volatile("dsb\n\tisb" ::: "memory");
 #endif
+    NVIC_ISER0 = 1u << cm_board_uart_irqn;
     (void)main();
     cm_fault_report("main returned");
 }
@@ -64,4 +62,15 @@ void cm_hardfault_handler(void) { cm_fault_report("HardFault"); }
 void cm_memmanage_handler(void) { cm_fault_report("MemManage"); }
 void cm_busfault_handler(void) { cm_fault_report("BusFault"); }
 void cm_usagefault_handler(void) { cm_fault_report("UsageFault"); }
-void cm_default_handler(void) { cm_fault_report("unexpected interrupt"); }
+void cm_default_handler(void) { cm_fault_report("unexpected exception"); }
+
+void cm_irq_handler(void)
+{
+    uint32_t ipsr;
+    __asm__ volatile("mrs %0, ipsr" : "=r"(ipsr));
+    if (ipsr == 16u + cm_board_uart_irqn) {
+        cm_board_uart_wake_isr();
+        return;
+    }
+    cm_fault_report("unexpected interrupt");
+}

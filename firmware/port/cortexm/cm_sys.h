@@ -29,6 +29,9 @@ void cm_line_service(void);
 int cm_line_send(const mehas_frame_t *f);
 /* Takes one received frame of a bus (CM_BUS_FIELD, CM_BUS_IO): 1 with a frame, 0 when none. */
 int cm_line_recv(uint8_t bus, mehas_frame_t *f);
+/* Sleeps (WFI) until a byte arrives or the next SysTick, unless a frame is queued or a byte
+ * is waiting. Lets an emulator run its I/O instead of a spinning guest. */
+void cm_line_idle(void);
 /* Whether the host opened the channel ('O'). */
 int cm_line_is_open(void);
 /* Counters: frames dropped while closed; malformed lines. */

@@ -11,6 +11,8 @@
 #define TASKS_STARTTX REG(0x008u)
 #define EVENTS_RXDRDY REG(0x108u)
 #define EVENTS_TXDRDY REG(0x11Cu)
+#define UART_INTENSET REG(0x304u)
+#define UART_INTENCLR REG(0x308u)
 #define UART_ENABLE REG(0x500u)
 #define UART_PSELTXD REG(0x50Cu)
 #define UART_PSELRXD REG(0x514u)
@@ -43,6 +45,17 @@ int cm_board_uart_rx(uint8_t *b)
     *b = (uint8_t)UART_RXD; /* reading RXD pops the FIFO; RXDRDY comes back if more is waiting */
     return 1;
 }
+
+/* UART0 is IRQ 2 on the nRF51 (Reference Manual, instantiation table). */
+const uint32_t cm_board_uart_irqn = 2u;
+
+int cm_board_uart_wake_arm(void)
+{
+    UART_INTENSET = 1u << 2; /* RXDRDY */
+    return EVENTS_RXDRDY != 0u;
+}
+
+void cm_board_uart_wake_isr(void) { UART_INTENCLR = 1u << 2; }
 
 int cm_board_uart_tx_ready(void)
 {

@@ -8,6 +8,7 @@
 #define UART_DATA (*(volatile uint32_t *)(UART0_BASE + 0x00u))
 #define UART_STATE (*(volatile uint32_t *)(UART0_BASE + 0x04u))
 #define UART_CTRL (*(volatile uint32_t *)(UART0_BASE + 0x08u))
+#define UART_INTSTATUS (*(volatile uint32_t *)(UART0_BASE + 0x0Cu))
 #define UART_BAUDDIV (*(volatile uint32_t *)(UART0_BASE + 0x10u))
 
 const uint32_t cm_board_core_hz = 25000000u;
@@ -25,6 +26,21 @@ int cm_board_uart_rx(uint8_t *b)
     if (!(UART_STATE & 0x2u)) return 0;
     *b = (uint8_t)UART_DATA;
     return 1;
+}
+
+/* UART0's RX interrupt is IRQ 0 on AN385/AN386 (Application Note AN386, interrupt map). */
+const uint32_t cm_board_uart_irqn = 0u;
+
+int cm_board_uart_wake_arm(void)
+{
+    UART_CTRL = 0x3u | 0x8u; /* RX interrupt enable */
+    return (UART_STATE & 0x2u) != 0u;
+}
+
+void cm_board_uart_wake_isr(void)
+{
+    UART_CTRL = 0x3u;
+    UART_INTSTATUS = 0x2u; /* W1C: RX */
 }
 
 int cm_board_uart_tx_ready(void) { return !(UART_STATE & 0x1u); }
