@@ -59,3 +59,9 @@ $(BIN)/mehas-slcan-link: tools/pil/mehas_slcan_link.c firmware/proto/mehas_slcan
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(INC) tools/pil/mehas_slcan_link.c firmware/proto/mehas_slcan.c $(BUS_SRC) $(PROTO_SRC) -o $@
 bins: $(BIN)/mehas-slcan-link
+
+# ---- the PIL tests -----------------------------------------------------------------------------
+.PHONY: test-pil
+test-pil: cross bins venv ## PIL: the real images on QEMU (M4F float, M0 fixed) on the bench, equal to SIL; safety cases
+	@PYTHONPATH=$(GEN)/py tools/netns-run.sh $(PY) -m pytest -q -rs -p no:cacheprovider tests/pil
+test: test-pil

@@ -1,0 +1,271 @@
+"""Processor in the loop: the real firmware images (build/arm/*.elf) on QEMU as bench nodes.
+
+Run by `make test-pil` inside tools/netns-run.sh (the udp bus and LCM multicast stay private).
+Targets: qemu-m4f (mps2-an386, the M4F float image) and qemu-m0 (microbit, the M0+ fixed image on
+QEMU's Cortex-M0). A target whose QEMU machine cannot start is SKIPPED with the reason; anything
+else that goes wrong FAILS.
+
+Time limits come from progress, not from this machine's speed: a run fails when the emulator
+makes no progress (no truth message) for STALL_S, and every wait names what it waited for.
+"""
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "supervisor"))
+
+from mehas_supervisor import pil, protocol  # noqa: E402
+from mehas_supervisor.link import Link  # noqa: E402
+
+BIN = REPO / "build" / "bin"
+SCN = REPO / "scenarios" / "paper_sec4.toml"
+BUS = "udp"
+LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+STALL_S = 20.0        # no emulator progress for this long: the run is stuck
+DURATION_S = 0.5      # the paper's 2-node case, shortened
+TARGETS = list(pil.TARGETS)
+
+
+def qemu_can_start(t: pil.Target) -> str | None:
+    """None when QEMU runs this machine, else the reason it cannot."""
+    q = pil.qemu_binary()
+    if q is None:
+        return "qemu-system-arm is not installed"
+    try:
+        cp = subprocess.run([q, "-machine", "help"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"qemu-system-arm does not start: {exc}"
+    if cp.returncode != 0 or t.machine not in cp.stdout:
+        return f"qemu-system-arm has no machine {t.machine}"
+    return None
+
+
+@pytest.fixture(params=TARGETS)
+def target(request) -> pil.Target:
+    t = pil.TARGETS[request.param]
+    why = qemu_can_start(t)
+    if why:
+        pytest.skip(why)
+    return t
+
+
+class Progress:
+    """Counts the emulator's MEHAS_TRUTH messages (its periods) over LCM."""
+
+    def __init__(self):
+        import lcm
+        self.lc = lcm.LCM(LCM_URL)
+        self.n = 0
+        self.last_t = time.monotonic()
+        self.lc.subscribe("MEHAS_TRUTH", self._on)
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._loop, daemon=True)
+        self._th.start()
+
+    def _on(self, ch, data):
+        self.n += 1
+        self.last_t = time.monotonic()
+
+    def _loop(self):
+        while not self._stop.is_set():
+            self.lc.handle_timeout(50)
+
+    def close(self):
+        self._stop.set()
+        self._th.join(timeout=2)
+
+
+def run_emulator(tmp: Path, duration_s: float, lcm_every: int = 50) -> tuple[subprocess.CompletedProcess, float]:
+    """mehas-emu in lockstep (it arms and starts the nodes itself), with a stall check."""
+    prog = Progress()
+    csv = tmp / "pil.csv"
+    t0 = time.monotonic()
+    p = subprocess.Popen([str(BIN / "mehas-emu"), "--bus", BUS, "--scenario", str(SCN), "--lockstep", "--duration-s",
+                          str(duration_s), "--csv", str(csv), "--lcm", LCM_URL, "--lcm-every", str(lcm_every)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    prog.last_t = time.monotonic()
+    try:
+        while p.poll() is None:
+            if time.monotonic() - prog.last_t > STALL_S:
+                p.kill()
+                out, err = p.communicate()
+                pytest.fail(f"the emulator made no progress for {STALL_S:g} s after {prog.n * lcm_every} periods: {err[-600:]}")
+            time.sleep(0.1)
+        out, err = p.communicate()
+    finally:
+        prog.close()
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err), time.monotonic() - t0
+
+
+def bring_up(nodes: pil.PilNodes, link: Link, params: bool = True) -> None:
+    nodes.wait_linked(30)
+    link.wait_nodes(range(1, nodes.n + 1), lambda v: v.state == 1, "every QEMU node IDLE", 30)
+    if params:
+        pil.push_params(link, SCN, range(1, nodes.n + 1))
+
+
+def test_boot_smoke(target, tmp_path):
+    """The test image boots: vector table, .data/.bss, FPU (M4F), SysTick, the node loop; it
+    prints over semihosting and exits 0."""
+    cmd = pil.qemu_cmd(target, 3, None, test_build=True, strap_flags=pil.STRAP_SELFTEST)
+    cp = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    text = cp.stdout + cp.stderr
+    assert cp.returncode == 0, text
+    assert "node 3, " + target.numeric + " core" in text, text
+    assert "state IDLE: yes" in text, text
+
+
+def test_lockstep_equals_sil(target, tmp_path, capsys):
+    """The paper's 2-node case for 0.5 s: the image's run equals mehas-sil of the same numeric
+    build, every period. u crosses as int32 Q24 and the CSV's %.10g tells every Q24 value apart
+    (|u| < 16 V), so equal u columns mean equal command sequences; the plant is the same code on
+    both sides, so its states are then equal too (and are compared as well)."""
+    with pil.PilNodes(target.name, 2, BUS, tmp_path / "logs") as nodes, Link(BUS) as link:
+        bring_up(nodes, link)
+        link.close()
+        cp, wall = run_emulator(tmp_path, DURATION_S)
+    assert cp.returncode == 0, cp.stderr[-800:]
+    sil_csv = tmp_path / "sil.csv"
+    subprocess.run([str(BIN / "mehas-sil"), str(SCN), "--numeric", target.numeric, "--duration-s", str(DURATION_S),
+                    "-o", str(sil_csv), "--quiet"], check=True, timeout=120)
+    a = sil_csv.read_text().splitlines()
+    b = (tmp_path / "pil.csv").read_text().splitlines()
+    assert a[0] == b[0]
+    assert len(b) == len(a) == round(DURATION_S * 10000) + 1
+    diff = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    assert not diff, f"first differing period {diff[0] - 1}:\nSIL {a[diff[0]]}\nPIL {b[diff[0]]}"
+    periods = len(b) - 1
+    rate = [ln for ln in cp.stderr.splitlines() if "periods/s" in ln][-1]
+    with capsys.disabled():
+        print(f"\n  PIL {target.name} ({target.cpu}, {target.numeric}): {periods} periods equal to "
+              f"mehas-sil --numeric {target.numeric}; emulator: {rate.split('mehas-emu: ')[-1][:40]}; case {wall:.1f} s")
+
+
+def test_estop_puts_the_image_valve_safe(target, tmp_path):
+    """ESTOP over the bus mid-run: both images go to FAULT (e-stop) and command 0 V from then on."""
+    with pil.PilNodes(target.name, 2, BUS, tmp_path / "logs") as nodes, Link(BUS) as link:
+        bring_up(nodes, link)
+        result = {}
+
+        def emu():
+            result["cp"], _ = run_emulator(tmp_path, 0.3, lcm_every=10)
+
+        th = threading.Thread(target=emu)
+        th.start()
+        link.wait_nodes(range(1, 3), lambda v: v.state == 3, "both nodes RUNNING", 60)
+        time.sleep(0.3)
+        link.estop(reason=7)
+        link.wait_nodes(range(1, 3), lambda v: v.state == 4 and v.fault == 3, "FAULT (e-stop) on both nodes", 30)
+        th.join(timeout=300)
+    assert result["cp"].returncode == 0, result["cp"].stderr[-600:]
+    rows = (tmp_path / "pil.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    last = dict(zip(head, rows[-1].split(",")))
+    assert float(last["u_1"]) == 0.0 and float(last["u_2"]) == 0.0, rows[-1]
+    moving = [r for r in rows[1:] if float(dict(zip(head, r.split(",")))["u_1"]) != 0.0]
+    assert moving, "the nodes never commanded the valve before the e-stop"
+
+
+def test_lost_supervisor_heartbeat_faults_the_image(target, tmp_path):
+    """sup_timeout_ms written over the bus; ARMED with a supervisor heartbeat; the heartbeat
+    stops: the image faults (supervisor heartbeat lost)."""
+    with pil.PilNodes(target.name, 1, BUS, tmp_path / "logs") as nodes, Link(BUS) as link:
+        bring_up(nodes, link, params=False)
+        link.write(1, "sup_timeout_ms", 200)
+        link.start_heartbeat(run_id=9)
+        link.run_cmd("ARM", 9, target=1)
+        link.wait_nodes([1], lambda v: v.state == 2, "node 1 ARMED", 20)
+        time.sleep(0.5)
+        assert link.nodes[1].state == 2, "faulted while the heartbeat ran"
+        link.stop_heartbeat()
+        link.wait_nodes([1], lambda v: v.state == 4 and v.fault == 1, "FAULT (supervisor heartbeat lost)", 20)
+
+
+def _slcan_lines(sock: socket.socket, buf: bytearray):
+    try:
+        data = sock.recv(4096)
+    except socket.timeout:
+        return []
+    if not data:
+        raise ConnectionError("the board closed the connection")
+    buf += data
+    lines = []
+    while b"\r" in buf:
+        i = buf.index(b"\r")
+        lines.append(bytes(buf[:i]))
+        del buf[:i + 1]
+    return lines
+
+
+def _status(line: bytes):
+    """A STATUS frame from an SLCAN line, decoded, or None."""
+    import can
+    if not line.startswith(b"t") or len(line) < 5:
+        return None
+    fid, dlc = int(line[1:4], 16), int(line[4:5], 16)
+    data = bytes.fromhex(line[5:5 + 2 * dlc].decode())
+    d = protocol.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    return d if d.ok and d.kind == "STATUS" else None
+
+
+def test_forced_hardfault_reports_fault_with_valve_safe(target, tmp_path):
+    """A test build's forced HardFault ('F' on the line: an undefined instruction): the fault
+    vector puts the valve safe, sends STATUS FAULT, and (test build) exits with code 3."""
+    port = pil.free_port()
+    q = subprocess.Popen(pil.qemu_cmd(target, 5, port, test_build=True), stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    try:
+        t_end = time.monotonic() + 30
+        sock = None
+        while sock is None:
+            try:
+                sock = socket.create_connection(("127.0.0.1", port), timeout=1)
+            except OSError:
+                assert time.monotonic() < t_end, "QEMU's serial server never accepted"
+                time.sleep(0.05)
+        sock.settimeout(0.1)
+        buf = bytearray()
+        opened = False
+        seen_idle = False
+        t_v = 0.0
+        while not seen_idle:
+            assert time.monotonic() < t_end, "no handshake / no IDLE heartbeat from the board"
+            if not opened and time.monotonic() - t_v > 0.1:
+                sock.sendall(b"V\r")
+                t_v = time.monotonic()
+            for ln in _slcan_lines(sock, buf):
+                if ln.startswith(b"V") and not opened:
+                    sock.sendall(b"O\r")
+                    opened = True
+                d = _status(ln)
+                if d is not None and d.node == 5 and d.signals["state"] == 1:
+                    seen_idle = True
+        sock.sendall(b"F\r")
+        fault = None
+        while fault is None:
+            assert time.monotonic() < t_end, "no FAULT status after the forced HardFault"
+            try:
+                lines = _slcan_lines(sock, buf)
+            except ConnectionError:
+                break
+            for ln in lines:
+                d = _status(ln)
+                if d is not None and d.signals["state"] == 4:
+                    fault = d
+        assert fault is not None, "the board closed without reporting FAULT"
+        assert fault.node == 5 and fault.signals["fault"] == 4  # a CPU fault reports 'core error'
+        out, _ = q.communicate(timeout=30)
+        assert q.returncode == 3, out
+        assert "HardFault: valve safe, FAULT reported" in out, out
+    finally:
+        if q.poll() is None:
+            q.kill()
+            q.wait()
