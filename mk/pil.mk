@@ -65,3 +65,9 @@ bins: $(BIN)/mehas-slcan-link
 test-pil: cross bins venv ## PIL: the real images on QEMU (M4F float, M0 fixed) on the bench, equal to SIL; safety cases
 	@PYTHONPATH=$(GEN)/py tools/netns-run.sh $(PY) -m pytest -q -rs -p no:cacheprovider tests/pil
 test: test-pil
+
+$(BIN)/test_slcan: tests/c/test_slcan.c firmware/proto/mehas_slcan.c firmware/proto/mehas_slcan.h tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_slcan.c firmware/proto/mehas_slcan.c -o $@
+C_TESTS += $(BIN)/test_slcan
+test-c: $(BIN)/test_slcan
