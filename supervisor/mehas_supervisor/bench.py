@@ -62,8 +62,19 @@ def down(state_dir: Path = DEFAULT_DIR, quiet: bool = False) -> int:
     return 0
 
 
-def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAULT_DIR, lcm_url: str = DEFAULT_LCM,
-       lcm_every: int = 10, timeout_s: float = 15.0) -> int:
+def up(scenario: Path, bus: str, numeric: str | None = None, state_dir: Path = DEFAULT_DIR, lcm_url: str = DEFAULT_LCM,
+       lcm_every: int = 10, timeout_s: float = 15.0, target: str = "linux") -> int:
+    """target: linux (mehas-node processes) or qemu-m4f / qemu-m0 (the firmware images on QEMU,
+    linked by mehas-slcan-link; they boot with default parameters: `mehas run` pushes the set)."""
+    from . import pil
+    if target != "linux" and target not in pil.TARGETS:
+        raise SystemExit(f"mehas bench up: --target {target}: one of linux, {', '.join(pil.TARGETS)}")
+    if target != "linux":
+        img_numeric = pil.TARGETS[target].numeric
+        if numeric is not None and numeric != img_numeric:
+            raise SystemExit(f"mehas bench up: --numeric {numeric}: the {target} image carries the {img_numeric} core")
+        numeric = img_numeric
+    numeric = numeric or "float"
     scenario = Path(scenario).resolve()
     state_dir = Path(state_dir)
     state_dir.mkdir(parents=True, exist_ok=True)
@@ -81,14 +92,23 @@ def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAU
                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     pids["emulator"] = emu.pid
     procs.append(emu)
-    for i in range(1, n + 1):
+    for i in range(1, n + 1 if target == "linux" else 1):
         lg = open(state_dir / f"node{i}.log", "w")
         p = subprocess.Popen([str(BIN / "mehas-node"), "--bus", bus, "--node", str(i), "--numeric", numeric,
                               "--scenario", str(scenario)],
                              stdout=lg, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         pids[f"node{i}"] = p.pid
         procs.append(p)
+    if target != "linux":
+        try:
+            nodes = pil.PilNodes(target, n, bus, state_dir).start()
+        except (pil.PilError, OSError) as exc:
+            emu.terminate()
+            raise SystemExit(f"mehas bench up: {exc}") from None
+        pids.update(nodes.pids())
+        procs += ([nodes.link] if nodes.link is not None else []) + nodes.qemus
     (state_dir / "bench.json").write_text(json.dumps({"bus": bus, "scenario": str(scenario), "numeric": numeric,
+                                                      "target": target,
                                                       "n_nodes": n, "pids": pids, "lcm": lcm_url,
                                                       "lcm_every": lcm_every, "started": time.time()}, indent=1))
     try:
@@ -101,5 +121,6 @@ def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAU
         if dead:
             msg += f"; exited early: {', '.join(dead)} (logs in {state_dir})"
         raise SystemExit(msg) from None
-    print(f"bench up: emulator + {n} nodes ({numeric}) on {bus}; every node is IDLE; logs and state in {state_dir}")
+    what = f"{n} nodes ({numeric})" if target == "linux" else f"{n} {target} nodes ({pil.TARGETS[target].cpu} image, {numeric})"
+    print(f"bench up: emulator + {what} on {bus}; every node is IDLE; logs and state in {state_dir}")
     return 0

@@ -80,7 +80,10 @@ def _bench(argv: list[str]) -> int:
     ap.add_argument("action", choices=["up", "down"])
     ap.add_argument("scenario", nargs="?")
     ap.add_argument("--bus", default="udp")
-    ap.add_argument("--numeric", choices=["float", "fixed"], default="float")
+    ap.add_argument("--numeric", choices=["float", "fixed"], default=None,
+                    help="core build of the Linux nodes (default float; a QEMU target's image fixes it)")
+    ap.add_argument("--target", default="linux", help="linux (default), qemu-m4f or qemu-m0: the nodes' platform")
+    ap.add_argument("--lcm-every", type=int, default=10, help="truth over LCM every N periods (1 for run --csv)")
     ap.add_argument("--dir", default=str(bench.DEFAULT_DIR), help="logs and state file (default out/bench)")
     ap.add_argument("--lcm", default=bench.DEFAULT_LCM)
     a = ap.parse_args(argv)
@@ -89,7 +92,10 @@ def _bench(argv: list[str]) -> int:
     if not a.scenario:
         print("mehas bench up: SCENARIO is required", file=sys.stderr)
         return 2
-    return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm)
+    if a.lcm_every < 1:
+        print("mehas bench up: --lcm-every: a positive integer", file=sys.stderr)
+        return 2
+    return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm, lcm_every=a.lcm_every, target=a.target)
 
 
 def _run(argv: list[str]) -> int:
@@ -102,11 +108,14 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--lcm", default=runner.DEFAULT_LCM)
     ap.add_argument("--sup-timeout-ms", type=int, default=500, help="nodes stop if the supervisor falls silent this long")
     ap.add_argument("--no-push", action="store_true", help="do not push the scenario's parameters first")
+    ap.add_argument("--csv", help="also write the truth as CSV (SIL columns, one row per control period; "
+                                  "needs a bench publishing every period: bench up --lcm-every 1)")
     a = ap.parse_args(argv)
     if not Path(a.scenario).is_file():
         print(f"mehas run: {a.scenario}: no such file", file=sys.stderr)
         return 2
-    return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push)
+    return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push,
+                      csv_path=Path(a.csv) if a.csv else None)
 
 
 COMMANDS = {

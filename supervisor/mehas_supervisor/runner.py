@@ -8,6 +8,7 @@ arrives, so a run killed midway leaves a readable log.
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -58,6 +59,26 @@ def node_param_sets(scenario: Path) -> dict[int, dict[str, float]]:
     return sets
 
 
+def write_truth_csv(path: Path, rows: dict[int, tuple], n: int, periods: int) -> int:
+    """The run's truth in the SIL CSV's columns (t,x1_i,x2_i,x3_i,u_i,dhat_i; %.10g like mehas-sil),
+    one row per control period, through a temporary file. Returns 0, or 1 when periods are
+    missing (the file then holds the ones received)."""
+    tmp = path.with_name(path.name + f".tmp.{os.getpid()}")
+    with open(tmp, "w") as f:
+        f.write("t" + "".join(f",x1_{i},x2_{i},x3_{i},u_{i},dhat_{i}" for i in range(1, n + 1)) + "\n")
+        for k in sorted(rows):
+            t, vals = rows[k]
+            f.write(f"{t:.10g}" + "".join("," + ",".join(f"{v:.10g}" for v in node) for node in vals) + "\n")
+    os.replace(tmp, path)
+    if len(rows) < periods:
+        first = next((k for k in range(periods) if k not in rows), 0)
+        sys.stderr.write(f"mehas run: --csv {path}: {periods - len(rows)} of {periods} periods missing (first: {first}); "
+                         f"the bench must publish every period (mehas bench up --lcm-every 1)\n")
+        return 1
+    sys.stderr.write(f"mehas run: --csv {path}: {periods} periods\n")
+    return 0
+
+
 class Progress:
     def __init__(self, total: int, label: str):
         self.total, self.label = max(total, 1), label
@@ -80,7 +101,8 @@ class Progress:
 
 
 def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm_url: str = DEFAULT_LCM,
-        sup_timeout_ms: int = 500, stall_s: float = 10.0, push: bool = True, design_json: str = "") -> int:
+        sup_timeout_ms: int = 500, stall_s: float = 10.0, push: bool = True, design_json: str = "",
+        csv_path: Path | None = None) -> int:
     scenario = Path(scenario).resolve()
     text = scenario.read_text()
     scn = tomllib.loads(text)
@@ -203,7 +225,11 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             truth["last_tick"] = max(truth["last_tick"], int(m.tick))
             truth["n"] += 1
             truth["t_last"] = time.monotonic()
+            if csv_rows is not None and 0 <= m.tick < periods:
+                csv_rows[int(m.tick)] = (m.t_s, [(m.x1_m[i], m.x2_m_s[i], m.x3_N[i], m.u_V[i], m.dhat_m_s2[i])
+                                                 for i in range(m.n_nodes)])
 
+    csv_rows: dict[int, tuple] | None = {} if csv_path is not None else None
     lc.subscribe("MEHAS_TRUTH", on_truth)
     lc.subscribe("MEHAS_IO", on_truth)
     lcm_stop = threading.Event()
@@ -252,6 +278,9 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         link.wait_nodes(nodes, lambda v: v.state == 3, "every node RUNNING", 3.0)
         meta.start_utime = now_us()
         truth["t_last"] = time.monotonic()
+        # the long-lived objects (the DBC, the link) leave the collector's view: a full collection
+        # over them pauses every thread long enough for LCM to drop truth messages
+        gc.freeze()
         prog = Progress(periods, f"run {run_id}")
         while True:
             if interrupted["sig"] is not None:
@@ -323,6 +352,8 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         meta.utime = meta.end_utime = now_us()
         wlog("MEHAS_RUN_META", meta)
         writer.close()
+        if csv_rows is not None:
+            rc = write_truth_csv(Path(csv_path), csv_rows, n, periods) or rc
         missing = [i for i in nodes if st_frames[i] < stats.state_frames_expected[i - 1]]
         lost_truth = stats.truth_messages_expected - stats.truth_messages
         sys.stderr.write(

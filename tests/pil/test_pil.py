@@ -269,3 +269,36 @@ def test_forced_hardfault_reports_fault_with_valve_safe(target, tmp_path):
         if q.poll() is None:
             q.kill()
             q.wait()
+
+
+def test_bench_up_target_then_run_csv_equals_sil(target, tmp_path):
+    """`mehas bench up --target qemu-*` brings up the emulator and QEMU nodes; `mehas run`
+    (unchanged: it pushes the parameters over the bus, arms, starts) with --csv writes the truth
+    in the SIL CSV's columns, one row per period, equal to mehas-sil."""
+    scn = tmp_path / "paper_short.toml"
+    text = SCN.read_text()
+    assert "duration_s = 10.0" in text
+    scn.write_text(text.replace("duration_s = 10.0", f"duration_s = {DURATION_S}"))
+    mehas = [sys.executable, "-m", "mehas_supervisor.cli"]
+    env = dict(__import__("os").environ, PYTHONPATH=str(REPO / "supervisor") + ":" + __import__("os").environ.get("PYTHONPATH", ""))
+    state = tmp_path / "bench"
+    up = subprocess.run(mehas + ["bench", "up", str(scn), "--bus", BUS, "--target", target.name, "--lcm-every", "1",
+                                 "--dir", str(state)], capture_output=True, text=True, timeout=120, env=env)
+    try:
+        assert up.returncode == 0, up.stdout + up.stderr
+        assert f"{target.name} nodes" in up.stdout
+        # the run's own stall check (10 s without truth) bounds it; the timeout here is a backstop
+        run = subprocess.run(mehas + ["run", str(scn), "--bus", BUS, "--log", str(tmp_path / "run.lcmlog"),
+                                      "--csv", str(tmp_path / "run.csv")], capture_output=True, text=True,
+                             timeout=900, env=env)
+        assert run.returncode == 0, run.stderr[-1500:]
+    finally:
+        subprocess.run(mehas + ["bench", "down", "--dir", str(state)], capture_output=True, text=True, timeout=60, env=env)
+    sil_csv = tmp_path / "sil.csv"
+    subprocess.run([str(BIN / "mehas-sil"), str(scn), "--numeric", target.numeric, "-o", str(sil_csv), "--quiet"],
+                   check=True, timeout=120)
+    a = sil_csv.read_text().splitlines()
+    b = (tmp_path / "run.csv").read_text().splitlines()
+    assert len(b) == len(a) == round(DURATION_S * 10000) + 1
+    diff = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    assert not diff, f"first differing period {diff[0] - 1}:\nSIL {a[diff[0]]}\nrun {b[diff[0]]}"
