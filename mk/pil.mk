@@ -71,3 +71,12 @@ $(BIN)/test_slcan: tests/c/test_slcan.c firmware/proto/mehas_slcan.c firmware/pr
 	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_slcan.c firmware/proto/mehas_slcan.c -o $@
 C_TESTS += $(BIN)/test_slcan
 test-c: $(BIN)/test_slcan
+
+# ---- flash over the GDB remote protocol (OpenOCD, pyOCD, J-Link, QEMU's gdb stub) ------------
+# make flash BOARD=mps2-an386|microbit GDB=HOST:PORT [IMAGE=build/arm/<board>.elf]
+.PHONY: flash
+flash: ## load an image over a GDB server, verify, reset, run: make flash BOARD=microbit GDB=localhost:3333
+	@test -n "$(BOARD)" -a -n "$(GDB)" || { echo "make flash: give BOARD=mps2-an386|microbit and GDB=HOST:PORT"; exit 2; }
+	@test -f firmware/port/$(BOARD)/board.c || { echo "make flash: BOARD=$(BOARD): no such board (mps2-an386, microbit)"; exit 2; }
+	@$(MAKE) -s $(or $(IMAGE),$(BUILD)/arm/$(BOARD).elf)
+	@python3 tools/flash/mehas_flash.py --gdb $(GDB) $(or $(IMAGE),$(BUILD)/arm/$(BOARD).elf)

@@ -302,3 +302,33 @@ def test_bench_up_target_then_run_csv_equals_sil(target, tmp_path):
     assert len(b) == len(a) == round(DURATION_S * 10000) + 1
     diff = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
     assert not diff, f"first differing period {diff[0] - 1}:\nSIL {a[diff[0]]}\nrun {b[diff[0]]}"
+
+
+def test_make_flash_over_qemu_gdb_stub_then_node_answers(target, tmp_path):
+    """`make flash` against QEMU's gdb stub (-S: the core waits, memory empty): the image is
+    loaded, verified, reset and run; the node then heartbeats and answers a parameter read over
+    the bus."""
+    gdb_port, ser_port = pil.free_port(), pil.free_port()
+    strap = (pil.STRAP_MAGIC << 16) | 1
+    q = subprocess.Popen([pil.qemu_binary(), "-M", target.machine, "-nographic", "-monitor", "none", "-serial",
+                          f"tcp:127.0.0.1:{ser_port},server=on,wait=off,nodelay=on", "-S", "-gdb",
+                          f"tcp:127.0.0.1:{gdb_port}", "-device",
+                          f"loader,addr={target.strap_addr:#x},data={strap:#x},data-len=4"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    link = None
+    try:
+        fl = subprocess.run(["make", "-s", "--no-print-directory", "flash", f"BOARD={target.machine}",
+                             f"GDB=127.0.0.1:{gdb_port}"], cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert fl.returncode == 0, fl.stdout + fl.stderr
+        assert "verified" in fl.stdout and "the core runs" in fl.stdout, fl.stdout
+        link = subprocess.Popen([str(BIN / "mehas-slcan-link"), "--bus", BUS, "--node", f"1=127.0.0.1:{ser_port}"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        with Link(BUS) as lk:
+            lk.wait_nodes([1], lambda v: v.state == 1, "the flashed node IDLE", 30)
+            assert lk.nodes[1].signals["numeric"] == (1 if target.numeric == "fixed" else 0)
+            assert lk.read(1, "theta1") > 0
+    finally:
+        for p in (link, q):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
