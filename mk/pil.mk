@@ -80,3 +80,7 @@ flash: ## load an image over a GDB server, verify, reset, run: make flash BOARD=
 	@test -f firmware/port/$(BOARD)/board.c || { echo "make flash: BOARD=$(BOARD): no such board (mps2-an386, microbit)"; exit 2; }
 	@$(MAKE) -s $(or $(IMAGE),$(BUILD)/arm/$(BOARD).elf)
 	@python3 tools/flash/mehas_flash.py --gdb $(GDB) $(or $(IMAGE),$(BUILD)/arm/$(BOARD).elf)
+
+.PHONY: bench-pil
+bench-pil: cross bins venv ## print measured PIL figures: image sizes, lockstep periods/s per QEMU target
+	@PYTHONPATH=$(GEN)/py tools/netns-run.sh $(PY) tools/pil/pil_bench.py
