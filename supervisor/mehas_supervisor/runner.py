@@ -8,7 +8,6 @@ arrives, so a run killed midway leaves a readable log.
 """
 from __future__ import annotations
 
-import gc
 import json
 import math
 import os
@@ -230,8 +229,11 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                                                  for i in range(m.n_nodes)])
 
     csv_rows: dict[int, tuple] | None = {} if csv_path is not None else None
-    lc.subscribe("MEHAS_TRUTH", on_truth)
-    lc.subscribe("MEHAS_IO", on_truth)
+    # LCM queues at most 30 unhandled messages per subscription by default and drops the rest:
+    # a Python thread that loses the GIL for a few tens of milliseconds under load then loses
+    # truth. Allow a minute's worth of periods at 10 kHz.
+    for ch in ("MEHAS_TRUTH", "MEHAS_IO"):
+        lc.subscribe(ch, on_truth).set_queue_capacity(1 << 20)
     lcm_stop = threading.Event()
 
     def lcm_loop():
@@ -278,9 +280,6 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         link.wait_nodes(nodes, lambda v: v.state == 3, "every node RUNNING", 3.0)
         meta.start_utime = now_us()
         truth["t_last"] = time.monotonic()
-        # the long-lived objects (the DBC, the link) leave the collector's view: a full collection
-        # over them pauses every thread long enough for LCM to drop truth messages
-        gc.freeze()
         prog = Progress(periods, f"run {run_id}")
         while True:
             if interrupted["sig"] is not None:

@@ -65,7 +65,7 @@ class Progress:
         self.lc = lcm.LCM(LCM_URL)
         self.n = 0
         self.last_t = time.monotonic()
-        self.lc.subscribe("MEHAS_TRUTH", self._on)
+        self.lc.subscribe("MEHAS_TRUTH", self._on).set_queue_capacity(1 << 20)
         self._stop = threading.Event()
         self._th = threading.Thread(target=self._loop, daemon=True)
         self._th.start()
