@@ -79,7 +79,7 @@ class PilNodes:
     process is stopped on exit. Logs go to log_dir."""
 
     def __init__(self, target: str, n: int, bus: str, log_dir: Path, test_build: bool = False,
-                 handshake_timeout_s: float = 30.0):
+                 handshake_timeout_s: float = 30.0, gdb: bool = False):
         if target not in TARGETS:
             raise PilError(f"--target {target}: one of {', '.join(['linux', *TARGETS])}")
         self.t = TARGETS[target]
@@ -89,6 +89,8 @@ class PilNodes:
         self.qemus: list[subprocess.Popen] = []
         self.link: subprocess.Popen | None = None
         self.ports: list[int] = []
+        self.gdb = gdb                   # each QEMU also serves its gdb stub (stack high-water reads)
+        self.gdb_ports: list[int] = []
 
     def start(self) -> "PilNodes":
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -99,7 +101,11 @@ class PilNodes:
             port = free_port()
             self.ports.append(port)
             log = open(self.log_dir / f"qemu{i}.log", "w")
-            self.qemus.append(subprocess.Popen(qemu_cmd(self.t, i, port, self.test_build), stdout=log,
+            extra: tuple[str, ...] = ()
+            if self.gdb:
+                self.gdb_ports.append(free_port())
+                extra = ("-gdb", f"tcp:127.0.0.1:{self.gdb_ports[-1]}")
+            self.qemus.append(subprocess.Popen(qemu_cmd(self.t, i, port, self.test_build, extra=extra), stdout=log,
                                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                                start_new_session=True))
         args = [str(link_bin), "--bus", self.bus, "--handshake-timeout-s", str(self.handshake_timeout_s)]
@@ -161,3 +167,45 @@ def push_params(link, scenario: Path, nodes: range) -> int:
             link.write(i, key, value)
             n += 1
     return n
+
+
+STACK_PAINT = 0x5AC4D0E5  # CM_STACK_PAINT (firmware/port/cortexm/cm_sys.h)
+
+
+def _symbol(elf: Path, name: str) -> int:
+    out = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True).stdout
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[2] == name:
+            return int(parts[0], 16)
+    raise PilError(f"{elf}: no symbol {name}")
+
+
+def stack_high_water(gdb_port: int, elf: Path, timeout_s: float = 30.0) -> tuple[int, int]:
+    """(bytes of stack ever used, bytes available) of a running image, read over QEMU's gdb stub:
+    startup paints the free stack, so the lowest overwritten word is the high-water mark. The core
+    is halted while reading, then resumed."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("mehas_flash", REPO / "tools" / "flash" / "mehas_flash.py")
+    fl = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fl)
+    lo, top = _symbol(elf, "_cm_stack_limit"), _symbol(elf, "_estack")
+    rsp = fl.Rsp("127.0.0.1", gdb_port, timeout_s)
+    try:
+        rsp.negotiate()
+        rsp.cmd("?")
+        paint = STACK_PAINT.to_bytes(4, "little")
+        addr, chunk = lo, max(256, (rsp.packet_size - 16) // 2 // 4 * 4)
+        lowest = top
+        while addr < top:
+            n = min(chunk, top - addr)
+            data = bytes.fromhex(rsp.cmd(f"m{addr:x},{n:x}").decode())
+            hit = next((i for i in range(0, len(data) - 3, 4) if data[i:i + 4] != paint), None)
+            if hit is not None:
+                lowest = addr + hit
+                break
+            addr += n
+        rsp.send(b"D")
+    finally:
+        rsp.s.close()
+    return top - lowest, top - lo

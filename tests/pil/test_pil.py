@@ -128,10 +128,13 @@ def test_lockstep_equals_sil(target, tmp_path, capsys):
     build, every period. u crosses as int32 Q24 and the CSV's %.10g tells every Q24 value apart
     (|u| < 16 V), so equal u columns mean equal command sequences; the plant is the same code on
     both sides, so its states are then equal too (and are compared as well)."""
-    with pil.PilNodes(target.name, 2, BUS, tmp_path / "logs") as nodes, Link(BUS) as link:
+    with pil.PilNodes(target.name, 2, BUS, tmp_path / "logs", gdb=True) as nodes, Link(BUS) as link:
         bring_up(nodes, link)
         link.close()
         cp, wall = run_emulator(tmp_path, DURATION_S)
+        used, avail = pil.stack_high_water(nodes.gdb_ports[0], pil.image_path(target))
+    # the paint at the bottom of the stack must still be there: no overflow into .noinit/.bss
+    assert 0 < used < avail, (used, avail)
     assert cp.returncode == 0, cp.stderr[-800:]
     sil_csv = tmp_path / "sil.csv"
     subprocess.run([str(BIN / "mehas-sil"), str(SCN), "--numeric", target.numeric, "--duration-s", str(DURATION_S),
@@ -146,7 +149,8 @@ def test_lockstep_equals_sil(target, tmp_path, capsys):
     rate = [ln for ln in cp.stderr.splitlines() if "periods/s" in ln][-1]
     with capsys.disabled():
         print(f"\n  PIL {target.name} ({target.cpu}, {target.numeric}): {periods} periods equal to "
-              f"mehas-sil --numeric {target.numeric}; emulator: {rate.split('mehas-emu: ')[-1][:40]}; case {wall:.1f} s")
+              f"mehas-sil --numeric {target.numeric}; emulator: {rate.split('mehas-emu: ')[-1][:40]}; case {wall:.1f} s; "
+              f"stack high-water {used} B of {avail} B")
 
 
 def test_estop_puts_the_image_valve_safe(target, tmp_path):

@@ -64,10 +64,25 @@ class Rsp:
                 if time.monotonic() > t_end:
                     raise FlashError(f"cannot connect to the GDB server at {host}:{port}: {exc}") from None
                 time.sleep(0.1)
-        self.s.settimeout(timeout_s)
+        self.s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # one round trip per packet, not 40 ms
         self.buf = b""
         self.ack = True
         self.packet_size = 1024
+        # a server that halts a running core on connect sends its stop reply unasked (QEMU:
+        # $T02...): take it, acknowledge it, start clean
+        self.s.settimeout(0.3)
+        try:
+            while True:
+                d = self.s.recv(4096)
+                if not d:
+                    break
+                self.buf += d
+        except socket.timeout:
+            pass
+        if b"$" in self.buf:
+            self.s.sendall(b"+")
+        self.buf = b""
+        self.s.settimeout(timeout_s)
 
     def _read(self, n: int = 4096) -> bytes:
         try:
@@ -119,6 +134,13 @@ class Rsp:
                     out += body[i:i + 1]
                     i += 1
             return bytes(out)
+
+    def negotiate(self) -> None:
+        """qSupported: the server's packet size."""
+        sup = self.cmd("qSupported:multiprocess-;swbreak+;hwbreak+")
+        m = re.search(rb"PacketSize=([0-9a-fA-F]+)", sup)
+        if m:
+            self.packet_size = int(m.group(1), 16)
 
     def cmd(self, payload: str | bytes) -> bytes:
         self.send(payload.encode() if isinstance(payload, str) else payload)
@@ -253,10 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         segs, base = load_segments(a.image)
         rsp = Rsp(host, int(port), a.timeout_s)
-        sup = rsp.cmd("qSupported:multiprocess-;swbreak+;hwbreak+")
-        m = re.search(rb"PacketSize=([0-9a-fA-F]+)", sup)
-        if m:
-            rsp.packet_size = int(m.group(1), 16)
+        rsp.negotiate()
         rsp.cmd("?")  # the halt reason: the server is attached and the core halted
         flash = flash_regions(rsp)
         total = 0

@@ -6,7 +6,7 @@
 #include "cm_board.h"
 #include "cm_sys.h"
 
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack, _cm_stack_limit;
 extern int main(void);
 
 void cm_reset_handler(void);
@@ -47,6 +47,12 @@ void cm_reset_handler(void)
     uint32_t *src = &_sidata, *dst = &_sdata;
     while (dst < &_edata) *dst++ = *src++;
     for (dst = &_sbss; dst < &_ebss; dst++) *dst = 0u;
+    /* paint the free stack (below the live frame) so a debugger can read the high-water mark */
+    {
+        uint32_t *sp;
+        __asm__ volatile("mov %0, sp" : "=r"(sp));
+        for (dst = &_cm_stack_limit; dst < sp - 16; dst++) *dst = CM_STACK_PAINT;
+    }
 #if defined(__ARM_FP)
     /* CP10 and CP11 full access before the first FPU instruction */
     SCB_CPACR |= (0xFu << 20);

@@ -7,6 +7,9 @@
 
 #include "mehas_proto.h"
 
+/* The word startup writes over the free stack; tools/pil reads the high-water mark from it. */
+#define CM_STACK_PAINT 0x5AC4D0E5u
+
 /* ---- time base (SysTick, 1 ms interrupt + the down-counter for the microseconds) ---------- */
 void cm_time_init(void);
 uint64_t cm_time_us(void);
