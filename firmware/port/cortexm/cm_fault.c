@@ -42,6 +42,7 @@ void cm_fault_report(const char *what)
     uint8_t ctr = 0u;
     uint32_t ms;
     if (fault_valve_safe != 0) fault_valve_safe();
+    cm_in_fault = 1u;
     send_fault_status(&ctr);
     cm_semi_puts("mehas: ");
     cm_semi_puts(what);

@@ -28,6 +28,7 @@ static uint8_t is_open;
 static uint8_t reply[REPLY_MAX];
 static uint8_t reply_len;
 static uint32_t n_dropped, n_bad;
+volatile uint8_t cm_in_fault;
 
 static void q_put(frame_q_t *q, const mehas_frame_t *f)
 {
@@ -64,7 +65,11 @@ static void reply_flush(void)
 
 #if defined(MEHAS_TEST_BUILD)
 /* 'F': a forced HardFault (an undefined instruction), for the fault test. */
-static void cm_force_fault(void) { __asm__ volatile("udf #0"); }
+static void cm_force_fault(void)
+{
+    if (cm_in_fault) return; /* the fault report receives too: a second 'F' there would lock up */
+    __asm__ volatile("udf #0");
+}
 #endif
 
 static void on_line(int kind, const mehas_slcan_msg_t *m)
