@@ -82,7 +82,8 @@ def _bench(argv: list[str]) -> int:
     ap.add_argument("--bus", default="udp")
     ap.add_argument("--numeric", choices=["float", "fixed"], default=None,
                     help="core build of the Linux nodes (default float; a QEMU target's image fixes it)")
-    ap.add_argument("--target", default="linux", help="linux (default), qemu-m4f or qemu-m0: the nodes' platform")
+    ap.add_argument("--target", default="linux", choices=["linux", "qemu-m4f", "qemu-m0"],
+                    help="the nodes: mehas-node processes (linux, default) or the firmware images on QEMU")
     ap.add_argument("--lcm-every", type=int, default=10, help="truth over LCM every N periods (1 for run --csv)")
     ap.add_argument("--dir", default=str(bench.DEFAULT_DIR), help="logs and state file (default out/bench)")
     ap.add_argument("--lcm", default=bench.DEFAULT_LCM)
@@ -94,6 +95,10 @@ def _bench(argv: list[str]) -> int:
         return 2
     if a.lcm_every < 1:
         print("mehas bench up: --lcm-every: a positive integer", file=sys.stderr)
+        return 2
+    img = {"qemu-m4f": "float", "qemu-m0": "fixed"}.get(a.target)
+    if img and a.numeric and a.numeric != img:
+        print(f"mehas bench up: --numeric {a.numeric}: the {a.target} image carries the {img} core", file=sys.stderr)
         return 2
     return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm, lcm_every=a.lcm_every, target=a.target)
 

@@ -136,6 +136,9 @@ def test_lockstep_equals_sil(target, tmp_path, capsys):
     # the paint at the bottom of the stack must still be there: no overflow into .noinit/.bss
     assert 0 < used < avail, (used, avail)
     assert cp.returncode == 0, cp.stderr[-800:]
+    # the link saw none of its boards' own frames come back from the bus (no echo)
+    link_log = (tmp_path / "logs" / "link.log").read_text()
+    assert "0 bus send errors, 0 node frames with a linked board's id from the bus" in link_log, link_log
     sil_csv = tmp_path / "sil.csv"
     subprocess.run([str(BIN / "mehas-sil"), str(SCN), "--numeric", target.numeric, "--duration-s", str(DURATION_S),
                     "-o", str(sil_csv), "--quiet"], check=True, timeout=120)
@@ -336,3 +339,18 @@ def test_make_flash_over_qemu_gdb_stub_then_node_answers(target, tmp_path):
             if p is not None and p.poll() is None:
                 p.terminate()
                 p.wait(timeout=10)
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--target", "qemu-x"], "invalid choice: 'qemu-x'"),
+    (["--target", "qemu-m0", "--numeric", "float"], "the qemu-m0 image carries the fixed core"),
+    (["--target", "qemu-m4f", "--numeric", "fixed"], "the qemu-m4f image carries the float core"),
+])
+def test_bench_up_target_bad_input(args, msg, tmp_path):
+    """Bad --target / --numeric combinations: one line naming the problem, exit 2, nothing started."""
+    env = dict(__import__("os").environ, PYTHONPATH=str(REPO / "supervisor"))
+    cp = subprocess.run([sys.executable, "-m", "mehas_supervisor.cli", "bench", "up", str(SCN), "--bus", BUS,
+                         "--dir", str(tmp_path / "b")] + args, capture_output=True, text=True, timeout=60, env=env)
+    assert cp.returncode == 2, cp.stdout + cp.stderr
+    assert msg in cp.stderr and "Traceback" not in cp.stderr
+    assert not (tmp_path / "b" / "bench.json").exists()

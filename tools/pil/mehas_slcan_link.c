@@ -178,7 +178,7 @@ int main(int argc, char **argv)
     static mehas_bus_t field, io;
     char err[600];
     struct pollfd pf[MAX_BOARDS + 2];
-    uint64_t t_start, t_last_v = 0, bus_err = 0, from_field = 0, from_io = 0;
+    uint64_t t_start, t_last_v = 0, bus_err = 0, from_field = 0, from_io = 0, own_ids = 0;
     int a, i, all_open_reported = 0;
     struct sigaction sa;
 
@@ -296,7 +296,20 @@ int main(int argc, char **argv)
         if (pf[n_boards].revents & POLLIN) {
             mehas_frame_t f;
             while (mehas_bus_recv(&field, &f, 0, NULL) > 0) {
+                const uint32_t fn = MEHAS_CAN_FN(f.id), node = MEHAS_CAN_NODE(f.id);
+                int own = 0;
                 from_field++;
+                /* frames only a node sends, with the id of a board of this link: our own frame
+                 * echoed back, or a second node with the same id. Never handed to the boards. */
+                if (node != 0u && (fn == MEHAS_FN_STATE || fn == MEHAS_FN_STATE_S || fn == MEHAS_FN_STATUS ||
+                                   fn == MEHAS_FN_PARAM_RSP)) {
+                    for (i = 0; i < n_boards; i++)
+                        if ((uint32_t)boards[i].id == node) own = 1;
+                }
+                if (own) {
+                    own_ids++;
+                    continue;
+                }
                 for (i = 0; i < n_boards; i++)
                     if (boards[i].open) out_frame(&boards[i], &f);
             }
@@ -322,8 +335,10 @@ int main(int argc, char **argv)
             fprintf(stderr, "mehas-slcan-link: node %d: %llu frames to it, %llu from it, %llu bad lines, %llu frames lost to a full buffer\n",
                     boards[i].id, (unsigned long long)boards[i].to_board, (unsigned long long)boards[i].from_board,
                     (unsigned long long)boards[i].bad_lines, (unsigned long long)boards[i].out_overflow);
-        fprintf(stderr, "mehas-slcan-link: %llu field and %llu I/O frames from the buses, %llu bus send errors\n",
-                (unsigned long long)from_field, (unsigned long long)from_io, (unsigned long long)bus_err);
+        fprintf(stderr, "mehas-slcan-link: %llu field and %llu I/O frames from the buses, %llu bus send errors, "
+                "%llu node frames with a linked board's id from the bus (echoes or duplicate ids, dropped)\n",
+                (unsigned long long)from_field, (unsigned long long)from_io, (unsigned long long)bus_err,
+                (unsigned long long)own_ids);
     }
     for (i = 0; i < n_boards; i++) {
         if (boards[i].fd >= 0) close(boards[i].fd);
