@@ -224,8 +224,9 @@ def _status(line: bytes):
 
 
 def test_forced_hardfault_reports_fault_with_valve_safe(target, tmp_path):
-    """A test build's forced HardFault ('F' on the line: an undefined instruction): the fault
-    vector puts the valve safe, sends STATUS FAULT, and (test build) exits with code 3."""
+    """A test build's forced HardFault ('F' on the line: the valve commanded to 1 V, then an
+    undefined instruction): the fault vector puts the valve safe, sends STATUS FAULT, and (test
+    build) exits with code 3."""
     port = pil.free_port()
     q = subprocess.Popen(pil.qemu_cmd(target, 5, port, test_build=True), stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True)
@@ -271,7 +272,8 @@ def test_forced_hardfault_reports_fault_with_valve_safe(target, tmp_path):
         assert fault.node == 5 and fault.signals["fault"] == 4  # a CPU fault reports 'core error'
         out, _ = q.communicate(timeout=30)
         assert q.returncode == 3, out
-        assert "HardFault: valve safe, FAULT reported" in out, out
+        # 'F' commands 1 V first: the handler must have taken the valve to its safe state
+        assert "HardFault: valve safe (0 V), FAULT reported" in out, out
     finally:
         if q.poll() is None:
             q.kill()

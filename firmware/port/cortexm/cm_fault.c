@@ -46,7 +46,7 @@ void cm_fault_report(const char *what)
     send_fault_status(&ctr);
     cm_semi_puts("mehas: ");
     cm_semi_puts(what);
-    cm_semi_puts(": valve safe, FAULT reported\n");
+    cm_semi_puts(cm_port_valve_is_safe() ? ": valve safe (0 V), FAULT reported\n" : ": valve NOT safe, FAULT reported\n");
 #if defined(MEHAS_TEST_BUILD)
     cm_semi_exit(CM_EXIT_HARDFAULT);
 #endif

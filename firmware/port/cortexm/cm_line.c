@@ -11,6 +11,7 @@
 #include "cm_board.h"
 #include "cm_sys.h"
 #include "mehas_slcan.h"
+#include "port.h"
 
 #define FIELD_Q 32u
 #define IO_Q 8u
@@ -64,10 +65,12 @@ static void reply_flush(void)
 }
 
 #if defined(MEHAS_TEST_BUILD)
-/* 'F': a forced HardFault (an undefined instruction), for the fault test. */
+/* 'F': the valve commanded to 1 V, then a forced HardFault (an undefined instruction): the
+ * fault test sees the handler take the valve from a live command to its safe state. */
 static void cm_force_fault(void)
 {
     if (cm_in_fault) return; /* the fault report receives too: a second 'F' there would lock up */
+    (void)mehas_port_write_valve((int32_t)1 << 24);
     __asm__ volatile("udf #0");
 }
 #endif

@@ -50,7 +50,6 @@ void mehas_port_valve_safe(void)
     valve_is_safe = 1u;
 }
 
-int cm_port_valve_is_safe(void);
 int cm_port_valve_is_safe(void) { return valve_is_safe; }
 
 int mehas_port_can_send(uint8_t bus, const mehas_frame_t *frame)

@@ -52,6 +52,9 @@ void cm_fault_setup(uint8_t node_id, void (*valve_safe)(void));
 /* Called by every fault vector: valve safe, STATUS(FAULT) on the bus, then (test build) exit
  * with code CM_EXIT_HARDFAULT or (product) keep reporting. Never returns. */
 void cm_fault_report(const char *what);
+/* Whether the valve is in its safe state (cm_port.c): 1 after mehas_port_valve_safe() until the
+ * next mehas_port_write_valve(). */
+int cm_port_valve_is_safe(void);
 /* Set by cm_fault_report before it sends: the line then ignores the forced-fault command. */
 extern volatile uint8_t cm_in_fault;
 #define CM_EXIT_HARDFAULT 3u
