@@ -130,7 +130,7 @@ M4_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -fno-math
 CROSS_SRC := $(CORE_SRC) $(PROTO_SRC) $(APP_SRC) $(LOOP_SRC) firmware/port/host/mehas_core_vt_impl.c firmware/port/blank/mehas_port_blank.c
 CROSS_INC := -Ifirmware/core/include -Ifirmware/port -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app
 
-cross: $(BUILD)/arm/m0plus-fixed.elf $(BUILD)/arm/m4f-float.elf ## cross-build the core + blank port for Cortex-M0+ (fixed) and M4F (float)
+cross: $(BUILD)/arm/m0plus-fixed.elf $(BUILD)/arm/m4f-float.elf ## cross-build: the blank-port links (M0+ fixed, M4F float) and the bootable board images (docs/targets.md)
 
 $(BUILD)/arm/m0plus-fixed.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h
 	@mkdir -p $(BUILD)/arm/m0plus
