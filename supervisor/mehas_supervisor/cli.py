@@ -80,7 +80,11 @@ def _bench(argv: list[str]) -> int:
     ap.add_argument("action", choices=["up", "down"])
     ap.add_argument("scenario", nargs="?")
     ap.add_argument("--bus", default="udp")
-    ap.add_argument("--numeric", choices=["float", "fixed"], default="float")
+    ap.add_argument("--numeric", choices=["float", "fixed"], default=None,
+                    help="core build of the Linux nodes (default float; a QEMU target's image fixes it)")
+    ap.add_argument("--target", default="linux", choices=["linux", "qemu-m4f", "qemu-m0"],
+                    help="the nodes: mehas-node processes (linux, default) or the firmware images on QEMU")
+    ap.add_argument("--lcm-every", type=int, default=10, help="truth over LCM every N periods (1 for run --csv)")
     ap.add_argument("--dir", default=str(bench.DEFAULT_DIR), help="logs and state file (default out/bench)")
     ap.add_argument("--lcm", default=bench.DEFAULT_LCM)
     a = ap.parse_args(argv)
@@ -89,7 +93,14 @@ def _bench(argv: list[str]) -> int:
     if not a.scenario:
         print("mehas bench up: SCENARIO is required", file=sys.stderr)
         return 2
-    return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm)
+    if a.lcm_every < 1:
+        print("mehas bench up: --lcm-every: a positive integer", file=sys.stderr)
+        return 2
+    img = {"qemu-m4f": "float", "qemu-m0": "fixed"}.get(a.target)
+    if img and a.numeric and a.numeric != img:
+        print(f"mehas bench up: --numeric {a.numeric}: the {a.target} image carries the {img} core", file=sys.stderr)
+        return 2
+    return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm, lcm_every=a.lcm_every, target=a.target)
 
 
 def _run(argv: list[str]) -> int:
@@ -104,12 +115,14 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--no-push", action="store_true", help="do not push the scenario's parameters first")
     ap.add_argument("--bench-dir", help="state folder of a local `mehas bench up` (default $MEHAS_BENCH_DIR or out/bench): its "
                     "emulator's every-period truth is merged into the log")
+    ap.add_argument("--csv", help="also write the truth as CSV (SIL columns, one row per control period; every period "
+                                  "comes from a local emulated bench's truth log, else from what was heard live)")
     a = ap.parse_args(argv)
     if not Path(a.scenario).is_file():
         print(f"mehas run: {a.scenario}: no such file", file=sys.stderr)
         return 2
     return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push,
-                      bench_dir=Path(a.bench_dir) if a.bench_dir else None)
+                      bench_dir=Path(a.bench_dir) if a.bench_dir else None, csv_path=Path(a.csv) if a.csv else None)
 
 
 COMMANDS = {

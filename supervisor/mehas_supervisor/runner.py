@@ -21,7 +21,7 @@ from pathlib import Path
 import lcm
 
 from . import __version__, protocol, truthlog
-from .lcmlog import LogWriter, now_us
+from .lcmlog import LogWriter, now_us, read_log
 from .lcmtypes import (can_frame_t, fault_t, node_state_t, param_set_t, run_meta_t, run_stats_t, status_t,
                        truth_t)
 from .link import Link, LinkError
@@ -41,6 +41,26 @@ def software_version() -> str:
     except (OSError, subprocess.TimeoutExpired):
         g = ""
     return f"mehas {__version__}" + (f" ({g})" if g else "")
+
+
+def write_truth_csv(path: Path, rows: dict[int, tuple], n: int, periods: int) -> int:
+    """The run's truth in the SIL CSV's columns (t,x1_i,x2_i,x3_i,u_i,dhat_i; %.10g like mehas-sil),
+    one row per control period, through a temporary file. Returns 0, or 1 when periods are
+    missing (the file then holds the ones received)."""
+    tmp = path.with_name(path.name + f".tmp.{os.getpid()}")
+    with open(tmp, "w") as f:
+        f.write("t" + "".join(f",x1_{i},x2_{i},x3_{i},u_{i},dhat_{i}" for i in range(1, n + 1)) + "\n")
+        for k in sorted(rows):
+            t, vals = rows[k]
+            f.write(f"{t:.10g}" + "".join("," + ",".join(f"{v:.10g}" for v in node) for node in vals) + "\n")
+    os.replace(tmp, path)
+    if len(rows) < periods:
+        first = next((k for k in range(periods) if k not in rows), 0)
+        sys.stderr.write(f"mehas run: --csv {path}: {periods - len(rows)} of {periods} periods missing (first: {first}); "
+                         f"the bench must publish every period (mehas bench up --lcm-every 1)\n")
+        return 1
+    sys.stderr.write(f"mehas run: --csv {path}: {periods} periods\n")
+    return 0
 
 
 class Progress:
@@ -66,7 +86,7 @@ class Progress:
 
 def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm_url: str = DEFAULT_LCM,
         sup_timeout_ms: int = 500, stall_s: float = 10.0, push: bool = True, design_json: str = "",
-        bench_dir: Path | None = None) -> int:
+        bench_dir: Path | None = None, csv_path: Path | None = None) -> int:
     scenario = Path(scenario).resolve()
     text = scenario.read_text()
     try:
@@ -200,9 +220,16 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             truth["last_tick"] = max(truth["last_tick"], int(m.tick))
             truth["n"] += 1
             truth["t_last"] = time.monotonic()
+            if csv_rows is not None and 0 <= m.tick < periods:
+                csv_rows[int(m.tick)] = (m.t_s, [(m.x1_m[i], m.x2_m_s[i], m.x3_N[i], m.u_V[i], m.dhat_m_s2[i])
+                                                 for i in range(m.n_nodes)])
 
-    lc.subscribe("MEHAS_TRUTH", on_truth)
-    lc.subscribe("MEHAS_IO", on_truth)
+    csv_rows: dict[int, tuple] | None = {} if csv_path is not None else None
+    # LCM queues at most 30 unhandled messages per subscription by default and drops the rest:
+    # a Python thread that loses the GIL for a few tens of milliseconds under load then loses
+    # truth. Allow a minute's worth of periods at 10 kHz.
+    for ch in ("MEHAS_TRUTH", "MEHAS_IO"):
+        lc.subscribe(ch, on_truth).set_queue_capacity(1 << 20)
     lcm_stop = threading.Event()
 
     def lcm_loop():
@@ -354,6 +381,14 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
         meta.utime = meta.end_utime = now_us()
         wlog("MEHAS_RUN_META", meta)
         writer.close()
+        if csv_rows is not None:
+            if merged is not None:  # every period, from the merged log rather than what was heard live
+                csv_rows = {}
+                for ch, _, m in read_log(log_path, {"MEHAS_TRUTH"}):
+                    if m.run_id == run_id % 65536 and 0 <= m.tick < periods:
+                        csv_rows[int(m.tick)] = (m.t_s, [(m.x1_m[i], m.x2_m_s[i], m.x3_N[i], m.u_V[i],
+                                                          m.dhat_m_s2[i]) for i in range(n)])
+            rc = write_truth_csv(Path(csv_path), csv_rows, n, periods) or rc
         missing = [i for i in nodes if st_frames[i] < stats.state_frames_expected[i - 1]]
         lost_truth = stats.truth_messages_expected - stats.truth_messages
         sys.stderr.write(
