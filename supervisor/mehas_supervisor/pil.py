@@ -159,8 +159,8 @@ class PilNodes:
 def push_params(link, scenario: Path, nodes: range) -> int:
     """Writes each node's scenario parameter set over the bus (WRITE + READ back). Returns the count."""
     from .link import keys_for_push
-    from .runner import node_param_sets
-    sets = node_param_sets(Path(scenario))
+    from .scenario import check
+    sets = {i + 1: dict(p) for i, p in enumerate(check(Path(scenario))["node_params"])}
     n = 0
     for i in nodes:
         for key, value in keys_for_push(sets[i]):

@@ -89,7 +89,8 @@ def run_emulator(tmp: Path, duration_s: float, lcm_every: int = 50) -> tuple[sub
     csv = tmp / "pil.csv"
     t0 = time.monotonic()
     p = subprocess.Popen([str(BIN / "mehas-emu"), "--bus", BUS, "--scenario", str(SCN), "--lockstep", "--duration-s",
-                          str(duration_s), "--csv", str(csv), "--lcm", LCM_URL, "--lcm-every", str(lcm_every)],
+                          str(duration_s), "--csv", str(csv), "--csv-digits", "17", "--lcm", LCM_URL,
+                          "--lcm-every", str(lcm_every)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     prog.last_t = time.monotonic()
     try:
@@ -140,8 +141,9 @@ def test_lockstep_equals_sil(target, tmp_path, capsys):
     link_log = (tmp_path / "logs" / "link.log").read_text()
     assert "0 bus send errors, 0 node frames with a linked board's id from the bus" in link_log, link_log
     sil_csv = tmp_path / "sil.csv"
+    # both with 17 significant digits: every double round-trips, so equal text is equal bits
     subprocess.run([str(BIN / "mehas-sil"), str(SCN), "--numeric", target.numeric, "--duration-s", str(DURATION_S),
-                    "-o", str(sil_csv), "--quiet"], check=True, timeout=120)
+                    "--digits", "17", "-o", str(sil_csv), "--quiet"], check=True, timeout=120)
     a = sil_csv.read_text().splitlines()
     b = (tmp_path / "pil.csv").read_text().splitlines()
     assert a[0] == b[0]
