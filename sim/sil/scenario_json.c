@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "canbus_model.h"
 #include "sil_run.h"
 
 static void jnum(FILE *f, double v)
@@ -179,6 +180,31 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
     fputs(",\n \"sensor_noise\": ", f);
     jvec(f, s->sensor_noise, 3);
     fprintf(f, ",\n \"sensor_seed\": %lu,\n", s->sensor_seed);
+    /* the field bus this plan needs: every node's state broadcast at the exchange rate (two
+     * frames with the paper observer), 10 Hz node heartbeats, the supervisor's 20 Hz, worst-case
+     * stuffing, on classic CAN at 1 Mbit/s and on CAN FD at 1/5 Mbit/s (sim/bus, docs/bus.md) */
+    {
+        static const canbus_cfg_t buses[2] = {{CANBUS_CLASSIC, 1e6, 0.0}, {CANBUS_FD, 1e6, 5e6}};
+        static const char *const names[2] = {"classic_1M", "fd_1M_5M"};
+        canbus_traffic_t t;
+        canbus_report_t r;
+        size_t b;
+        t.n_nodes = (unsigned)n;
+        t.exchange_hz = s->consensus_rate_hz;
+        t.paper_observer = s->observer == SCN_OBSERVER_PAPER;
+        t.heartbeat_hz = 10.0;
+        t.sup_heartbeat_hz = 20.0;
+        fputs(" \"bus_plan\": {", f);
+        for (b = 0; b < 2; b++) {
+            canbus_plan(&buses[b], &t, 0.05, &r);
+            fprintf(f, "%s\"%s\": {\"offered_load\": ", b ? ", " : "", names[b]);
+            jnum(f, r.offered_load);
+            fputs(", \"state_latency_max_s\": ", f);
+            jnum(f, r.lat_max_s[CANBUS_CLASS_STATE]);
+            fputc('}', f);
+        }
+        fputs("},\n", f);
+    }
     /* the per-node core parameter sets, as binary32 values (the core's own table and names) */
     fputs(" \"node_params\": [", f);
     for (i = 0; i < n; i++) {

@@ -45,6 +45,7 @@ BC = np.array([[0.0], [0.0], [1.0]])
 DEFAULT_DELTA = 0.1
 DEFAULT_K = 1.0
 PAPER_STROKE_M = 0.080         # paper Section 5: "The range of the hydraulic cylinder is 80 mm"
+BUS_LOAD_WARN = 0.70           # share of the bitrate the planned traffic may take (docs/bus.md)
 PREDICT_HORIZON_S = 3.0
 PREDICT_DT_S = 2.5e-4
 SYNTH_EPS = 1e-6               # P >= eps I
@@ -375,6 +376,16 @@ def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | 
         warnings.append(f"predicted ps - sgn(u) x3/Ap falls to {pred['sqrt_arg_min_Pa']:.4g} Pa, below "
                         f"control.sqrt_margin_Pa = {s['sqrt_margin_Pa']:g} Pa (the linearization is guarded there)" + load_note)
 
+    # the field bus the plan needs (the C bus model, sim/bus: worst-case stuffing, docs/bus.md)
+    res["bus_plan"] = s.get("bus_plan")
+    classic = (s.get("bus_plan") or {}).get("classic_1M")
+    if classic is not None and classic["offered_load"] > BUS_LOAD_WARN:
+        fd = s["bus_plan"]["fd_1M_5M"]["offered_load"]
+        warnings.append(f"the planned field-bus traffic needs {100 * classic['offered_load']:.0f} % of classic CAN at "
+                        f"1 Mbit/s (more than {100 * BUS_LOAD_WARN:.0f} %): {n} nodes broadcasting at "
+                        f"control.consensus_rate_hz = {s['consensus_rate_hz']:g} Hz"
+                        f"{' with two frames each (observer paper)' if s['observer'] == 'paper' else ''}; "
+                        f"lower the exchange rate, or use CAN FD at 1/5 Mbit/s ({100 * fd:.0f} %)")
     res["observer"] = s["observer"]
     res["rate_hz"] = s["rate_hz"]
     res["valve_limit_V"] = s["valve_limit_V"]

@@ -476,3 +476,17 @@ def test_bad_inputs_agree_with_c_loader(tmp_path):
         c = run_cli([path, "--print-params"])
         assert c.returncode == 2, (case, c.stdout)
         assert needle.split(":")[0] in c.stderr, (case, c.stderr)
+
+
+def test_design_warns_when_the_planned_bus_load_is_too_high(tmp_path):
+    """The bus model (sim/bus) behind `mehas-sil --check --json`: the paper's case at a 1 kHz
+    exchange needs (2 * 2 * 1000 + 2 * 10 + 20) * 135 us = 54.5 % of 1 Mbit/s (no warning); at
+    10 kHz it needs 541 % and the design says so, naming the key and the CAN FD figure."""
+    s = paper()
+    res = D.design(s)
+    assert res["bus_plan"]["classic_1M"]["offered_load"] == pytest.approx((2 * 2 * 1000 + 2 * 10 + 20) * 135e-6)
+    assert not any("field-bus" in w for w in res["warnings"])
+    s["control"]["consensus_rate_hz"] = 10000.0
+    res = D.design(s)
+    w = [w for w in res["warnings"] if "field-bus" in w]
+    assert w and "541 %" in w[0] and "consensus_rate_hz" in w[0] and "CAN FD" in w[0], res["warnings"]

@@ -1,0 +1,8 @@
+# The CAN bus model (sim/bus): frame times, arbitration, queueing, the bench's planned load.
+BUSMODEL_SRC := sim/bus/canbus_model.c
+
+$(BIN)/test_canbus: tests/c/test_canbus.c $(BUSMODEL_SRC) sim/bus/canbus_model.h tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address -Isim/bus -Itests/c tests/c/test_canbus.c $(BUSMODEL_SRC) -lm -o $@
+C_TESTS += $(BIN)/test_canbus
+test-c: $(BIN)/test_canbus
