@@ -190,6 +190,22 @@ static void test_word_helpers(void)
     }
     CHECK(mh_rshr64((int64_t)1 << 62, 1) == (int64_t)1 << 61);
     CHECK(mh_rshr64(-((int64_t)1 << 62), 62) == -1);
+    /* the word-level product-and-shift the Cortex-M0 build uses for gain and signal products
+     * equals the 64-bit expression it replaces, for every shift (fast path 0 < sh < 32) */
+    for (k = 0; k < 300000; k++) {
+        int32_t a = rnd32() >> (rnd() % 31), b = rnd32() >> (rnd() % 31);
+        int32_t sh = -4 + (int32_t)(rnd() % 70);
+        int64_t acc = (int64_t)(rnd() >> 2) * ((rnd() & 1u) ? 1 : -1) >> (rnd() % 40); /* |acc| < 2^62 */
+        if (k < 4000) { /* the rails */
+            a = edge[(size_t)k % (sizeof edge / sizeof edge[0])];
+            b = edge[(size_t)(k / 10) % (sizeof edge / sizeof edge[0])];
+            acc = (k & 1) ? ((int64_t)1 << 62) : -((int64_t)1 << 62);
+        }
+        CHECK_MSG(mh_gmul_words(a, b, sh) == mh_sat32(mh_shift64((int64_t)a * (int64_t)b, sh)),
+                  "gmul_words %d %d %d", a, b, sh);
+        CHECK_MSG(mh_acc_prod_words(acc, a, b, sh) == mh_clamp62(acc + mh_shift64((int64_t)a * (int64_t)b, sh)),
+                  "acc_prod_words %lld %d %d %d", (long long)acc, a, b, sh);
+    }
 }
 
 static void test_gmul_acc(void)

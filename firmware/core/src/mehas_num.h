@@ -118,20 +118,28 @@ MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
     return (sh < 0) ? mh_shl64_sat(v, -sh) : v;
 }
 
-/* a * b, exact, from four 16 x 16 -> 32-bit products: ARMv6-M (Cortex-M0/M0+) has no long
- * multiply, and the compiler's 64 x 64 helper does twice this work. Q: any; exact. */
+/* a * b, exact, as two words hi * 2^32 + lo, from four 16 x 16 -> 32-bit products: ARMv6-M
+ * (Cortex-M0/M0+) has no long multiply, and the compiler's 64 x 64 helper does twice this work.
+ * The high halves are signed (a >> 16 in [-2^15, 2^15)) and the low halves unsigned, so every
+ * partial product and partial sum fits int32 (the largest, 32767 * 65535 + 65535, is below
+ * 2^31) and no sign fix-up is needed. Q: any; exact. */
+MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
+{
+    const int32_t ah = a >> 16, bh = b >> 16;
+    const int32_t al = (int32_t)((uint32_t)a & 0xFFFFu), bl = (int32_t)((uint32_t)b & 0xFFFFu);
+    const uint32_t ll = (uint32_t)al * (uint32_t)bl;
+    const int32_t t = ah * bl + (int32_t)(ll >> 16);               /* |t| < 2^31 */
+    const int32_t t2 = al * bh + (int32_t)((uint32_t)t & 0xFFFFu); /* |t2| < 2^31 */
+    *hi = ah * bh + (t >> 16) + (t2 >> 16);
+    *lo = ((uint32_t)t2 << 16) | (ll & 0xFFFFu);
+}
+
 MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
 {
-    const uint32_t ua = (uint32_t)a, ub = (uint32_t)b;
-    const uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
-    const uint32_t ll = al * bl;
-    const uint32_t mid = al * bh + (ll >> 16);     /* < 2^32 */
-    const uint32_t mid2 = ah * bl + (mid & 0xFFFFu); /* < 2^32 */
-    uint32_t hi = ah * bh + (mid >> 16) + (mid2 >> 16);
-    /* unsigned product of the two's complement patterns -> signed product (mod 2^64) */
-    hi -= (a < 0) ? ub : 0u;
-    hi -= (b < 0) ? ua : 0u;
-    return mh_i64_words(hi, (mid2 << 16) | (ll & 0xFFFFu));
+    int32_t hi;
+    uint32_t lo;
+    mh_mul_words(a, b, &hi, &lo);
+    return mh_i64_words((uint32_t)hi, lo);
 }
 
 /* Signal/gain product, 32 x 32 -> 64 bits. Q: qa + qb; exact (cannot overflow). */
@@ -150,6 +158,51 @@ MH_INLINE int64_t mh_clamp62(int64_t v)
     return (v > lim) ? lim : ((v < -lim) ? -lim : v);
 }
 
+/* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
+ * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62, on 32-bit words for the
+ * common shifts 0 < sh < 32 (the others take that expression). |m x| <= 2^62, so the shifted
+ * term's high word is at most 2^29 and the sum's at most 2^30 + 2^29 + 1: no overflow. Q: as
+ * mh_acc_gmac; clamps. */
+MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, ahi;
+        uint32_t lo, l2, tlo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        l2 = lo + ((uint32_t)1u << (sh - 1));
+        hi += (l2 < lo) ? 1 : 0; /* no carry out of hi = 2^30, which has lo = 0 */
+        tlo = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+        alo = (uint32_t)acc + tlo;                      /* modulo 2^32 */
+        ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((alo < tlo) ? 1 : 0); /* |.| <= 2^30 + 2^29 + 1 */
+        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) { /* -2^62 <= sum < 2^62: inside the clamp */
+            return mh_i64_words((uint32_t)ahi, alo);
+        }
+        return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
+    }
+    return mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh));
+}
+
+/* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
+ * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
+ * saturates. */
+MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, rh;
+        uint32_t lo, l2, rl;
+        mh_mul_words(m, x, &hi, &lo);
+        l2 = lo + ((uint32_t)1u << (sh - 1));
+        hi += (l2 < lo) ? 1 : 0;
+        rl = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+        rh = hi >> sh;
+        if (rh == ((int32_t)rl >> 31)) { /* the result fits int32 */
+            return (int32_t)rl;
+        }
+        return (rh < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
+}
+
 /* a + b, a - b, -a: same Q in and out; saturate. */
 MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
 MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
@@ -166,13 +219,21 @@ MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
 /* Signal * signal: Q qa * Q qb -> Q qr; int64 product, rounds, saturates. */
 MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_gmul_words(a, b, qa + qb - qr);
+#else
     return mh_sat32(mh_shift64(mh_mul64(a, b), qa + qb - qr));
+#endif
 }
 
 /* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
 MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_gmul_words(g.m, x, g.e + qx - qr);
+#else
     return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
+#endif
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
@@ -183,7 +244,11 @@ MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
 MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_acc_prod_words(acc, g.m, x, g.e + qx - (qr + Q_ACC_GUARD));
+#else
     return mh_clamp62(acc + mh_shift64(mh_mul64(g.m, x), g.e + qx - (qr + Q_ACC_GUARD)));
+#endif
 }
 MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
