@@ -201,8 +201,17 @@ static void test_word_helpers(void)
             b = edge[(size_t)(k / 10) % (sizeof edge / sizeof edge[0])];
             acc = (k & 1) ? ((int64_t)1 << 62) : -((int64_t)1 << 62);
         }
+        CHECK_MSG(mh_add(a, b) == mh_sat32((int64_t)a + (int64_t)b), "add %d %d", a, b);
+        CHECK_MSG(mh_sub(a, b) == mh_sat32((int64_t)a - (int64_t)b), "sub %d %d", a, b);
+        CHECK_MSG(mh_neg(a) == mh_sat32(-(int64_t)a), "neg %d", a);
+        {
+            const int32_t qx = (int32_t)(rnd() % 40), qr = (int32_t)(rnd() % 32);
+            CHECK_MSG(mh_acc_add(acc, a, qx, qr) == mh_clamp62(acc + mh_shift64((int64_t)a, qx - (qr + Q_ACC_GUARD))),
+                      "acc_add %lld %d %d %d", (long long)acc, a, qx, qr);
+        }
         CHECK_MSG(mh_gmul_words(a, b, sh) == mh_sat32(mh_shift64((int64_t)a * (int64_t)b, sh)),
                   "gmul_words %d %d %d", a, b, sh);
+        a /= 2; /* a gain mantissa: |m| < 2^30 */
         CHECK_MSG(mh_acc_prod_words(acc, a, b, sh) == mh_clamp62(acc + mh_shift64((int64_t)a * (int64_t)b, sh)),
                   "acc_prod_words %lld %d %d %d", (long long)acc, a, b, sh);
     }

@@ -87,15 +87,16 @@ MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
     return (int64_t)(hi >> (sh - 32));
 }
 
-/* v * 2^n for n > 0, saturating to +-(2^62). |v| must be < 2^62. Q: any; saturates. */
+/* v * 2^n for n > 0, saturating to +-(2^61) (so that an accumulator at +-2^62 plus a saturated
+ * term cannot overflow int64). |v| must be < 2^62. Q: any; saturates. */
 MH_INLINE int64_t mh_shl64_sat(int64_t v, int32_t n)
 {
-    const int64_t lim = (int64_t)1 << 62;
+    const int64_t lim = (int64_t)1 << 61;
     {
         if (v == 0) {
             return 0;
         }
-        if (n >= 62) {
+        if (n >= 61) {
             return (v > 0) ? lim : -lim;
         }
         if (v >= (lim >> n)) {
@@ -108,7 +109,7 @@ MH_INLINE int64_t mh_shl64_sat(int64_t v, int32_t n)
     }
 }
 
-/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
+/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^61). |v| must be < 2^62.
  * Q: any; saturates. */
 MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
 {
@@ -204,9 +205,27 @@ MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
 }
 
 /* a + b, a - b, -a: same Q in and out; saturate. */
-MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
-MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
-MH_INLINE int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
+/* On 32-bit words (the same results as saturating the int64 sum, which a Cortex-M0 forms on
+ * two words): the sum wraps modulo 2^32, and it overflowed when both operands have the sign
+ * opposite to it (a - b: when a and b differ in sign and the result differs from a); the rail
+ * then has a's sign. */
+MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+{
+    const uint32_t r = (uint32_t)a + (uint32_t)b;
+    if (((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) != 0u) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return (int32_t)r;
+}
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+{
+    const uint32_t r = (uint32_t)a - (uint32_t)b;
+    if (((((uint32_t)a ^ (uint32_t)b) & ((uint32_t)a ^ r)) >> 31) != 0u) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return (int32_t)r;
+}
+MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
 /* a / 2 (same Q), rounded. */
 MH_INLINE int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
 
@@ -239,8 +258,9 @@ MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
 MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)); }
 
-/* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
- * a few dozen terms are summed, so the sum cannot overflow. */
+/* Accumulators: int64 at Q (qr + Q_ACC_GUARD), clamped to +-2^62 after every add. A term is at
+ * most 2^61 in magnitude (a gain mantissa, |m| < 2^30, times an int32; a left shift saturates at
+ * 2^61), so no add can overflow. */
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
 MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
@@ -252,6 +272,16 @@ MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t 
 }
 MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
+    const int32_t n = (qr + Q_ACC_GUARD) - qx; /* a constant at every call site */
+    if (n > 0 && n < 31) {
+        /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
+        const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
+        const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
+        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) {
+            return mh_i64_words((uint32_t)ahi, alo);
+        }
+        return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
+    }
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
 /* An accumulator that starts with its first term: the same as adding it to mh_acc_zero().
