@@ -310,6 +310,31 @@ MH_INLINE int mh_lt(int32_t a, int32_t b) { return a < b; }
 MH_INLINE int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
 MH_INLINE int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
 
+/* One step of the digit-by-digit square root: brings down the bit pair `pair` (see mh_sqrt_pa). */
+MH_INLINE void mh_sqrt_digit(uint32_t *rem, uint32_t *root, uint32_t pair)
+{
+    const uint32_t r = (*rem << 2) | pair, trial = (*root << 2) | 1u;
+    if (r >= trial) {
+        *rem = r - trial;
+        *root = (*root << 1) | 1u;
+    } else {
+        *rem = r;
+        *root <<= 1;
+    }
+}
+
+/* The same step with a zero pair: 4 rem >= 4 root + 1 <=> rem > root. */
+MH_INLINE void mh_sqrt_zero_digit(uint32_t *rem, uint32_t *root)
+{
+    if (*rem > *root) {
+        *rem = ((*rem - *root) << 2) - 1u;
+        *root = (*root << 1) | 1u;
+    } else {
+        *rem <<= 2;
+        *root <<= 1;
+    }
+}
+
 /* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI: round(sqrt(p * 2^30)), correctly rounded.
  * Digit by digit on 32-bit words (no 64-bit arithmetic): 16 steps bring down the bit pairs of
  * p, 15 more bring down the 30 zero bits of the scaling, a last half step rounds to nearest.
@@ -324,25 +349,15 @@ MH_INLINE_BIG int32_t mh_sqrt_pa(int32_t p_pa)
         return 0;
     }
     x = (uint32_t)p_pa;
-    for (i = 30; i >= 0; i -= 2) { /* integer part: the 16 bit pairs of p */
-        uint32_t trial;
-        rem = (rem << 2) | ((x >> i) & 3u);
-        trial = (root << 2) | 1u;
-        root <<= 1;
-        if (rem >= trial) {
-            rem -= trial;
-            root |= 1u;
-        }
+    for (i = 30; i >= 0; i -= 4) { /* integer part: the 16 bit pairs of p, two per pass */
+        mh_sqrt_digit(&rem, &root, (x >> i) & 3u);
+        mh_sqrt_digit(&rem, &root, (x >> (i - 2)) & 3u);
     }
-    for (i = 0; i < Q_PHI; i++) { /* fraction: a zero pair each; 4 rem >= 4 root + 1 <=> rem > root */
-        if (rem > root) {
-            rem = ((rem - root) << 2) - 1u;
-            root = (root << 1) | 1u;
-        } else {
-            rem <<= 2;
-            root <<= 1;
-        }
+    for (i = 0; i < Q_PHI - 1; i += 2) { /* fraction: a zero pair each, two per pass */
+        mh_sqrt_zero_digit(&rem, &root);
+        mh_sqrt_zero_digit(&rem, &root);
     }
+    mh_sqrt_zero_digit(&rem, &root); /* Q_PHI = 15 is odd */
     if (rem > root) {
         root++; /* round to nearest: sqrt >= root + 1/2 <=> rem > root */
     }
@@ -362,6 +377,19 @@ MH_INLINE int32_t mh_clz32(uint32_t v)
     }
     return n;
 #endif
+}
+
+/* One step of the restoring division (mh_div_gs): the next quotient bit. rem < dn < 2^31. */
+MH_INLINE void mh_div_bit(uint32_t *rem, uint32_t *q, uint32_t dn)
+{
+    const uint32_t r = *rem << 1;
+    if (r >= dn) {
+        *rem = r - dn;
+        *q = (*q << 1) | 1u;
+    } else {
+        *rem = r;
+        *q <<= 1;
+    }
 }
 
 /* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
@@ -431,13 +459,12 @@ MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
             rem -= dn;
             q = 1u;
         }
-        for (i = 0; i < nfrac; i++) { /* rem < dn < 2^31, so 2 rem fits */
-            rem <<= 1;
-            q <<= 1;
-            if (rem >= dn) {
-                rem -= dn;
-                q |= 1u;
-            }
+        for (i = 0; i + 1 < nfrac; i += 2) { /* rem < dn < 2^31, so 2 rem fits; two bits per pass */
+            mh_div_bit(&rem, &q, dn);
+            mh_div_bit(&rem, &q, dn);
+        }
+        if (i < nfrac) {
+            mh_div_bit(&rem, &q, dn);
         }
         qq = (sh >= 1) ? (((int64_t)q + 1) >> 1) : mh_shift64((int64_t)q, sh);
         return mh_sat32(neg ? -qq : qq);
