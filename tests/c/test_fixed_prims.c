@@ -250,6 +250,11 @@ static void test_sqrt_div(void)
         double got = (double)mh_sqrt_pa(p);
         CHECK_MSG(fabs(got - ref) <= 0.5 + 1e-9, "sqrt(%d): %.17g vs %.17g", p, got, ref);
     }
+    for (i = 1; i < (1 << 17) + 64; i++) { /* every small p, and p around 2^24 (where the root skips leading zero pairs) */
+        const int32_t p = (i < (1 << 17)) ? i : (1 << 24) - 32 + (i - (1 << 17));
+        double ref = ldexp(sqrt((double)p), Q_PHI);
+        CHECK_MSG(fabs((double)mh_sqrt_pa(p) - ref) <= 0.5 + 1e-9, "sqrt(%d)", p);
+    }
     CHECK(mh_sqrt_pa(0) == 0 && mh_sqrt_pa(-5) == 0);
     CHECK(mh_sqrt_pa(INT32_MAX) == (int32_t)lround(ldexp(sqrt(2147483647.0), Q_PHI)));
     for (i = 0; i < 200000; i++) {

@@ -349,7 +349,10 @@ MH_INLINE_BIG int32_t mh_sqrt_pa(int32_t p_pa)
         return 0;
     }
     x = (uint32_t)p_pa;
-    for (i = 30; i >= 0; i -= 4) { /* integer part: the 16 bit pairs of p, two per pass */
+    /* leading zero pairs leave rem = root = 0: start at the first pass with a non-zero pair
+     * (a pressure of a few MPa has its top 4 pairs zero) */
+    i = (x >= 0x1000000u) ? 30 : ((x >= 0x10000u) ? 22 : 14);
+    for (; i >= 0; i -= 4) { /* integer part: the 16 bit pairs of p, two per pass */
         mh_sqrt_digit(&rem, &root, (x >> i) & 3u);
         mh_sqrt_digit(&rem, &root, (x >> (i - 2)) & 3u);
     }
