@@ -28,6 +28,16 @@ enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
 #define CTL_INLINE MH_INLINE
 #endif
 
+/* The consensus reuses the extrapolation horizon of the previous neighbour when the ages are
+ * equal (neighbours that sent in the same period): two signal products saved per neighbour in
+ * the fixed build; in the float build the test costs more than the two multiplies. The same
+ * values either way. */
+#ifdef MEHAS_NUMERIC_FIXED
+#define CTL_SHARE_TAU 1
+#else
+#define CTL_SHARE_TAU 0
+#endif
+
 const char *mehas_numeric_name(void)
 {
 #ifdef MEHAS_NUMERIC_FIXED
@@ -249,7 +259,9 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
 {
     mh_acc_t e1 = mh_acc_zero(), e2 = mh_acc_zero(), e3 = mh_acc_zero(), as = mh_acc_zero();
     mehas_num_t ev1, ev2, ev3;
-    uint32_t k;
+    mehas_num_t tau = mh_zero(), tau2h = mh_zero(); /* extrapolation horizon for age tau_age */
+    uint32_t tau_age = 0u, k;
+    int have_tau = 0;
     out->stale_mask = 0u;
     out->n_active = 0u;
     out->lii = c->lii;
@@ -267,9 +279,12 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         z3 = mh_from_raw(n->msg.z3_m_s2_q16, Q_Z3);
         if (extrapolate) {
             /* chain of integrators: z1 += tau z2 + tau^2/2 z3, z2 += tau z3 */
-            mehas_num_t tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0,
-                                      Q_TAU);
-            mehas_num_t tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
+            if (!CTL_SHARE_TAU || !have_tau || age != tau_age) {
+                tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0, Q_TAU);
+                tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
+                tau_age = age;
+                have_tau = 1;
+            }
             z1 = mh_add(z1, mh_add(mh_smul(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
             z2 = mh_add(z2, mh_smul(tau, Q_TAU, z3, Q_Z3, Q_X2));
         }
