@@ -160,10 +160,10 @@ MH_INLINE int64_t mh_clamp62(int64_t v)
 }
 
 /* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
- * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62, on 32-bit words for the
- * common shifts 0 < sh < 32 (the others take that expression). |m x| <= 2^62, so the shifted
- * term's high word is at most 2^29 and the sum's at most 2^30 + 2^29 + 1: no overflow. Q: as
- * mh_acc_gmac; clamps. */
+ * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
+ * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
+ * shifts 0 < sh < 32 (the others take that expression). The shifted term's high word is then
+ * below 2^29 and the sum's at most 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
 MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
