@@ -190,6 +190,31 @@ static void test_word_helpers(void)
     }
     CHECK(mh_rshr64((int64_t)1 << 62, 1) == (int64_t)1 << 61);
     CHECK(mh_rshr64(-((int64_t)1 << 62), 62) == -1);
+    /* the word-level product-and-shift the Cortex-M0 build uses for gain and signal products
+     * equals the 64-bit expression it replaces, for every shift (fast path 0 < sh < 32) */
+    for (k = 0; k < 300000; k++) {
+        int32_t a = rnd32() >> (rnd() % 31), b = rnd32() >> (rnd() % 31);
+        int32_t sh = -4 + (int32_t)(rnd() % 70);
+        int64_t acc = (int64_t)(rnd() >> 2) * ((rnd() & 1u) ? 1 : -1) >> (rnd() % 40); /* |acc| < 2^62 */
+        if (k < 4000) { /* the rails */
+            a = edge[(size_t)k % (sizeof edge / sizeof edge[0])];
+            b = edge[(size_t)(k / 10) % (sizeof edge / sizeof edge[0])];
+            acc = (k & 1) ? ((int64_t)1 << 62) : -((int64_t)1 << 62);
+        }
+        CHECK_MSG(mh_add(a, b) == mh_sat32((int64_t)a + (int64_t)b), "add %d %d", a, b);
+        CHECK_MSG(mh_sub(a, b) == mh_sat32((int64_t)a - (int64_t)b), "sub %d %d", a, b);
+        CHECK_MSG(mh_neg(a) == mh_sat32(-(int64_t)a), "neg %d", a);
+        {
+            const int32_t qx = (int32_t)(rnd() % 40), qr = (int32_t)(rnd() % 32);
+            CHECK_MSG(mh_acc_add(acc, a, qx, qr) == mh_clamp62(acc + mh_shift64((int64_t)a, qx - (qr + Q_ACC_GUARD))),
+                      "acc_add %lld %d %d %d", (long long)acc, a, qx, qr);
+        }
+        CHECK_MSG(mh_gmul_words(a, b, sh) == mh_sat32(mh_shift64((int64_t)a * (int64_t)b, sh)),
+                  "gmul_words %d %d %d", a, b, sh);
+        a /= 2; /* a gain mantissa: |m| < 2^30 */
+        CHECK_MSG(mh_acc_prod_words(acc, a, b, sh) == mh_clamp62(acc + mh_shift64((int64_t)a * (int64_t)b, sh)),
+                  "acc_prod_words %lld %d %d %d", (long long)acc, a, b, sh);
+    }
 }
 
 static void test_gmul_acc(void)
@@ -224,6 +249,11 @@ static void test_sqrt_div(void)
         double ref = ldexp(sqrt((double)p), Q_PHI);
         double got = (double)mh_sqrt_pa(p);
         CHECK_MSG(fabs(got - ref) <= 0.5 + 1e-9, "sqrt(%d): %.17g vs %.17g", p, got, ref);
+    }
+    for (i = 1; i < (1 << 17) + 64; i++) { /* every small p, and p around 2^24 (where the root skips leading zero pairs) */
+        const int32_t p = (i < (1 << 17)) ? i : (1 << 24) - 32 + (i - (1 << 17));
+        double ref = ldexp(sqrt((double)p), Q_PHI);
+        CHECK_MSG(fabs((double)mh_sqrt_pa(p) - ref) <= 0.5 + 1e-9, "sqrt(%d)", p);
     }
     CHECK(mh_sqrt_pa(0) == 0 && mh_sqrt_pa(-5) == 0);
     CHECK(mh_sqrt_pa(INT32_MAX) == (int32_t)lround(ldexp(sqrt(2147483647.0), Q_PHI)));

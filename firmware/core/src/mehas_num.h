@@ -87,15 +87,16 @@ MH_INLINE int64_t mh_rshr64(int64_t v, int32_t sh)
     return (int64_t)(hi >> (sh - 32));
 }
 
-/* v * 2^n for n > 0, saturating to +-(2^62). |v| must be < 2^62. Q: any; saturates. */
+/* v * 2^n for n > 0, saturating to +-(2^61) (so that an accumulator at +-2^62 plus a saturated
+ * term cannot overflow int64). |v| must be < 2^62. Q: any; saturates. */
 MH_INLINE int64_t mh_shl64_sat(int64_t v, int32_t n)
 {
-    const int64_t lim = (int64_t)1 << 62;
+    const int64_t lim = (int64_t)1 << 61;
     {
         if (v == 0) {
             return 0;
         }
-        if (n >= 62) {
+        if (n >= 61) {
             return (v > 0) ? lim : -lim;
         }
         if (v >= (lim >> n)) {
@@ -108,7 +109,7 @@ MH_INLINE int64_t mh_shl64_sat(int64_t v, int32_t n)
     }
 }
 
-/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^62). |v| must be < 2^62.
+/* v * 2^-sh, rounded; sh < 0 shifts left, saturating to +-(2^61). |v| must be < 2^62.
  * Q: any; saturates. */
 MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
 {
@@ -118,20 +119,28 @@ MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
     return (sh < 0) ? mh_shl64_sat(v, -sh) : v;
 }
 
-/* a * b, exact, from four 16 x 16 -> 32-bit products: ARMv6-M (Cortex-M0/M0+) has no long
- * multiply, and the compiler's 64 x 64 helper does twice this work. Q: any; exact. */
+/* a * b, exact, as two words hi * 2^32 + lo, from four 16 x 16 -> 32-bit products: ARMv6-M
+ * (Cortex-M0/M0+) has no long multiply, and the compiler's 64 x 64 helper does twice this work.
+ * The high halves are signed (a >> 16 in [-2^15, 2^15)) and the low halves unsigned, so every
+ * partial product and partial sum fits int32 (the largest, 32767 * 65535 + 65535, is below
+ * 2^31) and no sign fix-up is needed. Q: any; exact. */
+MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
+{
+    const int32_t ah = a >> 16, bh = b >> 16;
+    const int32_t al = (int32_t)((uint32_t)a & 0xFFFFu), bl = (int32_t)((uint32_t)b & 0xFFFFu);
+    const uint32_t ll = (uint32_t)al * (uint32_t)bl;
+    const int32_t t = ah * bl + (int32_t)(ll >> 16);               /* |t| < 2^31 */
+    const int32_t t2 = al * bh + (int32_t)((uint32_t)t & 0xFFFFu); /* |t2| < 2^31 */
+    *hi = ah * bh + (t >> 16) + (t2 >> 16);
+    *lo = ((uint32_t)t2 << 16) | (ll & 0xFFFFu);
+}
+
 MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
 {
-    const uint32_t ua = (uint32_t)a, ub = (uint32_t)b;
-    const uint32_t al = ua & 0xFFFFu, ah = ua >> 16, bl = ub & 0xFFFFu, bh = ub >> 16;
-    const uint32_t ll = al * bl;
-    const uint32_t mid = al * bh + (ll >> 16);     /* < 2^32 */
-    const uint32_t mid2 = ah * bl + (mid & 0xFFFFu); /* < 2^32 */
-    uint32_t hi = ah * bh + (mid >> 16) + (mid2 >> 16);
-    /* unsigned product of the two's complement patterns -> signed product (mod 2^64) */
-    hi -= (a < 0) ? ub : 0u;
-    hi -= (b < 0) ? ua : 0u;
-    return mh_i64_words(hi, (mid2 << 16) | (ll & 0xFFFFu));
+    int32_t hi;
+    uint32_t lo;
+    mh_mul_words(a, b, &hi, &lo);
+    return mh_i64_words((uint32_t)hi, lo);
 }
 
 /* Signal/gain product, 32 x 32 -> 64 bits. Q: qa + qb; exact (cannot overflow). */
@@ -150,10 +159,73 @@ MH_INLINE int64_t mh_clamp62(int64_t v)
     return (v > lim) ? lim : ((v < -lim) ? -lim : v);
 }
 
+/* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
+ * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
+ * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
+ * shifts 0 < sh < 32 (the others take that expression). The shifted term's high word is then
+ * below 2^29 and the sum's at most 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
+MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, ahi;
+        uint32_t lo, l2, tlo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        l2 = lo + ((uint32_t)1u << (sh - 1));
+        hi += (l2 < lo) ? 1 : 0; /* no carry out of hi = 2^30, which has lo = 0 */
+        tlo = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+        alo = (uint32_t)acc + tlo;                      /* modulo 2^32 */
+        ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((alo < tlo) ? 1 : 0); /* |.| <= 2^30 + 2^29 + 1 */
+        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) { /* -2^62 <= sum < 2^62: inside the clamp */
+            return mh_i64_words((uint32_t)ahi, alo);
+        }
+        return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
+    }
+    return mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh));
+}
+
+/* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
+ * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
+ * saturates. */
+MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, rh;
+        uint32_t lo, l2, rl;
+        mh_mul_words(m, x, &hi, &lo);
+        l2 = lo + ((uint32_t)1u << (sh - 1));
+        hi += (l2 < lo) ? 1 : 0;
+        rl = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+        rh = hi >> sh;
+        if (rh == ((int32_t)rl >> 31)) { /* the result fits int32 */
+            return (int32_t)rl;
+        }
+        return (rh < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
+}
+
 /* a + b, a - b, -a: same Q in and out; saturate. */
-MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_sat32((int64_t)a + (int64_t)b); }
-MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sat32((int64_t)a - (int64_t)b); }
-MH_INLINE int32_t mh_neg(int32_t a) { return mh_sat32(-(int64_t)a); }
+/* On 32-bit words (the same results as saturating the int64 sum, which a Cortex-M0 forms on
+ * two words): the sum wraps modulo 2^32, and it overflowed when both operands have the sign
+ * opposite to it (a - b: when a and b differ in sign and the result differs from a); the rail
+ * then has a's sign. */
+MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+{
+    const uint32_t r = (uint32_t)a + (uint32_t)b;
+    if (((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) != 0u) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return (int32_t)r;
+}
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+{
+    const uint32_t r = (uint32_t)a - (uint32_t)b;
+    if (((((uint32_t)a ^ (uint32_t)b) & ((uint32_t)a ^ r)) >> 31) != 0u) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return (int32_t)r;
+}
+MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
 /* a / 2 (same Q), rounded. */
 MH_INLINE int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
 
@@ -166,27 +238,50 @@ MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
 /* Signal * signal: Q qa * Q qb -> Q qr; int64 product, rounds, saturates. */
 MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_gmul_words(a, b, qa + qb - qr);
+#else
     return mh_sat32(mh_shift64(mh_mul64(a, b), qa + qb - qr));
+#endif
 }
 
 /* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
 MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_gmul_words(g.m, x, g.e + qx - qr);
+#else
     return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
+#endif
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
 MH_INLINE int32_t mh_imul(int32_t x, int32_t n) { return mh_sat32(mh_mul64(x, n)); }
 
-/* Accumulators: int64 at Q (qr + Q_ACC_GUARD); terms clamp to +-2^62 before adding, and at most
- * a few dozen terms are summed, so the sum cannot overflow. */
+/* Accumulators: int64 at Q (qr + Q_ACC_GUARD), clamped to +-2^62 after every add. A term is at
+ * most 2^61 in magnitude (a gain mantissa, |m| < 2^30, times an int32; a left shift saturates at
+ * 2^61), so no add can overflow. */
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0; }
 MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_acc_prod_words(acc, g.m, x, g.e + qx - (qr + Q_ACC_GUARD));
+#else
     return mh_clamp62(acc + mh_shift64(mh_mul64(g.m, x), g.e + qx - (qr + Q_ACC_GUARD)));
+#endif
 }
 MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
 {
+    const int32_t n = (qr + Q_ACC_GUARD) - qx; /* a constant at every call site */
+    if (n > 0 && n < 31) {
+        /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
+        const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
+        const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
+        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) {
+            return mh_i64_words((uint32_t)ahi, alo);
+        }
+        return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
+    }
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
 /* An accumulator that starts with its first term: the same as adding it to mh_acc_zero().
@@ -215,6 +310,31 @@ MH_INLINE int mh_lt(int32_t a, int32_t b) { return a < b; }
 MH_INLINE int32_t mh_min(int32_t a, int32_t b) { return a < b ? a : b; }
 MH_INLINE int32_t mh_max(int32_t a, int32_t b) { return a > b ? a : b; }
 
+/* One step of the digit-by-digit square root: brings down the bit pair `pair` (see mh_sqrt_pa). */
+MH_INLINE void mh_sqrt_digit(uint32_t *rem, uint32_t *root, uint32_t pair)
+{
+    const uint32_t r = (*rem << 2) | pair, trial = (*root << 2) | 1u;
+    if (r >= trial) {
+        *rem = r - trial;
+        *root = (*root << 1) | 1u;
+    } else {
+        *rem = r;
+        *root <<= 1;
+    }
+}
+
+/* The same step with a zero pair: 4 rem >= 4 root + 1 <=> rem > root. */
+MH_INLINE void mh_sqrt_zero_digit(uint32_t *rem, uint32_t *root)
+{
+    if (*rem > *root) {
+        *rem = ((*rem - *root) << 2) - 1u;
+        *root = (*root << 1) | 1u;
+    } else {
+        *rem <<= 2;
+        *root <<= 1;
+    }
+}
+
 /* sqrt(p) for p [Pa] in Q_P (p >= 0) -> Q_PHI: round(sqrt(p * 2^30)), correctly rounded.
  * Digit by digit on 32-bit words (no 64-bit arithmetic): 16 steps bring down the bit pairs of
  * p, 15 more bring down the 30 zero bits of the scaling, a last half step rounds to nearest.
@@ -229,25 +349,18 @@ MH_INLINE_BIG int32_t mh_sqrt_pa(int32_t p_pa)
         return 0;
     }
     x = (uint32_t)p_pa;
-    for (i = 30; i >= 0; i -= 2) { /* integer part: the 16 bit pairs of p */
-        uint32_t trial;
-        rem = (rem << 2) | ((x >> i) & 3u);
-        trial = (root << 2) | 1u;
-        root <<= 1;
-        if (rem >= trial) {
-            rem -= trial;
-            root |= 1u;
-        }
+    /* leading zero pairs leave rem = root = 0: start at the first pass with a non-zero pair
+     * (a pressure of a few MPa has its top 4 pairs zero) */
+    i = (x >= 0x1000000u) ? 30 : ((x >= 0x10000u) ? 22 : 14);
+    for (; i >= 0; i -= 4) { /* integer part: the 16 bit pairs of p, two per pass */
+        mh_sqrt_digit(&rem, &root, (x >> i) & 3u);
+        mh_sqrt_digit(&rem, &root, (x >> (i - 2)) & 3u);
     }
-    for (i = 0; i < Q_PHI; i++) { /* fraction: a zero pair each; 4 rem >= 4 root + 1 <=> rem > root */
-        if (rem > root) {
-            rem = ((rem - root) << 2) - 1u;
-            root = (root << 1) | 1u;
-        } else {
-            rem <<= 2;
-            root <<= 1;
-        }
+    for (i = 0; i < Q_PHI - 1; i += 2) { /* fraction: a zero pair each, two per pass */
+        mh_sqrt_zero_digit(&rem, &root);
+        mh_sqrt_zero_digit(&rem, &root);
     }
+    mh_sqrt_zero_digit(&rem, &root); /* Q_PHI = 15 is odd */
     if (rem > root) {
         root++; /* round to nearest: sqrt >= root + 1/2 <=> rem > root */
     }
@@ -267,6 +380,19 @@ MH_INLINE int32_t mh_clz32(uint32_t v)
     }
     return n;
 #endif
+}
+
+/* One step of the restoring division (mh_div_gs): the next quotient bit. rem < dn < 2^31. */
+MH_INLINE void mh_div_bit(uint32_t *rem, uint32_t *q, uint32_t dn)
+{
+    const uint32_t r = *rem << 1;
+    if (r >= dn) {
+        *rem = r - dn;
+        *q = (*q << 1) | 1u;
+    } else {
+        *rem = r;
+        *q <<= 1;
+    }
 }
 
 /* num / (g * d): num in Q qn, g a gain, d a signal in Q qd -> Q qr. Dividend and divisor are
@@ -336,13 +462,12 @@ MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
             rem -= dn;
             q = 1u;
         }
-        for (i = 0; i < nfrac; i++) { /* rem < dn < 2^31, so 2 rem fits */
-            rem <<= 1;
-            q <<= 1;
-            if (rem >= dn) {
-                rem -= dn;
-                q |= 1u;
-            }
+        for (i = 0; i + 1 < nfrac; i += 2) { /* rem < dn < 2^31, so 2 rem fits; two bits per pass */
+            mh_div_bit(&rem, &q, dn);
+            mh_div_bit(&rem, &q, dn);
+        }
+        if (i < nfrac) {
+            mh_div_bit(&rem, &q, dn);
         }
         qq = (sh >= 1) ? (((int64_t)q + 1) >> 1) : mh_shift64((int64_t)q, sh);
         return mh_sat32(neg ? -qq : qq);
