@@ -16,11 +16,11 @@ WARN    := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshado
 OPT     := -O2 -g
 SAN     := -fsanitize=undefined -fno-sanitize-recover=all
 INC     := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux \
-           -Isim/plant -Isim/sil -Isim/common -Itests/c
+           -Isim/plant -Isim/sil -Isim/common -Itests/c -Isim/load
 
 CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
-PLANT_SRC := sim/plant/eha_plant.c
+PLANT_SRC := sim/plant/eha_plant.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
 SCN_SRC   := sim/sil/scenario.c sim/common/toml_lite.c
 HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
 SIL_LIB   := sim/sil/sil_run.c firmware/proto/mehas_proto.c

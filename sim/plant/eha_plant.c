@@ -115,11 +115,11 @@ static int load_valid(const eha_load_t *load, size_t n_nodes)
 {
     size_t i;
     if (load->kind != EHA_LOAD_NONE && load->kind != EHA_LOAD_SINE &&
-        load->kind != EHA_LOAD_CONSTANT) {
+        load->kind != EHA_LOAD_CONSTANT && load->kind != EHA_LOAD_ARM2DOF) {
         return 0;
     }
-    if (load->kind == EHA_LOAD_NONE) {
-        return 1;
+    if (load->kind == EHA_LOAD_NONE || load->kind == EHA_LOAD_ARM2DOF) {
+        return 1; /* the arm is checked against the stroke in eha_plant_init */
     }
     if (load->kind == EHA_LOAD_SINE && !isfinite(load->omega_rad_s)) {
         return 0;
@@ -147,11 +147,149 @@ static int state_valid(const eha_plant_params_t *p, const double x[3])
     return 1;
 }
 
+/* ---- arm2dof: the two nodes coupled through the arm (sim/load/arm2dof.h, docs/arm.md) -------- */
+
+/* Coupled state y = (q1, q2, q1', q2', x3_0, x3_1). */
+enum { ARM_NY = 6 };
+
+typedef struct {
+    int pressure_blocked[2];
+    int stop_blocked[2];
+    double load_N[2];
+} arm_flags_t;
+
+static void arm_deriv(const eha_plant_t *plant, const double y[ARM_NY], double dy[ARM_NY], arm_flags_t *fl)
+{
+    const eha_plant_params_t *p = &plant->p;
+    const arm2dof_params_t *arm = &plant->load.arm;
+    const double *th = p->theta;
+    const double m_kg = 1.0 / th[2];
+    const double mass_kg[2] = {m_kg, m_kg};
+    double x[2][3];
+    double f_N[2];
+    double qdd[2];
+    int locked[2] = {0, 0};
+    unsigned i;
+    unsigned pass;
+
+    for (i = 0; i < 2u; ++i) {
+        x[i][0] = arm2dof_stroke_m(arm, i, y[i]);
+        x[i][1] = arm2dof_stroke_jac_m(arm, i, y[i]) * y[2u + i];
+        x[i][2] = y[4u + i];
+        /* net force on the piston before the arm: x3 - K x1 - b x2 = m (th3 x3 - th1 x1 - th2 x2) */
+        f_N[i] = m_kg * (th[2] * x[i][2] - th[0] * x[i][0] - th[1] * x[i][1]);
+    }
+    /* A joint at its stop, pushed outward and not leaving, is held (inelastic stop). Locking one
+     * joint changes the other's acceleration, so check again; two passes cover both joints. */
+    for (pass = 0; pass < 3u; ++pass) {
+        int changed = 0;
+        arm2dof_coupled_accel(arm, y, y + 2, f_N, mass_kg, locked, qdd, fl->load_N);
+        for (i = 0; i < 2u; ++i) {
+            const int at_min = x[i][0] <= p->stroke_min_m && qdd[i] < 0.0 && y[2u + i] <= 0.0;
+            const int at_max = x[i][0] >= p->stroke_max_m && qdd[i] > 0.0 && y[2u + i] >= 0.0;
+            if (!locked[i] && (at_min || at_max)) {
+                locked[i] = 1;
+                changed = 1;
+            }
+        }
+        if (!changed) {
+            break;
+        }
+    }
+    for (i = 0; i < 2u; ++i) {
+        double dx[3];
+        deriv_flags_t flags;
+        /* x3' and the pressure bound exactly as for any other load, with F_L from the arm */
+        deriv_impl(p, x[i], plant->u_V[i], fl->load_N[i], dx, &flags);
+        dy[i] = locked[i] ? 0.0 : y[2u + i];
+        dy[2u + i] = qdd[i];
+        dy[4u + i] = dx[2];
+        fl->pressure_blocked[i] = flags.pressure_blocked;
+        fl->stop_blocked[i] = locked[i];
+    }
+}
+
+/* x1, x2 of both nodes from q, q'; F_L at the current state. */
+static void arm_sync(eha_plant_t *plant)
+{
+    double y[ARM_NY];
+    double dy[ARM_NY];
+    arm_flags_t fl;
+    unsigned i;
+    for (i = 0; i < 2u; ++i) {
+        y[i] = plant->q_rad[i];
+        y[2u + i] = plant->qd_rad_s[i];
+        y[4u + i] = plant->x[i][2];
+    }
+    arm_deriv(plant, y, dy, &fl);
+    for (i = 0; i < 2u; ++i) {
+        plant->x[i][0] = arm2dof_stroke_m(&plant->load.arm, i, plant->q_rad[i]);
+        plant->x[i][1] = arm2dof_stroke_jac_m(&plant->load.arm, i, plant->q_rad[i]) * plant->qd_rad_s[i];
+        plant->arm_load_N[i] = fl.load_N[i];
+    }
+}
+
+static void arm_rk4_substep(eha_plant_t *plant, double h_s)
+{
+    const eha_plant_params_t *p = &plant->p;
+    const double bound_N = pressure_bound_N(p);
+    double y[ARM_NY], ys[ARM_NY], k1[ARM_NY], k2[ARM_NY], k3[ARM_NY], k4[ARM_NY];
+    arm_flags_t fl_start, fl_stage;
+    unsigned i;
+    unsigned k;
+
+    for (i = 0; i < 2u; ++i) {
+        y[i] = plant->q_rad[i];
+        y[2u + i] = plant->qd_rad_s[i];
+        y[4u + i] = plant->x[i][2];
+    }
+    arm_deriv(plant, y, k1, &fl_start);
+    for (k = 0; k < ARM_NY; ++k) ys[k] = y[k] + 0.5 * h_s * k1[k];
+    arm_deriv(plant, ys, k2, &fl_stage);
+    for (k = 0; k < ARM_NY; ++k) ys[k] = y[k] + 0.5 * h_s * k2[k];
+    arm_deriv(plant, ys, k3, &fl_stage);
+    for (k = 0; k < ARM_NY; ++k) ys[k] = y[k] + h_s * k3[k];
+    arm_deriv(plant, ys, k4, &fl_stage);
+    for (k = 0; k < ARM_NY; ++k) y[k] += h_s / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
+
+    for (i = 0; i < 2u; ++i) {
+        const double x1_m = arm2dof_stroke_m(&plant->load.arm, i, y[i]);
+        int pressure_hit = fl_start.pressure_blocked[i];
+        int stop_hit = fl_start.stop_blocked[i];
+        if (y[4u + i] > bound_N) {
+            y[4u + i] = bound_N;
+            pressure_hit = 1;
+        } else if (y[4u + i] < -bound_N) {
+            y[4u + i] = -bound_N;
+            pressure_hit = 1;
+        }
+        /* Inelastic impact at the joint limit (the stroke's ends through the crank): q clamped,
+         * outward joint velocity lost. The crank is monotonic (J > 0), so x1 and q agree in sign. */
+        if (x1_m <= p->stroke_min_m) {
+            if (x1_m < p->stroke_min_m || y[2u + i] < 0.0) stop_hit = 1;
+            (void)arm2dof_joint_from_stroke(&plant->load.arm, i, p->stroke_min_m, &y[i]);
+            if (y[2u + i] < 0.0) y[2u + i] = 0.0;
+        } else if (x1_m >= p->stroke_max_m) {
+            if (x1_m > p->stroke_max_m || y[2u + i] > 0.0) stop_hit = 1;
+            (void)arm2dof_joint_from_stroke(&plant->load.arm, i, p->stroke_max_m, &y[i]);
+            if (y[2u + i] > 0.0) y[2u + i] = 0.0;
+        }
+        plant->q_rad[i] = y[i];
+        plant->qd_rad_s[i] = y[2u + i];
+        plant->x[i][2] = y[4u + i];
+        if (pressure_hit) plant->pressure_limit_hits[i]++;
+        if (stop_hit) plant->end_stop_hits[i]++;
+    }
+    arm_sync(plant);
+}
+
 int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t *params,
                    const eha_load_t *load, const double x0[][3])
 {
     size_t i;
     size_t k;
+    double q0_rad[2] = {0.0, 0.0};
+    double qd0_rad_s[2] = {0.0, 0.0};
 
     if (plant == NULL || params == NULL || n_nodes == 0u || n_nodes > EHA_MAX_NODES) {
         return -1;
@@ -167,6 +305,21 @@ int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t 
             if (!state_valid(params, x0[i])) {
                 return -1;
             }
+        }
+    }
+    if (load != NULL && load->kind == EHA_LOAD_ARM2DOF) {
+        if (n_nodes != 2u || !params->has_end_stops || !(params->theta[2] > 0.0) ||
+            arm2dof_check(&load->arm, params->stroke_min_m, params->stroke_max_m, NULL, 0u) != 0) {
+            return -1;
+        }
+        for (i = 0; i < 2u; ++i) {
+            const double x1_m = x0 != NULL ? x0[i][0] : 0.0;
+            const double x2_m_s = x0 != NULL ? x0[i][1] : 0.0;
+            if (x1_m < params->stroke_min_m || x1_m > params->stroke_max_m ||
+                arm2dof_joint_from_stroke(&load->arm, (unsigned)i, x1_m, &q0_rad[i]) != 0) {
+                return -1;
+            }
+            qd0_rad_s[i] = x2_m_s / arm2dof_stroke_jac_m(&load->arm, (unsigned)i, q0_rad[i]);
         }
     }
     /* Validate everything before writing, so a failed init leaves *plant untouched. */
@@ -194,6 +347,14 @@ int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t 
         plant->end_stop_hits[i] = 0u;
         plant->pressure_limit_hits[i] = 0u;
     }
+    for (i = 0; i < 2u; ++i) {
+        plant->q_rad[i] = q0_rad[i];
+        plant->qd_rad_s[i] = qd0_rad_s[i];
+        plant->arm_load_N[i] = 0.0;
+    }
+    if (plant->load.kind == EHA_LOAD_ARM2DOF) {
+        arm_sync(plant); /* x1, x2 exactly as the crank maps q, q'; F_L at t = 0 */
+    }
     return 0;
 }
 
@@ -215,6 +376,8 @@ double eha_plant_load_N(const eha_plant_t *plant, size_t i, double t_s)
         return plant->load.amplitude_N[i] * sin(plant->load.omega_rad_s * t_s);
     case EHA_LOAD_CONSTANT:
         return plant->load.amplitude_N[i];
+    case EHA_LOAD_ARM2DOF:
+        return i < 2u ? plant->arm_load_N[i] : 0.0;
     case EHA_LOAD_NONE:
     default:
         return 0.0;
@@ -310,6 +473,13 @@ void eha_plant_advance(eha_plant_t *plant, double dt_s, unsigned substeps)
     }
     h_s = dt_s / (double)substeps;
     t0_s = plant->t_s;
+    if (plant->load.kind == EHA_LOAD_ARM2DOF) {
+        for (k = 0; k < substeps; ++k) {
+            arm_rk4_substep(plant, h_s);
+        }
+        plant->t_s = t0_s + dt_s;
+        return;
+    }
     /* Nodes are decoupled in the plant, so each runs its own sub-steps. Sub-step times are
      * computed from t0 (not accumulated) so the load phase does not drift. */
     for (i = 0; i < plant->n_nodes; ++i) {

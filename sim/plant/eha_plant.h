@@ -19,6 +19,8 @@
 
 #include <stddef.h>
 
+#include "arm2dof.h"
+
 #define EHA_MAX_NODES 64u
 
 typedef struct {
@@ -32,12 +34,17 @@ typedef struct {
     double stroke_max_m;
 } eha_plant_params_t;
 
-typedef enum { EHA_LOAD_NONE = 0, EHA_LOAD_SINE = 1, EHA_LOAD_CONSTANT = 2 } eha_load_kind_t;
+typedef enum { EHA_LOAD_NONE = 0, EHA_LOAD_SINE = 1, EHA_LOAD_CONSTANT = 2, EHA_LOAD_ARM2DOF = 3 } eha_load_kind_t;
 
+/* EHA_LOAD_ARM2DOF: exactly 2 nodes and end stops required. Node 0 (the paper's node 1) drives
+ * the upper arm, node 1 the forearm (sim/load/arm2dof.h). The nodes are then coupled: the plant
+ * integrates the arm's joint angles q, q' and both x3 in one RK4 step, and x1 = s(q), x2 = J q'
+ * are derived after every sub-step (docs/arm.md). m = 1/th3, K = th1/th3, b = th2/th3. */
 typedef struct {
     eha_load_kind_t kind;
     double amplitude_N[EHA_MAX_NODES]; /* sine: F_L,i = A_i sin(omega t); constant: F_L,i = A_i */
     double omega_rad_s;                /* sine only */
+    arm2dof_params_t arm;              /* arm2dof only */
 } eha_load_t;
 
 typedef struct {
@@ -49,20 +56,28 @@ typedef struct {
     double u_V[EHA_MAX_NODES];         /* held valve inputs (already clamped to +-valve_limit_V) */
     unsigned long end_stop_hits[EHA_MAX_NODES];   /* count of steps that touched an end stop */
     unsigned long pressure_limit_hits[EHA_MAX_NODES]; /* count of steps that touched the pressure bound */
+    /* arm2dof only: the arm's state and the force it exerted on each piston at t_s */
+    double q_rad[2];
+    double qd_rad_s[2];
+    double arm_load_N[2];
 } eha_plant_t;
 
 /* Returns 0 on success, -1 on invalid arguments (n_nodes == 0 or > EHA_MAX_NODES, non-positive Ap,
- * ps <= pr, valve_limit_V <= 0, bad end stops, x0 outside the physical bounds). */
+ * ps <= pr, valve_limit_V <= 0, bad end stops, x0 outside the physical bounds; for arm2dof: not 2
+ * nodes, no end stops, bad arm parameters (arm2dof_check)). For arm2dof, x0's x1 and x2 set q, q'
+ * through the inverse crank. */
 int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t *params,
                    const eha_load_t *load, const double x0[][3]);
 
 /* Holds u for node i until the next call (zero-order hold). Clamps to +-valve_limit_V. */
 void eha_plant_set_u(eha_plant_t *plant, size_t i, double u_V);
 
-/* Advances all nodes by dt_s using `substeps` classic RK4 steps (substeps >= 1), u held. */
+/* Advances all nodes by dt_s using `substeps` classic RK4 steps (substeps >= 1), u held.
+ * arm2dof: one RK4 step of the coupled state (q, q', x3_0, x3_1) per sub-step. */
 void eha_plant_advance(eha_plant_t *plant, double dt_s, unsigned substeps);
 
-/* External load force F_L of node i at time t_s [N]. */
+/* External load force F_L of node i at time t_s [N]. arm2dof: the force the arm exerted on the
+ * piston at the plant's current time (t_s is ignored). */
 double eha_plant_load_N(const eha_plant_t *plant, size_t i, double t_s);
 
 /* The right-hand side for one node (exposed for tests): dx = f(x, u, F_L). Applies the valve

@@ -1,0 +1,33 @@
+# mk/arm.mk - the 2-DOF arm load (sim/load, C++17 + Eigen 3) and its tests. docs/arm.md.
+# The object is built without exceptions and RTTI, with fixed-size Eigen matrices only, so C
+# programs link it with their usual C link line (no libstdc++); test-arm-link checks that.
+CXX      ?= g++
+EIGEN_INC := -isystem /usr/include/eigen3
+CXXWARN  := -std=c++17 -Wall -Wextra -Werror -Wconversion -Wshadow -pedantic -fno-exceptions -fno-rtti
+ARM_SRC  := sim/load/arm2dof.cpp
+ARM_HDR  := sim/load/arm2dof.h
+
+$(OBJ)/arm/arm2dof.o: $(ARM_SRC) $(ARM_HDR)
+	@mkdir -p $(@D)
+	$(CXX) $(CXXWARN) $(OPT) $(EIGEN_INC) -Isim/load -c $(ARM_SRC) -o $@
+
+$(OBJ)/arm/arm2dof_ubsan.o: $(ARM_SRC) $(ARM_HDR)
+	@mkdir -p $(@D)
+	$(CXX) $(CXXWARN) $(OPT) $(SAN) $(EIGEN_INC) -Isim/load -c $(ARM_SRC) -o $@
+
+# arm model invariants + the plant with the arm load, under UBSan
+$(BIN)/test_arm: tests/c/test_arm.c sim/plant/eha_plant.c $(OBJ)/arm/arm2dof_ubsan.o sim/plant/eha_plant.h $(ARM_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_arm.c sim/plant/eha_plant.c $(OBJ)/arm/arm2dof_ubsan.o -lm -o $@
+
+.PHONY: test-arm test-arm-link
+test-arm: $(BIN)/test_arm test-arm-link ## the arm load's invariants (energy, statics, inertia matrix)
+	$(BIN)/test_arm
+
+# the arm object must reference nothing from the C++ runtime (C link lines stay as they are)
+test-arm-link: $(OBJ)/arm/arm2dof.o
+	@if nm -u $< | grep -E ' U (_Z|__cxa|__gxx|_Unwind)'; then \
+	  echo "test-arm-link: FAIL: the arm object needs the C++ runtime"; exit 1; fi
+	@echo "test-arm-link: 1 passed, 0 failed (arm2dof.o references only C symbols)"
+
+test-c: test-arm
