@@ -170,9 +170,9 @@ $(BIN)/test_plant: tests/c/test_plant.c $(PLANT_SRC) sim/plant/eha_plant.h tests
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_plant.c $(PLANT_SRC) -lm -o $@
 
-$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) sim/sil/scenario.h sim/common/toml_lite.h tests/c/mtest.h
+$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o sim/sil/scenario.h sim/common/toml_lite.h tests/c/mtest.h
 	@mkdir -p $(BIN)
-	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_scenario.c $(SCN_SRC) -lm -o $@
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o -lm -o $@
 
 # fixed vs float, parameter path, API behaviour: both real builds, under UBSan
 $(BIN)/test_core: tests/c/test_core.c $(HOST_SRC) $(CORES_UBSAN) tests/c/mtest.h

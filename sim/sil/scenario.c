@@ -299,12 +299,14 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
 static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
                                       "valve_limit_V", "end_stops_m", "substeps", NULL};
-static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", NULL};
+static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", "link_length_m", "link_mass_kg",
+                                     "link_com_m", "link_inertia_kg_m2", "gravity_m_s2", "crank_radius_m",
+                                     "crank_anchor_m", "crank_angle_rad", "balance_q_rad", NULL};
 static const char *const k_topology[] = {"adjacency", NULL};
 static const char *const k_control[] = {"rate_hz", "consensus_rate_hz", "Kp", "poles", "P", "c", "observer", "Qd",
                                         "Md", "local_observer_gain_per_s", "linearization", "valve_limit_V",
                                         "sqrt_margin_Pa", "neighbour_delay_periods", "neighbour_timeout_s",
-                                        "delta", "k", NULL};
+                                        "delta", "k", "theta_nominal", NULL};
 static const char *const k_initial[] = {"x", NULL};
 static const char *const k_run[] = {"duration_s", NULL};
 static const char *const k_sensors[] = {"position_quantum_m", "velocity_quantum_m_s", "force_quantum_N",
@@ -413,14 +415,72 @@ static int load_topology(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
+/* [load] kind = "arm2dof": the 2-DOF arm (sim/load/arm2dof.h, docs/arm.md). Every key is optional;
+ * the defaults are the bench arm of scenarios/paper_sec5.toml. The arm's own rules (ranges, the crank
+ * fitting the stroke) are checked by arm2dof_check, the one place they live. */
+static int load_arm(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
+{
+    static const char *const S = "load";
+    static const char *const keys[8] = {"link_length_m", "link_mass_kg", "link_com_m", "link_inertia_kg_m2",
+                                        "crank_radius_m", "crank_anchor_m", "crank_angle_rad", "balance_q_rad"};
+    arm2dof_params_t *a = &s->load.arm;
+    double *dst[8];
+    const double defs[8][2] = {{0.40, 0.50}, {5.0, 5.0}, {0.20, 0.30}, {0.0666667, 0.1041667},
+                               {0.06, 0.06}, {0.20, 0.20}, {1.0471975511965976, 1.0471975511965976},
+                               {1.8627, 0.4929}};
+    const eha_plant_params_t *p = &s->plant;
+    char why[160];
+    size_t k;
+    dst[0] = a->link_length_m;
+    dst[1] = a->link_mass_kg;
+    dst[2] = a->link_com_m;
+    dst[3] = a->link_inertia_kg_m2;
+    dst[4] = a->crank_radius_m;
+    dst[5] = a->crank_anchor_m;
+    dst[6] = a->crank_angle_rad;
+    dst[7] = a->balance_q_rad;
+    if (s->n_nodes != 2u)
+        return scn_fail(c, S, "kind", "\"arm2dof\" needs exactly 2 nodes (upper arm, forearm), got %zu", s->n_nodes);
+    if (!p->has_end_stops)
+        return scn_fail(c, S, "kind", "\"arm2dof\" needs plant.end_stops_m (the stroke sets the joint limits)");
+    for (k = 0; k < 8u; k++) {
+        const tl_value_t *v = tl_get(t, keys[k]);
+        if (v == NULL) {
+            dst[k][0] = defs[k][0];
+            dst[k][1] = defs[k][1];
+        } else if (read_vector(c, S, keys[k], v, 2, "upper arm, forearm", dst[k]) != 0) {
+            return -1;
+        }
+    }
+    if (opt_number(c, t, S, "gravity_m_s2", 9.81, &a->gravity_m_s2, NULL) != 0) return -1;
+    if (arm2dof_check(a, p->stroke_min_m, p->stroke_max_m, why, sizeof why) != 0) return scn_fail(c, S, NULL, "%s", why);
+    return 0;
+}
+
 static int load_load(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
-    static const char *const kinds[] = {"none", "sine", "constant"};
+    static const char *const kinds[] = {"none", "sine", "constant", "arm2dof"};
+    static const char *const arm_keys[] = {"link_length_m", "link_mass_kg", "link_com_m", "link_inertia_kg_m2",
+                                           "gravity_m_s2", "crank_radius_m", "crank_anchor_m", "crank_angle_rad",
+                                           "balance_q_rad", NULL};
     const char *S = "load";
     const tl_value_t *v;
     size_t kind = 0;
+    size_t k;
     eha_load_t *L = &s->load;
-    if (opt_choice(c, t, S, "kind", kinds, 3, 0, &kind) != 0) return -1;
+    if (opt_choice(c, t, S, "kind", kinds, 4, 0, &kind) != 0) return -1;
+    if (kind == 3) {
+        L->kind = EHA_LOAD_ARM2DOF;
+        if (tl_get(t, "amplitude_N") != NULL)
+            return scn_fail(c, S, "amplitude_N", "not used with kind \"arm2dof\" (the arm is the load)");
+        if (tl_get(t, "omega_rad_s") != NULL)
+            return scn_fail(c, S, "omega_rad_s", "not used with kind \"arm2dof\"");
+        return load_arm(c, t, s);
+    }
+    for (k = 0; arm_keys[k] != NULL; k++) {
+        if (tl_get(t, arm_keys[k]) != NULL)
+            return scn_fail(c, S, arm_keys[k], "only used with kind \"arm2dof\", kind is \"%s\"", kinds[kind]);
+    }
     L->kind = kind == 1 ? EHA_LOAD_SINE : kind == 2 ? EHA_LOAD_CONSTANT : EHA_LOAD_NONE;
     v = tl_get(t, "amplitude_N");
     if (v == NULL && L->kind != EHA_LOAD_NONE)
@@ -550,6 +610,47 @@ static int load_control(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     s->consensus_divider = (unsigned)div;
 
     if (load_gains(c, t, s) != 0) return -1;
+
+    /* the controller's nominal theta, apart from the plant's (model mismatch): 6 numbers for every
+     * node, or one row of 6 per node; default: the plant's theta */
+    v = tl_get(t, "theta_nominal");
+    s->theta_nominal_given = v != NULL;
+    for (i = 0; i < s->n_nodes; i++) {
+        size_t j;
+        for (j = 0; j < 6; j++) s->theta_nominal[i][j] = s->plant.theta[j];
+    }
+    if (v != NULL) {
+        const int per_node = v->type == TL_ARRAY && v->n_items > 0 && v->items[0].type == TL_ARRAY;
+        if (!per_node) {
+            if (read_vector(c, S, "theta_nominal", v, 6, "theta1..theta6, or one row of 6 per node",
+                            s->theta_nominal[0]) != 0)
+                return -1;
+            for (i = 1; i < s->n_nodes; i++) memcpy(s->theta_nominal[i], s->theta_nominal[0], sizeof s->theta_nominal[0]);
+        } else {
+            if (v->n_items != s->n_nodes)
+                return scn_fail(c, S, "theta_nominal", "wrong number of rows: expected %zu (one per node), got %zu",
+                                s->n_nodes, v->n_items);
+            for (i = 0; i < s->n_nodes; i++) {
+                if (read_row(c, S, "theta_nominal", "theta_nominal", &v->items[i], i, 6, "theta1..theta6",
+                             s->theta_nominal[i]) != 0)
+                    return -1;
+            }
+        }
+        for (i = 0; i < s->n_nodes; i++) {
+            size_t j;
+            for (j = 0; j < 6; j++) {
+                if (s->theta_nominal[i][j] < 0.0)
+                    return scn_fail(c, S, "theta_nominal", "node %zu: theta%zu must be >= 0, got %g", i + 1, j + 1,
+                                    s->theta_nominal[i][j]);
+            }
+            if (!(s->theta_nominal[i][2] > 0.0))
+                return scn_fail(c, S, "theta_nominal", "node %zu: theta3 = 1/m must be > 0, got %g", i + 1,
+                                s->theta_nominal[i][2]);
+            if (!(s->theta_nominal[i][5] > 0.0))
+                return scn_fail(c, S, "theta_nominal", "node %zu: theta6 must be > 0, got %g", i + 1,
+                                s->theta_nominal[i][5]);
+        }
+    }
 
     if (opt_number(c, t, S, "c", 1.0 / s->lambda2, &s->c, &s->c_given) != 0) return -1;
     if (!(s->c > 0.0)) return scn_fail(c, S, "c", "must be > 0, got %g", s->c);

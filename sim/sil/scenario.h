@@ -49,6 +49,8 @@ typedef struct {
     unsigned neighbour_delay_periods;     /* SIL: control periods before a state reaches a neighbour, default 1 */
     double neighbour_timeout_s;           /* neighbour leaves the sum after this age, default 0.05 */
     double delta, k;                      /* LMI (14) constants, default 0.1 and 1 (design only) */
+    double theta_nominal[SCN_MAX_NODES][6]; /* per node: the controller's theta (model mismatch), default = plant.theta */
+    int theta_nominal_given;
 
     /* [initial] */
     double x0[SCN_MAX_NODES][3];          /* per node: m, m/s, N */

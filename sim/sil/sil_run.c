@@ -68,7 +68,12 @@ int sil_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, char *er
     for (k = 0; k < 6; k++) {
         static const char *const names[6] = {"plant.theta[0]", "plant.theta[1]", "plant.theta[2]",
                                               "plant.theta[3]", "plant.theta[4]", "plant.theta[5]"};
-        ITEM((mehas_param_id_t)(MEHAS_PARAM_THETA1 + k), 0, scn->plant.theta[k], names[k]);
+        static const char *const nom_names[6] = {"control.theta_nominal (theta1)", "control.theta_nominal (theta2)",
+                                                  "control.theta_nominal (theta3)", "control.theta_nominal (theta4)",
+                                                  "control.theta_nominal (theta5)", "control.theta_nominal (theta6)"};
+        /* the controller's model: control.theta_nominal, which defaults to the plant's theta */
+        ITEM((mehas_param_id_t)(MEHAS_PARAM_THETA1 + k), 0, scn->theta_nominal[i][k],
+             scn->theta_nominal_given ? nom_names[k] : names[k]);
     }
     ITEM(MEHAS_PARAM_SUPPLY_PRESSURE_PA, 0, scn->plant.supply_pressure_Pa, "plant.supply_pressure_Pa");
     ITEM(MEHAS_PARAM_PISTON_AREA_M2, 0, scn->plant.piston_area_m2, "plant.piston_area_m2");

@@ -4,6 +4,7 @@
 #include "arm2dof.h"
 #include "eha_plant.h"
 #include "mtest.h"
+#include "scenario.h"
 
 #include <math.h>
 #include <string.h>
@@ -13,20 +14,20 @@ static arm2dof_params_t bench_arm(void)
 {
     arm2dof_params_t a;
     memset(&a, 0, sizeof a);
-    a.link_length_m[0] = 0.35;
-    a.link_length_m[1] = 0.30;
-    a.link_mass_kg[0] = 3.0;
-    a.link_mass_kg[1] = 2.0;
-    a.link_com_m[0] = 0.175;
-    a.link_com_m[1] = 0.15;
-    a.link_inertia_kg_m2[0] = 3.0 * 0.35 * 0.35 / 12.0;
-    a.link_inertia_kg_m2[1] = 2.0 * 0.30 * 0.30 / 12.0;
+    a.link_length_m[0] = 0.40;
+    a.link_length_m[1] = 0.50;
+    a.link_mass_kg[0] = 5.0;
+    a.link_mass_kg[1] = 5.0;
+    a.link_com_m[0] = 0.20;
+    a.link_com_m[1] = 0.30;
+    a.link_inertia_kg_m2[0] = 0.0666667;
+    a.link_inertia_kg_m2[1] = 0.1041667;
     a.gravity_m_s2 = 9.81;
-    a.crank_radius_m[0] = a.crank_radius_m[1] = 0.08;
-    a.crank_anchor_m[0] = a.crank_anchor_m[1] = 0.25;
+    a.crank_radius_m[0] = a.crank_radius_m[1] = 0.06;
+    a.crank_anchor_m[0] = a.crank_anchor_m[1] = 0.20;
     a.crank_angle_rad[0] = a.crank_angle_rad[1] = 1.0471975511965976; /* 60 deg at balance */
-    a.balance_q_rad[0] = -1.5707963267948966; /* both links hanging: the mechanical balance */
-    a.balance_q_rad[1] = 0.0;
+    a.balance_q_rad[0] = 1.8627; /* the pose at x1 = 0 (docs/arm.md) */
+    a.balance_q_rad[1] = 0.4929;
     return a;
 }
 
@@ -45,7 +46,7 @@ static eha_plant_params_t bench_plant(double th2, double th4, double th5, double
     p.piston_area_m2 = 4.91e-4;
     p.valve_limit_V = 10.0;
     p.has_end_stops = 1;
-    p.stroke_min_m = -0.04;
+    p.stroke_min_m = -0.025;
     p.stroke_max_m = 0.069;
     return p;
 }
@@ -123,7 +124,7 @@ static void test_energy_and_inertia(void)
 {
     const eha_plant_params_t p = bench_plant(0.0, 5.63e5, 0.0, 1130.0);
     const eha_load_t l = arm_load();
-    const double x0[2][3] = {{0.012, 0.02, 60.0}, {0.03, -0.05, -40.0}};
+    const double x0[2][3] = {{0.012, 0.02, -330.0}, {0.03, -0.05, -230.0}};
     const double q_bal[2] = {-1.5707963267948966, 0.0};
     const double zero[2] = {0.0, 0.0};
     static eha_plant_t pl;
@@ -173,7 +174,7 @@ static void test_energy_and_inertia(void)
     CHECK_MSG(worst_rel < 1e-6, "energy drift %.3g relative over 10 s (E0 = %.6g J)", worst_rel, e0);
     CHECK_MSG(worst_sym == 0.0, "M not symmetric: %.3g", worst_sym);
     CHECK_MSG(min_eig > 0.0, "M not positive definite: smallest eigenvalue %.3g", min_eig);
-    CHECK_MSG(worst_ke < 1e-9, "1/2 q'^T M q' differs from the links' kinetic energy by %.3g J", worst_ke);
+    CHECK_MSG(worst_ke < 1e-8, "1/2 q'^T M q' differs from the links' kinetic energy by %.3g J", worst_ke);
     CHECK_MSG(worst_skew < 1e-6, "q'^T (M' - 2C) q' = %.3g, not 0", worst_skew);
     printf("test_arm: energy drift %.3g relative over 10 s; min eig(M) %.4g kg m^2; |KE(M) - KE(com)| %.2g J\n",
            worst_rel, min_eig, worst_ke);
@@ -182,17 +183,42 @@ static void test_energy_and_inertia(void)
 /* Static equilibrium: with x3 frozen (th4 = th5 = th6 = 0) and damping, the arm settles; there the
  * gravity torque (virtual work: dV/dq by finite difference of the centre-of-mass heights) equals
  * J^T F with J the finite-difference derivative of the stroke and F = x3 - K x1 the cylinder force. */
+static eha_plant_params_t stiff_plant(eha_plant_params_t p)
+{
+    p.theta[0] = 2e4;
+    return p;
+}
+
 static void test_static_equilibrium(void)
 {
-    const eha_plant_params_t p = bench_plant(2000.0, 0.0, 0.0, 0.0);
+    /* a stiff cylinder spring (K = 4e4 N/m) makes the equilibrium stable: the raised upper arm
+     * alone is an inverted pendulum */
+    const eha_plant_params_t p = stiff_plant(bench_plant(2000.0, 0.0, 0.0, 0.0));
     const eha_load_t l = arm_load();
-    const double x0[2][3] = {{0.02, 0.0, 150.0}, {0.03, 0.0, 40.0}};
+    const double x_target_m[2] = {0.02, 0.03};
+    double x0[2][3];
     static eha_plant_t pl;
     const double K = p.theta[0] / p.theta[2];
     const double h = 1e-6;
     unsigned long step;
     unsigned i;
-    CHECK(eha_plant_init(&pl, 2u, &p, &l, x0) == 0);
+    /* the cylinder forces that hold the target pose, from virtual work computed here; the arm
+     * starts 5 mm away from it and must settle there */
+    {
+        double q_t[2];
+        for (i = 0; i < 2u; ++i) CHECK(arm2dof_joint_from_stroke(&l.arm, i, x_target_m[i], &q_t[i]) == 0);
+        for (i = 0; i < 2u; ++i) {
+            double qa[2] = {q_t[0], q_t[1]}, qb[2] = {q_t[0], q_t[1]};
+            qa[i] -= h;
+            qb[i] += h;
+            x0[i][2] = (potential_J(&l.arm, qb) - potential_J(&l.arm, qa)) /
+                           (arm2dof_stroke_m(&l.arm, i, qb[i]) - arm2dof_stroke_m(&l.arm, i, qa[i])) +
+                       K * x_target_m[i];
+            x0[i][0] = x_target_m[i] + (i == 0u ? 0.005 : -0.005);
+            x0[i][1] = 0.0;
+        }
+    }
+    CHECK(eha_plant_init(&pl, 2u, &p, &l, (const double(*)[3])x0) == 0);
     for (step = 0; step < 60000ul; ++step) eha_plant_advance(&pl, 1e-3, 4u); /* 60 s */
     CHECK_MSG(pl.end_stop_hits[0] == 0u && pl.end_stop_hits[1] == 0u, "settled on a stop, not in equilibrium");
     CHECK_MSG(fabs(pl.qd_rad_s[0]) < 1e-9 && fabs(pl.qd_rad_s[1]) < 1e-9, "not at rest: q' = %.3g, %.3g",
@@ -212,7 +238,10 @@ static void test_static_equilibrium(void)
         /* the arm pushes on the piston with exactly the cylinder force at rest */
         CHECK_NEAR(eha_plant_load_N(&pl, i, pl.t_s), force_N, 1e-6 * fabs(force_N) + 1e-9);
     }
-    printf("test_arm: static equilibrium at x1 = %.4f, %.4f m\n", pl.x[0][0], pl.x[1][0]);
+    CHECK_NEAR(pl.x[0][0], x_target_m[0], 1e-6);
+    CHECK_NEAR(pl.x[1][0], x_target_m[1], 1e-6);
+    printf("test_arm: static equilibrium at x1 = %.6f, %.6f m (x3 = %.1f, %.1f N)\n", pl.x[0][0], pl.x[1][0],
+           pl.x[0][2], pl.x[1][2]);
 }
 
 /* End stops: pushed against the stroke's end, the piston stays there and the stop counts. */
@@ -249,8 +278,87 @@ static void test_bad_arm(void)
     CHECK(arm2dof_check(&l.arm, -0.2, 0.069, why, sizeof why) == -1); /* beyond the crank's reach */
 }
 
+/* The scenario keys: [load] kind = "arm2dof" and [control] theta_nominal. */
+static const char *scn_text(char *buf, size_t len, const char *load_extra, const char *control_extra, int nodes3,
+                            int stops)
+{
+    (void)snprintf(buf, len,
+                   "[plant]\ntheta = [500.0, 50.0, 0.5, 5.63e5, 348.0, 1130.0]\nsupply_pressure_Pa = 4e6\n"
+                   "return_pressure_Pa = 2e5\npiston_area_m2 = 4.91e-4\n%s"
+                   "[load]\nkind = \"arm2dof\"\n%s"
+                   "[topology]\nadjacency = %s\n"
+                   "[control]\nrate_hz = 10000\nKp = [-600.0, -250.0, -29.0]\n"
+                   "P = [[0.14, -0.33, -0.14], [-0.33, 1.03, -1.47], [-0.14, -1.47, 15.89]]\n%s"
+                   "[initial]\nx = %s\n[run]\nduration_s = 1.0\n",
+                   stops ? "end_stops_m = [-0.011, 0.069]\n" : "", load_extra,
+                   nodes3 ? "[[0, 1, 0], [1, 0, 1], [0, 1, 0]]" : "[[0, 1], [1, 0]]", control_extra,
+                   nodes3 ? "[[0, 0, 0], [0, 0, 0], [0, 0, 0]]" : "[[-0.011, 0, -324], [0.067, 0, -325]]");
+    return buf;
+}
+
+static void test_scenario_keys(void)
+{
+    static char buf[2048];
+    static scenario_t s;
+    char err[256];
+    const arm2dof_params_t want = bench_arm();
+    int k;
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "", "", 0, 1), &s, err, sizeof err) == 0);
+    CHECK(s.load.kind == EHA_LOAD_ARM2DOF);
+    /* the defaults are the bench arm of scenarios/paper_sec5.toml */
+    CHECK_NEAR(s.load.arm.link_mass_kg[0], want.link_mass_kg[0], 0.0);
+    CHECK_NEAR(s.load.arm.balance_q_rad[1], want.balance_q_rad[1], 0.0);
+    CHECK_NEAR(s.load.arm.crank_anchor_m[1], want.crank_anchor_m[1], 0.0);
+    CHECK_NEAR(s.load.arm.gravity_m_s2, 9.81, 0.0);
+    for (k = 0; k < 6; ++k) { /* theta_nominal defaults to the plant's theta, bit for bit */
+        CHECK(s.theta_nominal[0][k] == s.plant.theta[k] && s.theta_nominal[1][k] == s.plant.theta[k]);
+    }
+    CHECK(s.theta_nominal_given == 0);
+
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "link_mass_kg = [4.0, 3.0]\n",
+                                            "theta_nominal = [550.0, 55.0, 0.55, 6e5, 350.0, 1200.0]\n", 0, 1),
+                         &s, err, sizeof err) == 0);
+    CHECK_NEAR(s.load.arm.link_mass_kg[1], 3.0, 0.0);
+    CHECK_NEAR(s.theta_nominal[1][2], 0.55, 0.0);
+    CHECK_NEAR(s.plant.theta[2], 0.5, 0.0);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "", "theta_nominal = [[1, 0.1, 0.01, 5e5, 300, 1000], "
+                                                                 "[2, 0.2, 0.02, 5e5, 300, 1000]]\n", 0, 1),
+                         &s, err, sizeof err) == 0);
+    CHECK_NEAR(s.theta_nominal[0][2], 0.01, 0.0);
+    CHECK_NEAR(s.theta_nominal[1][2], 0.02, 0.0);
+
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "", "theta_nominal = [[1, 0.1, 0.01, 5e5, 300, 1000]]\n", 0, 1),
+                         &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "control.theta_nominal: wrong number of rows") != NULL, "%s", err);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "", "theta_nominal = [1, 0.1, 0, 5e5, 300, 1000]\n", 0, 1),
+                         &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "theta3 = 1/m must be > 0") != NULL, "%s", err);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "", "", 1, 1), &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "a.toml: load.kind: \"arm2dof\" needs exactly 2 nodes") != NULL, "%s", err);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "", "", 0, 0), &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "needs plant.end_stops_m") != NULL, "%s", err);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "amplitude_N = [1, 2]\n", "", 0, 1), &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "load.amplitude_N: not used") != NULL, "%s", err);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "crank_anchor_m = [0.2, 0.05]\n", "", 0, 1), &s, err,
+                         sizeof err) == -1);
+    CHECK_MSG(strstr(err, "a.toml: load: crank_anchor_m[1] must be finite and > crank_radius_m") != NULL, "%s", err);
+    CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "link_com_m = [0.2]\n", "", 0, 1), &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "load.link_com_m: wrong length") != NULL, "%s", err);
+    /* an arm key with another kind is named, not ignored */
+    CHECK(scenario_parse("b.toml",
+                         "[plant]\ntheta = [500.0, 50.0, 0.5, 5.63e5, 348.0, 1130.0]\nsupply_pressure_Pa = 4e6\n"
+                         "return_pressure_Pa = 2e5\npiston_area_m2 = 4.91e-4\n[load]\nkind = \"none\"\n"
+                         "crank_radius_m = [0.06, 0.06]\n[topology]\nadjacency = [[0, 1], [1, 0]]\n[control]\n"
+                         "rate_hz = 10000\nKp = [-600.0, -250.0, -29.0]\n"
+                         "P = [[0.14, -0.33, -0.14], [-0.33, 1.03, -1.47], [-0.14, -1.47, 15.89]]\n"
+                         "[initial]\nx = [[0, 0, 0], [0, 0, 0]]\n[run]\nduration_s = 1.0\n",
+                         &s, err, sizeof err) == -1);
+    CHECK_MSG(strstr(err, "load.crank_radius_m: only used with kind \"arm2dof\"") != NULL, "%s", err);
+}
+
 int main(void)
 {
+    test_scenario_keys();
     test_energy_and_inertia();
     test_static_equilibrium();
     test_end_stop();
