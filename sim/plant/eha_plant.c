@@ -31,6 +31,32 @@ static double clamp_u_V(const eha_plant_params_t *p, double u_V)
     return u_V;
 }
 
+/* The DAC: mid-tread quantization of the clamped command to 2*limit/2^bits, kept inside the limit. */
+static double dac_V(const eha_plant_params_t *p, double u_V)
+{
+    double step_V;
+    double q_V;
+    if (p->valve_dac_bits == 0u) {
+        return u_V;
+    }
+    step_V = 2.0 * p->valve_limit_V / ldexp(1.0, (int)p->valve_dac_bits);
+    q_V = step_V * floor(u_V / step_V + 0.5);
+    /* two's-complement codes: -limit .. limit - step */
+    if (q_V > p->valve_limit_V - step_V) q_V = p->valve_limit_V - step_V;
+    if (q_V < -p->valve_limit_V) q_V = -p->valve_limit_V;
+    return q_V;
+}
+
+/* The spool of node i after dt_s of its first-order lag toward the held command (exact solution). */
+static double spool_after_V(const eha_plant_t *plant, size_t i, double dt_s)
+{
+    const double tau_s = plant->p.spool_time_constant_s;
+    if (!(tau_s > 0.0)) {
+        return plant->u_V[i];
+    }
+    return plant->u_V[i] + (plant->spool_V[i] - plant->u_V[i]) * exp(-dt_s / tau_s);
+}
+
 /* sgn(0) = 0, as in the paper: with u = 0 there is no flow term at all. */
 static double sgn(double v)
 {
@@ -108,6 +134,12 @@ static int params_valid(const eha_plant_params_t *p)
             return 0;
         }
     }
+    if (p->valve_dac_bits == 1u || p->valve_dac_bits > 24u) {
+        return 0;
+    }
+    if (!(p->spool_time_constant_s >= 0.0) || !isfinite(p->spool_time_constant_s)) {
+        return 0;
+    }
     return 1;
 }
 
@@ -158,7 +190,8 @@ typedef struct {
     double load_N[2];
 } arm_flags_t;
 
-static void arm_deriv(const eha_plant_t *plant, const double y[ARM_NY], double dy[ARM_NY], arm_flags_t *fl)
+static void arm_deriv(const eha_plant_t *plant, const double y[ARM_NY], const double u_V[2], double dy[ARM_NY],
+                      arm_flags_t *fl)
 {
     const eha_plant_params_t *p = &plant->p;
     const arm2dof_params_t *arm = &plant->load.arm;
@@ -200,7 +233,7 @@ static void arm_deriv(const eha_plant_t *plant, const double y[ARM_NY], double d
         double dx[3];
         deriv_flags_t flags;
         /* x3' and the pressure bound exactly as for any other load, with F_L from the arm */
-        deriv_impl(p, x[i], plant->u_V[i], fl->load_N[i], dx, &flags);
+        deriv_impl(p, x[i], u_V[i], fl->load_N[i], dx, &flags);
         dy[i] = locked[i] ? 0.0 : y[2u + i];
         dy[2u + i] = qdd[i];
         dy[4u + i] = dx[2];
@@ -221,7 +254,7 @@ static void arm_sync(eha_plant_t *plant)
         y[2u + i] = plant->qd_rad_s[i];
         y[4u + i] = plant->x[i][2];
     }
-    arm_deriv(plant, y, dy, &fl);
+    arm_deriv(plant, y, plant->spool_V, dy, &fl);
     for (i = 0; i < 2u; ++i) {
         plant->x[i][0] = arm2dof_stroke_m(&plant->load.arm, i, plant->q_rad[i]);
         plant->x[i][1] = arm2dof_stroke_jac_m(&plant->load.arm, i, plant->q_rad[i]) * plant->qd_rad_s[i];
@@ -234,6 +267,7 @@ static void arm_rk4_substep(eha_plant_t *plant, double h_s)
     const eha_plant_params_t *p = &plant->p;
     const double bound_N = pressure_bound_N(p);
     double y[ARM_NY], ys[ARM_NY], k1[ARM_NY], k2[ARM_NY], k3[ARM_NY], k4[ARM_NY];
+    double u0_V[2], um_V[2], ue_V[2];
     arm_flags_t fl_start, fl_stage;
     unsigned i;
     unsigned k;
@@ -243,13 +277,19 @@ static void arm_rk4_substep(eha_plant_t *plant, double h_s)
         y[2u + i] = plant->qd_rad_s[i];
         y[4u + i] = plant->x[i][2];
     }
-    arm_deriv(plant, y, k1, &fl_start);
+    for (i = 0; i < 2u; ++i) {
+        u0_V[i] = spool_after_V(plant, i, 0.0);
+        um_V[i] = spool_after_V(plant, i, 0.5 * h_s);
+        ue_V[i] = spool_after_V(plant, i, h_s);
+    }
+    arm_deriv(plant, y, u0_V, k1, &fl_start);
     for (k = 0; k < ARM_NY; ++k) ys[k] = y[k] + 0.5 * h_s * k1[k];
-    arm_deriv(plant, ys, k2, &fl_stage);
+    arm_deriv(plant, ys, um_V, k2, &fl_stage);
     for (k = 0; k < ARM_NY; ++k) ys[k] = y[k] + 0.5 * h_s * k2[k];
-    arm_deriv(plant, ys, k3, &fl_stage);
+    arm_deriv(plant, ys, um_V, k3, &fl_stage);
     for (k = 0; k < ARM_NY; ++k) ys[k] = y[k] + h_s * k3[k];
-    arm_deriv(plant, ys, k4, &fl_stage);
+    arm_deriv(plant, ys, ue_V, k4, &fl_stage);
+    for (i = 0; i < 2u; ++i) plant->spool_V[i] = ue_V[i];
     for (k = 0; k < ARM_NY; ++k) y[k] += h_s / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
 
     for (i = 0; i < 2u; ++i) {
@@ -344,6 +384,7 @@ int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t 
             plant->x[i][k] = (x0 != NULL && i < n_nodes) ? x0[i][k] : 0.0;
         }
         plant->u_V[i] = 0.0;
+        plant->spool_V[i] = 0.0;
         plant->end_stop_hits[i] = 0u;
         plant->pressure_limit_hits[i] = 0u;
     }
@@ -363,7 +404,10 @@ void eha_plant_set_u(eha_plant_t *plant, size_t i, double u_V)
     if (plant == NULL || i >= plant->n_nodes) {
         return;
     }
-    plant->u_V[i] = clamp_u_V(&plant->p, u_V);
+    plant->u_V[i] = dac_V(&plant->p, clamp_u_V(&plant->p, u_V));
+    if (!(plant->p.spool_time_constant_s > 0.0)) {
+        plant->spool_V[i] = plant->u_V[i];
+    }
 }
 
 double eha_plant_load_N(const eha_plant_t *plant, size_t i, double t_s)
@@ -388,7 +432,10 @@ double eha_plant_load_N(const eha_plant_t *plant, size_t i, double t_s)
 static void rk4_substep(eha_plant_t *plant, size_t i, double t_s, double h_s)
 {
     const eha_plant_params_t *p = &plant->p;
-    const double u_V = plant->u_V[i];
+    /* the spool at the stage times (all equal to the held command without a spool lag) */
+    const double u_V = spool_after_V(plant, i, 0.0);
+    const double u_mid_V = spool_after_V(plant, i, 0.5 * h_s);
+    const double u_end_V = spool_after_V(plant, i, h_s);
     double *x = plant->x[i];
     double k1[3], k2[3], k3[3], k4[3], xs[3];
     deriv_flags_t flags_start, flags_stage;
@@ -405,15 +452,16 @@ static void rk4_substep(eha_plant_t *plant, size_t i, double t_s, double h_s)
     for (k = 0; k < 3u; ++k) {
         xs[k] = x[k] + 0.5 * h_s * k1[k];
     }
-    deriv_impl(p, xs, u_V, load_mid_N, k2, &flags_stage);
+    deriv_impl(p, xs, u_mid_V, load_mid_N, k2, &flags_stage);
     for (k = 0; k < 3u; ++k) {
         xs[k] = x[k] + 0.5 * h_s * k2[k];
     }
-    deriv_impl(p, xs, u_V, load_mid_N, k3, &flags_stage);
+    deriv_impl(p, xs, u_mid_V, load_mid_N, k3, &flags_stage);
     for (k = 0; k < 3u; ++k) {
         xs[k] = x[k] + h_s * k3[k];
     }
-    deriv_impl(p, xs, u_V, load_end_N, k4, &flags_stage);
+    deriv_impl(p, xs, u_end_V, load_end_N, k4, &flags_stage);
+    plant->spool_V[i] = u_end_V;
     for (k = 0; k < 3u; ++k) {
         x[k] += h_s / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
     }

@@ -32,6 +32,12 @@ typedef struct {
     int has_end_stops;          /* 0 = no end stops */
     double stroke_min_m;        /* with has_end_stops: stroke_min_m < stroke_max_m */
     double stroke_max_m;
+    /* The valve's drive as a bench has it (0 = ideal, the default, which reproduces the plain model):
+     * the command goes through a DAC of valve_dac_bits on +-valve_limit_V (mid-tread, step
+     * 2*valve_limit_V / 2^bits), and the spool follows the DAC's output as a first-order lag with
+     * time constant spool_time_constant_s (exact exponential within each RK4 sub-step). */
+    unsigned valve_dac_bits;        /* 0 (ideal) or 2..24 */
+    double spool_time_constant_s;   /* 0 (ideal) or > 0 */
 } eha_plant_params_t;
 
 typedef enum { EHA_LOAD_NONE = 0, EHA_LOAD_SINE = 1, EHA_LOAD_CONSTANT = 2, EHA_LOAD_ARM2DOF = 3 } eha_load_kind_t;
@@ -53,7 +59,8 @@ typedef struct {
     eha_load_t load;
     double t_s;                        /* plant time */
     double x[EHA_MAX_NODES][3];        /* states, SI */
-    double u_V[EHA_MAX_NODES];         /* held valve inputs (already clamped to +-valve_limit_V) */
+    double u_V[EHA_MAX_NODES];         /* held valve inputs (clamped to +-valve_limit_V, through the DAC) */
+    double spool_V[EHA_MAX_NODES];     /* the spool's position in volts (== u_V without a spool lag) */
     unsigned long end_stop_hits[EHA_MAX_NODES];   /* count of steps that touched an end stop */
     unsigned long pressure_limit_hits[EHA_MAX_NODES]; /* count of steps that touched the pressure bound */
     /* arm2dof only: the arm's state and the force it exerted on each piston at t_s */
@@ -69,7 +76,8 @@ typedef struct {
 int eha_plant_init(eha_plant_t *plant, size_t n_nodes, const eha_plant_params_t *params,
                    const eha_load_t *load, const double x0[][3]);
 
-/* Holds u for node i until the next call (zero-order hold). Clamps to +-valve_limit_V. */
+/* Holds u for node i until the next call (zero-order hold). Clamps to +-valve_limit_V, then
+ * quantizes to the DAC's step (valve_dac_bits > 0). */
 void eha_plant_set_u(eha_plant_t *plant, size_t i, double u_V);
 
 /* Advances all nodes by dt_s using `substeps` classic RK4 steps (substeps >= 1), u held.

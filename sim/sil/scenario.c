@@ -298,7 +298,8 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
 
 static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
-                                      "valve_limit_V", "end_stops_m", "substeps", NULL};
+                                      "valve_limit_V", "end_stops_m", "substeps", "valve_dac_bits",
+                                      "spool_time_constant_s", NULL};
 static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", "link_length_m", "link_mass_kg",
                                      "link_com_m", "link_inertia_kg_m2", "gravity_m_s2", "crank_radius_m",
                                      "crank_anchor_m", "crank_angle_rad", "balance_q_rad", NULL};
@@ -353,6 +354,13 @@ static int load_plant(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
         p->stroke_min_m = es[0];
         p->stroke_max_m = es[1];
     }
+    /* the valve's drive: DAC resolution and spool lag; 0 = ideal (the default) */
+    if (opt_uint(c, t, S, "valve_dac_bits", 0u, 0u, 24u, &p->valve_dac_bits) != 0) return -1;
+    if (p->valve_dac_bits == 1u)
+        return scn_fail(c, S, "valve_dac_bits", "must be 0 (ideal) or 2..24, got 1");
+    if (opt_number(c, t, S, "spool_time_constant_s", 0.0, &p->spool_time_constant_s, NULL) != 0) return -1;
+    if (!(p->spool_time_constant_s >= 0.0))
+        return scn_fail(c, S, "spool_time_constant_s", "must be >= 0 (0 = ideal), got %g", p->spool_time_constant_s);
     return opt_uint(c, t, S, "substeps", 4u, 1u, SCN_MAX_SUBSTEPS, &s->plant_substeps);
 }
 

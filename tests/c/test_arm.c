@@ -356,9 +356,60 @@ static void test_scenario_keys(void)
     CHECK_MSG(strstr(err, "load.crank_radius_m: only used with kind \"arm2dof\"") != NULL, "%s", err);
 }
 
+/* The valve's drive: DAC quantization on +-valve_limit_V and the spool's first-order lag. */
+static void test_valve_drive(void)
+{
+    eha_plant_params_t p = bench_plant(50.0, 5.63e5, 348.0, 1130.0);
+    const double x0[2][3] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
+    const double step_V = 20.0 / 4096.0;
+    static eha_plant_t pl, ideal;
+    p.has_end_stops = 0;
+    p.valve_dac_bits = 12u;
+    CHECK(eha_plant_init(&pl, 2u, &p, NULL, x0) == 0);
+    eha_plant_set_u(&pl, 0, 0.0031);
+    CHECK_NEAR(pl.u_V[0], step_V, 0.0);       /* 0.0031 V is nearer one step (4.88 mV) than zero */
+    eha_plant_set_u(&pl, 0, 0.0024);
+    CHECK_NEAR(pl.u_V[0], 0.0, 0.0);
+    eha_plant_set_u(&pl, 0, -1.2345);
+    CHECK_NEAR(pl.u_V[0], -253.0 * step_V, 0.0);
+    eha_plant_set_u(&pl, 0, 12.0);
+    CHECK_NEAR(pl.u_V[0], 10.0 - step_V, 0.0); /* two's-complement codes end one step short of +10 V */
+    eha_plant_set_u(&pl, 0, -12.0);
+    CHECK_NEAR(pl.u_V[0], -10.0, 0.0);
+    p.valve_dac_bits = 1u;
+    CHECK(eha_plant_init(&pl, 2u, &p, NULL, x0) == -1);
+
+    /* spool: tau = 5 ms; after one time constant the spool is at 1 - 1/e of a step command */
+    p.valve_dac_bits = 0u;
+    p.spool_time_constant_s = 0.005;
+    CHECK(eha_plant_init(&pl, 2u, &p, NULL, x0) == 0);
+    p.spool_time_constant_s = 0.0;
+    CHECK(eha_plant_init(&ideal, 2u, &p, NULL, x0) == 0);
+    eha_plant_set_u(&pl, 0, 1.0);
+    eha_plant_set_u(&ideal, 0, 1.0);
+    eha_plant_advance(&pl, 0.0025, 4u);
+    eha_plant_advance(&pl, 0.0025, 3u);
+    eha_plant_advance(&ideal, 0.005, 4u);
+    CHECK_NEAR(pl.spool_V[0], 1.0 - exp(-1.0), 1e-12);
+    CHECK_NEAR(ideal.spool_V[0], 1.0, 0.0);
+    /* the lagging spool lets less oil in: over the first 0.5 ms (0.1 tau) the flow integral is
+     * (t - tau (1 - e^(-t/tau))) / t = 4.8 % of the ideal valve's */
+    p.spool_time_constant_s = 0.005;
+    CHECK(eha_plant_init(&pl, 2u, &p, NULL, x0) == 0);
+    p.spool_time_constant_s = 0.0;
+    CHECK(eha_plant_init(&ideal, 2u, &p, NULL, x0) == 0);
+    eha_plant_set_u(&pl, 0, 1.0);
+    eha_plant_set_u(&ideal, 0, 1.0);
+    eha_plant_advance(&pl, 0.0005, 4u);
+    eha_plant_advance(&ideal, 0.0005, 4u);
+    CHECK_MSG(pl.x[0][2] > 0.03 * ideal.x[0][2] && pl.x[0][2] < 0.07 * ideal.x[0][2],
+              "x3 %.6g N with the lag, %.6g N without", pl.x[0][2], ideal.x[0][2]);
+}
+
 int main(void)
 {
     test_scenario_keys();
+    test_valve_drive();
     test_energy_and_inertia();
     test_static_equilibrium();
     test_end_stop();
