@@ -31,3 +31,32 @@ test-arm-link: $(OBJ)/arm/arm2dof.o
 	@echo "test-arm-link: 1 passed, 0 failed (arm2dof.o references only C symbols)"
 
 test-c: test-arm
+
+# ---- the velocity estimator: a self-contained firmware unit (integer only in every build) ------
+VEL_SRC := firmware/core/src/mehas_vel_est.c
+VEL_HDR := firmware/core/include/mehas/mehas_vel_est.h
+
+$(BIN)/test_vel_est: tests/c/test_vel_est.c $(VEL_SRC) $(VEL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_vel_est.c $(VEL_SRC) -lm -o $@
+
+.PHONY: test-vel-est test-vel-cross
+test-vel-est: $(BIN)/test_vel_est ## the velocity estimator against its error bounds
+	$(BIN)/test_vel_est
+test-c: test-vel-est
+
+# cross-compiled for the M0+ (no FPU) and the M4F: no floating-point symbol, no FPU instruction
+$(BUILD)/arm/vel/m0plus_vel_est.o: $(VEL_SRC) $(VEL_HDR)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_WARN) $(M0_FLAGS) $(CROSS_INC) -c $(VEL_SRC) -o $@
+$(BUILD)/arm/vel/m4f_vel_est.o: $(VEL_SRC) $(VEL_HDR)
+	@mkdir -p $(@D)
+	$(ARM_CC) $(ARM_WARN) $(M4_FLAGS) $(CROSS_INC) -c $(VEL_SRC) -o $@
+test-vel-cross: $(BUILD)/arm/vel/m0plus_vel_est.o $(BUILD)/arm/vel/m4f_vel_est.o
+	@for o in $^; do \
+	  if $(ARM_NM) $$o | grep -E ' U (__aeabi_[fd]|__aeabi_[ui]2[fd]|__aeabi_[fd]2|__(add|sub|mul|div)[sd]f3|__float|__fix|__extend|__trunc|sqrtf?|fabs)'; then \
+	    echo "test-vel-cross: FAIL: floating-point symbols in $$o"; exit 1; fi; \
+	  if arm-none-eabi-objdump -d $$o | grep -qE '\bv[a-z]+\.f'; then echo "test-vel-cross: FAIL: FPU instructions in $$o"; exit 1; fi; \
+	done
+	@echo "test-vel-cross: 1 passed, 0 failed (velocity estimator: integer only on M0+ and M4F)"
+test-cross: test-vel-cross
