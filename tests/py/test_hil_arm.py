@@ -1,0 +1,34 @@
+"""HIL == SIL bit for bit with the 2-DOF arm load (scenarios/paper_sec5.toml, docs/arm.md): the
+emulator and SIL link the same plant, so the coupled arm, the DAC and the spool lag must give the
+same truth over the user-space bus (private network namespace), every column of every row."""
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+import hil
+from harness import REPO_ROOT
+from test_hil_udp import EXACT, EXACT_EMU, assert_identical
+
+
+def sec5(observer: str, duration_s: float, **plant) -> dict:
+    with (REPO_ROOT / "scenarios" / "paper_sec5.toml").open("rb") as fh:
+        scn = tomllib.load(fh)
+    scn["control"]["observer"] = observer
+    scn["run"]["duration_s"] = duration_s
+    scn["plant"].update(plant)
+    return scn
+
+
+@pytest.mark.parametrize("numeric", ["float", "fixed"])
+@pytest.mark.parametrize("case", ["paper", "local_dac_spool"])
+def test_hil_matches_sil_with_the_arm(case, numeric, sil, tmp_path, metric):
+    hil.require_netns()
+    scn = sec5("paper", 1.0) if case == "paper" else sec5("local", 1.0, valve_dac_bits=16,
+                                                          spool_time_constant_s=0.002)
+    res = hil.run_bench(scn, tmp_path, numeric=numeric, emu_args=EXACT_EMU)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    ref = sil.run(scn, numeric=numeric, extra_args=EXACT)
+    metric(f"arm {case}/{numeric} HIL vs SIL", int((res.run.data != ref.data).sum()), "values differing")
+    assert_identical(res.run, ref)
