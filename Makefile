@@ -20,7 +20,7 @@ INC     := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmw
 
 CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
-PLANT_SRC := sim/plant/eha_plant.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
+PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
 SCN_SRC   := sim/sil/scenario.c sim/common/toml_lite.c
 HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
 SIL_LIB   := sim/sil/sil_run.c firmware/proto/mehas_proto.c

@@ -29,6 +29,7 @@
 #include "mehas_truth_t.h"
 
 #include "eha_plant.h"
+#include "eha_sensors.h"
 #include "mehas_bus.h"
 #include "mehas_proto.h"
 #include "scenario.h"
@@ -59,8 +60,8 @@ typedef struct {
     uint16_t run_id;
     uint32_t t0_tick;
     int start_seen;
-    /* sensor model */
-    uint64_t rng;
+    /* sensor model (sim/plant/eha_sensors.h, shared with SIL) */
+    eha_sensors_t sens;
     uint32_t tx_errors, dropped_nodes;
     int follow_stop;        /* --wait-start: a STOP from the supervisor ends the run */
     double meas[MAXN][3];   /* the sensor samples sent this period (after the sensor model) */
@@ -72,28 +73,6 @@ static int any_running(emu_t *e)
     for (i = 0; i < e->scn.n_nodes; i++)
         if (e->state[i] == MEHAS_NODE_RUNNING && !e->dead[i]) return 1;
     return 0;
-}
-
-static double gauss(emu_t *e)
-{
-    /* xorshift64* + Box-Muller: deterministic for a given seed */
-    double u1, u2;
-    e->rng ^= e->rng >> 12;
-    e->rng ^= e->rng << 25;
-    e->rng ^= e->rng >> 27;
-    u1 = ((double)((e->rng * 0x2545F4914F6CDD1Dull) >> 11) + 1.0) / 9007199254740993.0;
-    e->rng ^= e->rng >> 12;
-    e->rng ^= e->rng << 25;
-    e->rng ^= e->rng >> 27;
-    u2 = (double)((e->rng * 0x2545F4914F6CDD1Dull) >> 11) / 9007199254740992.0;
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
-
-static double sensor_model(emu_t *e, double x, int ch)
-{
-    if (e->scn.sensor_noise[ch] > 0.0) x += e->scn.sensor_noise[ch] * gauss(e);
-    if (e->scn.sensor_quantum[ch] > 0.0) x = e->scn.sensor_quantum[ch] * floor(x / e->scn.sensor_quantum[ch] + 0.5);
-    return x;
 }
 
 static int32_t q(double v, int qf)
@@ -351,9 +330,7 @@ static void send_sensors(emu_t *e, size_t i, uint8_t ctr)
 {
     mehas_sensors_t s;
     mehas_frame_t f;
-    e->meas[i][0] = sensor_model(e, e->plant.x[i][0], 0);
-    e->meas[i][1] = sensor_model(e, e->plant.x[i][1], 1);
-    e->meas[i][2] = sensor_model(e, e->plant.x[i][2], 2);
+    eha_sensors_measure(&e->sens, e->plant.x[i], e->meas[i]); /* the model SIL uses too */
     s.x1_m_q24 = q(e->meas[i][0], MEHAS_Q_X1);
     s.x2_m_s_q24 = q(e->meas[i][1], MEHAS_Q_X2);
     s.x3_N_q11 = q(e->meas[i][2], MEHAS_Q_X3);
@@ -566,7 +543,8 @@ int main(int argc, char **argv)
         fprintf(stderr, "mehas-emu: %s: initial.x: a state is outside the plant's physical bounds\n", scn_path);
         return 2;
     }
-    e.rng = 0x9E3779B97F4A7C15ull ^ (uint64_t)e.scn.sensor_seed;
+    eha_sensors_init(&e.sens, e.scn.sensor_quantum, e.scn.sensor_noise, e.scn.sensor_seed, e.scn.sensor_force_from_pressures,
+                             e.scn.sensor_pressure_quantum_Pa, e.scn.sensor_pressure_noise_Pa, &e.scn.plant);
     n_periods = (uint64_t)llround(e.scn.duration_s * e.scn.rate_hz);
 
     if (strcmp(lcm_url, "none") != 0) {
@@ -652,7 +630,8 @@ int main(int argc, char **argv)
         if (serve && !g_stop) {
             /* back to the initial state for the next run */
             if (eha_plant_init(&e.plant, e.scn.n_nodes, &e.scn.plant, &e.scn.load, (const double(*)[3])e.scn.x0) != 0) return 1;
-            e.rng = 0x9E3779B97F4A7C15ull ^ (uint64_t)e.scn.sensor_seed;
+            eha_sensors_init(&e.sens, e.scn.sensor_quantum, e.scn.sensor_noise, e.scn.sensor_seed, e.scn.sensor_force_from_pressures,
+                             e.scn.sensor_pressure_quantum_Pa, e.scn.sensor_pressure_noise_Pa, &e.scn.plant);
             /* wait until the nodes have left RUNNING before looking for the next START */
             while (!g_stop && any_running(&e)) drain_field(&e, 20);
         }

@@ -311,7 +311,8 @@ static const char *const k_control[] = {"rate_hz", "consensus_rate_hz", "Kp", "p
 static const char *const k_initial[] = {"x", NULL};
 static const char *const k_run[] = {"duration_s", NULL};
 static const char *const k_sensors[] = {"position_quantum_m", "velocity_quantum_m_s", "force_quantum_N",
-                                        "position_noise_m", "velocity_noise_m_s", "force_noise_N", "seed", NULL};
+                                        "position_noise_m", "velocity_noise_m_s", "force_noise_N", "seed",
+                                        "force_from", "pressure_quantum_Pa", "pressure_noise_Pa", NULL};
 
 static int load_plant(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
@@ -746,6 +747,23 @@ static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     if (seed < 0.0 || seed > 4294967295.0 || seed != floor(seed))
         return scn_fail(c, S, "seed", "must be an integer 0..4294967295, got %g", seed);
     s->sensor_seed = (unsigned long)seed;
+    {
+        static const char *const froms[] = {"direct", "pressures"};
+        size_t from = 0;
+        if (opt_choice(c, t, S, "force_from", froms, 2, 0, &from) != 0) return -1;
+        s->sensor_force_from_pressures = from == 1;
+    }
+    if (opt_number(c, t, S, "pressure_quantum_Pa", 0.0, &s->sensor_pressure_quantum_Pa, NULL) != 0) return -1;
+    if (s->sensor_pressure_quantum_Pa < 0.0)
+        return scn_fail(c, S, "pressure_quantum_Pa", "must be >= 0, got %g", s->sensor_pressure_quantum_Pa);
+    if (opt_number(c, t, S, "pressure_noise_Pa", 0.0, &s->sensor_pressure_noise_Pa, NULL) != 0) return -1;
+    if (s->sensor_pressure_noise_Pa < 0.0)
+        return scn_fail(c, S, "pressure_noise_Pa", "must be >= 0, got %g", s->sensor_pressure_noise_Pa);
+    if (s->sensor_force_from_pressures && (s->sensor_quantum[2] > 0.0 || s->sensor_noise[2] > 0.0))
+        return scn_fail(c, S, "force_from", "\"pressures\" measures x3 through the pressure transducers: "
+                                            "set pressure_quantum_Pa / pressure_noise_Pa, not force_quantum_N / force_noise_N");
+    if (!s->sensor_force_from_pressures && (s->sensor_pressure_quantum_Pa > 0.0 || s->sensor_pressure_noise_Pa > 0.0))
+        return scn_fail(c, S, "force_from", "pressure_quantum_Pa / pressure_noise_Pa need force_from = \"pressures\"");
     return 0;
 }
 

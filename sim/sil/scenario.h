@@ -62,6 +62,9 @@ typedef struct {
     double sensor_quantum[3];             /* quantization step: m, m/s, N (0 = none) */
     double sensor_noise[3];               /* white noise std dev: m, m/s, N (0 = none) */
     unsigned long sensor_seed;            /* default 1 */
+    int sensor_force_from_pressures;      /* force_from = "pressures": x3 = Ap (p1 - p2); default "direct" */
+    double sensor_pressure_quantum_Pa;    /* each pressure transducer's step (0 = none) */
+    double sensor_pressure_noise_Pa;      /* each pressure transducer's noise std dev (0 = none) */
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to

@@ -1,6 +1,7 @@
 /* sil_run.c - see sil_run.h. Links the real plant (sim/plant) and the real core (via its table). */
 #include "sil_run.h"
 #include "mehas_proto.h"
+#include "eha_sensors.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -127,6 +128,8 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     const size_t ring = (size_t)delay + 1u;
     const double T = 1.0 / scn->rate_hz;
     eha_plant_t *plant = NULL;
+    eha_sensors_t sens;
+    int sens_ideal;
     unsigned char *ctl = NULL;
     pending_t *pend = NULL; /* [ring][n] */
     double u[EHA_MAX_NODES], dh[EHA_MAX_NODES];
@@ -149,6 +152,9 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
         snprintf(err, err_len, "initial.x: a state is outside the plant's physical bounds");
         goto done;
     }
+    eha_sensors_init(&sens, scn->sensor_quantum, scn->sensor_noise, scn->sensor_seed, scn->sensor_force_from_pressures,
+                     scn->sensor_pressure_quantum_Pa, scn->sensor_pressure_noise_Pa, &scn->plant);
+    sens_ideal = eha_sensors_ideal(&sens);
     for (i = 0; i < n; i++) {
         mehas_params_t p;
         void *c = ctl + i * core->ctl_size;
@@ -196,9 +202,18 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
             mehas_output_t out;
             mehas_state_msg_t msg;
             pending_t *slot = &pend[(size_t)(k % ring) * n + i];
-            s.x1_m_q24 = sil_q(plant->x[i][0], MEHAS_Q_X1);
-            s.x2_m_s_q24 = sil_q(plant->x[i][1], MEHAS_Q_X2);
-            s.x3_N_q11 = sil_q(plant->x[i][2], MEHAS_Q_X3);
+            {
+                /* the bench's sensors, the same model and noise sequence as the emulator's */
+                double meas[3];
+                const double *xs = plant->x[i];
+                if (!sens_ideal) {
+                    eha_sensors_measure(&sens, plant->x[i], meas);
+                    xs = meas;
+                }
+                s.x1_m_q24 = sil_q(xs[0], MEHAS_Q_X1);
+                s.x2_m_s_q24 = sil_q(xs[1], MEHAS_Q_X2);
+                s.x3_N_q11 = sil_q(xs[2], MEHAS_Q_X3);
+            }
             mehas_sensors_quantize(&s); /* exactly what the I/O bus carries in HIL */
             if (core->step(ctl + i * core->ctl_size, tick, &s, &out, &msg) != MEHAS_OK) {
                 snprintf(err, err_len, "node %zu: controller step failed at period %llu", i + 1, (unsigned long long)k);

@@ -5,6 +5,7 @@
 #include "eha_plant.h"
 #include "mtest.h"
 #include "scenario.h"
+#include "eha_sensors.h"
 
 #include <math.h>
 #include <string.h>
@@ -344,6 +345,20 @@ static void test_scenario_keys(void)
     CHECK_MSG(strstr(err, "a.toml: load: crank_anchor_m[1] must be finite and > crank_radius_m") != NULL, "%s", err);
     CHECK(scenario_parse("a.toml", scn_text(buf, sizeof buf, "link_com_m = [0.2]\n", "", 0, 1), &s, err, sizeof err) == -1);
     CHECK_MSG(strstr(err, "load.link_com_m: wrong length") != NULL, "%s", err);
+    {
+        static char text[2600];
+        (void)snprintf(text, sizeof text, "%s[sensors]\nforce_from = \"pressures\"\nforce_noise_N = 1.0\n",
+                       scn_text(buf, sizeof buf, "", "", 0, 1));
+        CHECK(scenario_parse("a.toml", text, &s, err, sizeof err) == -1);
+        CHECK_MSG(strstr(err, "sensors.force_from: \"pressures\" measures x3") != NULL, "%s", err);
+        (void)snprintf(text, sizeof text, "%s[sensors]\npressure_noise_Pa = 100.0\n", scn_text(buf, sizeof buf, "", "", 0, 1));
+        CHECK(scenario_parse("a.toml", text, &s, err, sizeof err) == -1);
+        CHECK_MSG(strstr(err, "need force_from = \"pressures\"") != NULL, "%s", err);
+        (void)snprintf(text, sizeof text, "%s[sensors]\nforce_from = \"pressures\"\npressure_quantum_Pa = 1e3\n",
+                       scn_text(buf, sizeof buf, "", "", 0, 1));
+        CHECK(scenario_parse("a.toml", text, &s, err, sizeof err) == 0);
+        CHECK(s.sensor_force_from_pressures == 1 && s.sensor_pressure_quantum_Pa == 1e3);
+    }
     /* an arm key with another kind is named, not ignored */
     CHECK(scenario_parse("b.toml",
                          "[plant]\ntheta = [500.0, 50.0, 0.5, 5.63e5, 348.0, 1130.0]\nsupply_pressure_Pa = 4e6\n"
@@ -406,9 +421,34 @@ static void test_valve_drive(void)
               "x3 %.6g N with the lag, %.6g N without", pl.x[0][2], ideal.x[0][2]);
 }
 
+/* The sensor model: the force from two pressure transducers, each quantized. */
+static void test_pressure_transducers(void)
+{
+    const eha_plant_params_t p = bench_plant(50.0, 5.63e5, 348.0, 1130.0);
+    const double zero[3] = {0.0, 0.0, 0.0};
+    const double x[3] = {0.0123, -0.0456, 500.0};
+    double m[3];
+    eha_sensors_t s;
+    double p1, p2;
+    eha_sensors_init(&s, zero, zero, 1u, 0, 0.0, 0.0, &p);
+    CHECK(eha_sensors_ideal(&s));
+    eha_sensors_measure(&s, x, m);
+    CHECK(m[0] == x[0] && m[1] == x[1] && m[2] == x[2]);
+    /* 1 kPa steps: p1,2 = (ps + pr +- x3/Ap)/2 rounded to 1 kPa, x3 = Ap (p1 - p2) */
+    eha_sensors_init(&s, zero, zero, 1u, 1, 1000.0, 0.0, &p);
+    CHECK(!eha_sensors_ideal(&s));
+    eha_sensors_measure(&s, x, m);
+    p1 = 1000.0 * floor(0.5 * (4.2e6 + 500.0 / 4.91e-4) / 1000.0 + 0.5);
+    p2 = 1000.0 * floor(0.5 * (4.2e6 - 500.0 / 4.91e-4) / 1000.0 + 0.5);
+    CHECK_NEAR(m[2], 4.91e-4 * (p1 - p2), 1e-9);
+    CHECK(fabs(m[2] - 500.0) <= 4.91e-4 * 1000.0); /* within one pressure step times Ap */
+    CHECK(m[0] == x[0] && m[1] == x[1]);
+}
+
 int main(void)
 {
     test_scenario_keys();
+    test_pressure_transducers();
     test_valve_drive();
     test_energy_and_inertia();
     test_static_equilibrium();

@@ -1,6 +1,7 @@
 """HIL == SIL bit for bit with the 2-DOF arm load (scenarios/paper_sec5.toml, docs/arm.md): the
 emulator and SIL link the same plant, so the coupled arm, the DAC and the spool lag must give the
-same truth over the user-space bus (private network namespace), every column of every row."""
+same truth over the user-space bus (private network namespace), every column of every row; so must
+the sensor model (noise, quantization, force from two pressure transducers), which both share."""
 from __future__ import annotations
 
 import tomllib
@@ -22,11 +23,19 @@ def sec5(observer: str, duration_s: float, **plant) -> dict:
 
 
 @pytest.mark.parametrize("numeric", ["float", "fixed"])
-@pytest.mark.parametrize("case", ["paper", "local_dac_spool"])
+@pytest.mark.parametrize("case", ["paper", "local_dac_spool", "local_sensors"])
 def test_hil_matches_sil_with_the_arm(case, numeric, sil, tmp_path, metric):
     hil.require_netns()
-    scn = sec5("paper", 1.0) if case == "paper" else sec5("local", 1.0, valve_dac_bits=16,
-                                                          spool_time_constant_s=0.002)
+    if case == "paper":
+        scn = sec5("paper", 1.0)
+    elif case == "local_dac_spool":
+        scn = sec5("local", 1.0, valve_dac_bits=16, spool_time_constant_s=0.002)
+    else:
+        # the bench's sensors: one model (sim/plant/eha_sensors.c) and one noise sequence in both
+        scn = sec5("local", 1.0)
+        scn["sensors"] = {"position_quantum_m": 1e-6, "position_noise_m": 2e-6, "velocity_noise_m_s": 1e-4,
+                          "force_from": "pressures", "pressure_quantum_Pa": 1e3, "pressure_noise_Pa": 2e3,
+                          "seed": 11}
     res = hil.run_bench(scn, tmp_path, numeric=numeric, emu_args=EXACT_EMU)
     assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
     ref = sil.run(scn, numeric=numeric, extra_args=EXACT)
