@@ -729,7 +729,7 @@ static int load_run(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
-/* [sensors] (optional; emulator only): quantization steps and white-noise standard deviations. */
+/* [sensors] (optional; emulator and SIL): quantization steps, white-noise standard deviations, force source. */
 static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
     static const char *const S = "sensors";

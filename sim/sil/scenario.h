@@ -58,7 +58,7 @@ typedef struct {
     /* [run] */
     double duration_s;
 
-    /* [sensors] (emulator sensor model; off by default) */
+    /* [sensors] (the bench sensor model of the emulator and SIL, sim/plant/eha_sensors.h; off by default) */
     double sensor_quantum[3];             /* quantization step: m, m/s, N (0 = none) */
     double sensor_noise[3];               /* white noise std dev: m, m/s, N (0 = none) */
     unsigned long sensor_seed;            /* default 1 */
