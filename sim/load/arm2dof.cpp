@@ -14,6 +14,8 @@ namespace {
 using Mat2 = Eigen::Matrix2d;
 using Vec2 = Eigen::Vector2d;
 
+constexpr double kPi = 3.14159265358979323846;
+
 struct Crank {
     double a, r, beta, q0;
 };
@@ -96,7 +98,7 @@ int arm2dof_check(const arm2dof_params_t *p, double x_min_m, double x_max_m, cha
             return fail(why, why_len, "crank_radius_m[%u] must be finite and > 0", i);
         if (!(p->crank_anchor_m[i] > p->crank_radius_m[i]) || !std::isfinite(p->crank_anchor_m[i]))
             return fail(why, why_len, "crank_anchor_m[%u] must be finite and > crank_radius_m", i);
-        if (!(p->crank_angle_rad[i] > 0.0) || !(p->crank_angle_rad[i] < M_PI))
+        if (!(p->crank_angle_rad[i] > 0.0) || !(p->crank_angle_rad[i] < kPi))
             return fail(why, why_len, "crank_angle_rad[%u] must lie in (0, pi)", i);
         if (!std::isfinite(p->balance_q_rad[i]))
             return fail(why, why_len, "balance_q_rad[%u] must be finite", i);
@@ -107,7 +109,7 @@ int arm2dof_check(const arm2dof_params_t *p, double x_min_m, double x_max_m, cha
             return fail(why, why_len, "cylinder %u: the stroke does not fit the crank geometry", i);
         const Crank c = crank_of(p, i);
         const double lo = q_lo - c.q0 + c.beta, hi = q_hi - c.q0 + c.beta;
-        if (!(lo > 1e-3) || !(hi < M_PI - 1e-3))
+        if (!(lo > 1e-3) || !(hi < kPi - 1e-3))
             return fail(why, why_len, "cylinder %u: the crank passes a dead centre within the stroke", i);
     }
     return 0;
