@@ -49,6 +49,8 @@ typedef struct {
     unsigned neighbour_delay_periods;     /* SIL: control periods before a state reaches a neighbour, default 1 */
     double neighbour_timeout_s;           /* neighbour leaves the sum after this age, default 0.05 */
     double delta, k;                      /* LMI (14) constants, default 0.1 and 1 (design only) */
+    double theta_nominal[SCN_MAX_NODES][6]; /* per node: the controller's theta (model mismatch), default = plant.theta */
+    int theta_nominal_given;
 
     /* [initial] */
     double x0[SCN_MAX_NODES][3];          /* per node: m, m/s, N */
@@ -56,10 +58,13 @@ typedef struct {
     /* [run] */
     double duration_s;
 
-    /* [sensors] (emulator sensor model; off by default) */
+    /* [sensors] (the bench sensor model of the emulator and SIL, sim/plant/eha_sensors.h; off by default) */
     double sensor_quantum[3];             /* quantization step: m, m/s, N (0 = none) */
     double sensor_noise[3];               /* white noise std dev: m, m/s, N (0 = none) */
     unsigned long sensor_seed;            /* default 1 */
+    int sensor_force_from_pressures;      /* force_from = "pressures": x3 = Ap (p1 - p2); default "direct" */
+    double sensor_pressure_quantum_Pa;    /* each pressure transducer's step (0 = none) */
+    double sensor_pressure_noise_Pa;      /* each pressure transducer's noise std dev (0 = none) */
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to
