@@ -55,6 +55,7 @@ static const char *load_kind_name(eha_load_kind_t k)
     case EHA_LOAD_NONE: return "none";
     case EHA_LOAD_SINE: return "sine";
     case EHA_LOAD_CONSTANT: return "constant";
+    case EHA_LOAD_ARM2DOF: return "arm2dof";
     default: return "other";
     }
 }
