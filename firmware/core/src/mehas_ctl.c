@@ -150,6 +150,21 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     one = mh_gain_from_int(1);
     c.period_s = mh_gain_to_sig(period, Q_T);
     c.half_period_s = mh_gain_to_sig(mh_gain_mul(period, half), Q_T);
+    {
+        /* combined constants of the predictive step (docs/core.md) */
+        const mehas_gain_t h = mh_gain_mul(period, half), h2h = mh_gain_mul(mh_gain_mul(h, h), half);
+        c.n1 = mh_gain_add(mh_gain_add(c.kp[0], mh_gain_neg(c.lf1)), mh_gain_neg(mh_gain_mul(c.kp[2], c.th1)));
+        c.n2 = mh_gain_add(mh_gain_add(c.kp[1], c.lf2), mh_gain_neg(mh_gain_mul(c.kp[2], c.th2)));
+        c.n3 = mh_gain_add(c.lf3, mh_gain_mul(c.kp[2], c.th3));
+        c.kdl = mh_gain_add(c.kp[2], c.th2);
+        c.inv_th36 = mh_gain_inv(c.th36);
+        c.hth4n = mh_gain_neg(mh_gain_mul(h, c.th4));
+        c.hth5n = mh_gain_neg(mh_gain_mul(h, c.th5));
+        c.hth6 = mh_gain_mul(h, c.th6);
+        c.vm1 = mh_gain_add(c.ckv[1], mh_gain_mul(h, c.ckv[0]));
+        c.vm2 = mh_gain_add(mh_gain_add(c.ckv[2], mh_gain_mul(h, c.ckv[1])), mh_gain_mul(h2h, c.ckv[0]));
+        c.vmw = mh_gain_neg(mh_gain_mul(h2h, c.ckv[0]));
+    }
     c.lt = mh_gain_mul(c.l, period);
     c.qt = mh_gain_mul(c.qd, period);
     c.mdt = mh_gain_mul(gain_param(p, MEHAS_PARAM_MD), period);
@@ -335,17 +350,14 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
 static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node_point_t *pt,
                               const node_point_t *mid)
 {
-    const mehas_num_t h = c->half_period_s;
+    /* c Kv e' = ckv0 e1 + vm1 e2 + vm2 e3 + vmw (W zc3) + ckv2 W (zc3' - zc3), the constants
+     * folded at configure time (7 products instead of 9) */
     const mehas_gain_t w = cs->lii;
-    mehas_num_t hd3, e1, e2, e3;
-    mh_acc_t vc;
-    hd3 = mh_smul(h, Q_T, mh_sub(cs->e3, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3)), Q_Z3, Q_X2); /* h (e3 - W zc3) */
-    e1 = mh_add(cs->e1, mh_add(mh_smul(h, Q_T, cs->e2, Q_X2, Q_X1), mh_half(mh_smul(h, Q_T, hd3, Q_X2, Q_X1))));
-    e2 = mh_add(cs->e2, mh_smul(h, Q_T, cs->e3, Q_Z3, Q_X2));
-    e3 = mh_add(cs->e3, mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3));
-    vc = mh_acc_gmul(c->ckv[0], e1, Q_X1, Q_V);
-    vc = mh_acc_gmac(vc, c->ckv[1], e2, Q_X2, Q_V);
-    vc = mh_acc_gmac(vc, c->ckv[2], e3, Q_Z3, Q_V);
+    mh_acc_t vc = mh_acc_gmul(c->ckv[0], cs->e1, Q_X1, Q_V);
+    vc = mh_acc_gmac(vc, c->vm1, cs->e2, Q_X2, Q_V);
+    vc = mh_acc_gmac(vc, c->vm2, cs->e3, Q_Z3, Q_V);
+    vc = mh_acc_gmac(vc, c->vmw, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3), Q_Z3, Q_V);
+    vc = mh_acc_gmac(vc, c->ckv[2], mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3), Q_Z3, Q_V);
     return mh_acc_out(vc, Q_V);
 }
 
@@ -400,6 +412,40 @@ CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, m
         *flags |= MEHAS_LIMIT_VALVE;
     }
     return u;
+}
+
+/* The predictive step's first pass: the valve flow term F = phi u of eq. 5-6 at t_k, Q_FLOW, for
+ * the model step over T/2. With u = num / (th3 th6 phi) clamped to +-umax, F = num / (th3 th6)
+ * clamped to +-umax phi: no division. num = v - Lf^3 h comes from the combined constants in one
+ * accumulator (n1 x1 + n2 x2 + n3 x3 + c Kv e + dterm, dterm = kdl dhat for the local observer,
+ * q dhat for the paper one), so v is not formed here; the second pass forms the v and u that
+ * are output. */
+CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons,
+                                    mehas_num_t dterm, uint32_t *flags)
+{
+    mh_acc_t a = mh_acc_gmul(c->n1, pt->x1, Q_X1, Q_V);
+    mehas_num_t num, pl, dp, f, fmax;
+    a = mh_acc_gmac(a, c->n2, pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac(a, c->n3, pt->x3, Q_X3, Q_V);
+    a = mh_acc_add(a, v_cons, Q_V, Q_V);
+    a = mh_acc_add(a, dterm, Q_V, Q_V);
+    num = mh_acc_out(a, Q_V);
+    if (mh_at_rail(num)) {
+        *flags |= MEHAS_LIMIT_NUMERIC;
+    }
+    pl = mh_gmul(c->inv_area, pt->x3, Q_X3, Q_P);
+    dp = mh_is_neg(num) ? mh_add(c->ps_pa, pl) : mh_sub(c->ps_pa, pl);
+    if (mh_lt(dp, c->margin_pa)) {
+        dp = c->margin_pa;
+    }
+    f = mh_gmul(c->inv_th36, num, Q_V, Q_FLOW);
+    fmax = mh_smul(c->umax, Q_U, mh_sqrt_pa(dp), Q_PHI, Q_FLOW);
+    if (mh_lt(fmax, f)) {
+        f = fmax;
+    } else if (mh_lt(f, mh_neg(fmax))) {
+        f = mh_neg(fmax);
+    }
+    return f;
 }
 
 int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, mehas_output_t *out,
@@ -470,28 +516,32 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     out->n_active_nbrs = cs.n_active;
 
     /* ---- control ---- */
-    v = v_of(c, &pt, cs.v_cons, comp);
-    u = linearize(c, &pt, v, &flags, &phi);
-    if (predictive) {
+    if (!predictive) {
+        v = v_of(c, &pt, cs.v_cons, comp);
+        u = linearize(c, &pt, v, &flags, &phi);
+    } else {
         /* One Euler step of the model over T/2 with the nominal u, then recompute at the
          * predicted mid-period state. x2' = z3 + d uses dhat only where it estimates d. */
         const mehas_num_t h = c->half_period_s;
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
-        mh_acc_t a = mh_acc_gmul(c->th4, mh_neg(pt.x2), Q_X2, Q_X3D);
-        mehas_num_t x3dot, z3m;
-        a = mh_acc_gmac(a, c->th5, mh_neg(pt.x3), Q_X3, Q_X3D);
-        a = mh_acc_gmac(a, c->th6, mh_smul(phi, Q_PHI, u, Q_U, Q_FLOW), Q_FLOW, Q_X3D);
-        x3dot = mh_acc_out(a, Q_X3D);
+        const mehas_num_t dterm = (c->observer == OBS_LOCAL) ? mh_gmul(c->kdl, dhat, Q_Z3, Q_V) : comp;
+        const mehas_num_t flow = predict_flow(c, &pt, cs.v_cons, dterm, &flags);
+        /* x3 += h x3dot, x3dot = -th4 x2 - th5 x3 + th6 F (h folded into the gains) */
+        mh_acc_t a = mh_acc_gmul(c->hth4n, pt.x2, Q_X2, Q_X3);
+        mehas_num_t dx3, z3m;
+        a = mh_acc_gmac(a, c->hth5n, pt.x3, Q_X3, Q_X3);
+        a = mh_acc_gmac(a, c->hth6, flow, Q_FLOW, Q_X3);
+        dx3 = mh_acc_out(a, Q_X3);
         mid.x1 = mh_add(pt.x1, mh_smul(h, Q_T, pt.x2, Q_X2, Q_X1));
         mid.x2 = mh_add(pt.x2, mh_smul(h, Q_T, mh_add(z3, d_est), Q_Z3, Q_X2));
-        mid.x3 = mh_add(pt.x3, mh_smul(h, Q_T, x3dot, Q_X3D, Q_X3));
+        mid.x3 = mh_add(pt.x3, dx3);
         z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
         mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
         v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
         flags &= ~(MEHAS_LIMIT_VALVE | MEHAS_LIMIT_SQRT); /* the final u decides these */
         u = linearize(c, &mid, v, &flags, &phi);
-        if (mh_at_rail(x3dot)) {
+        if (mh_at_rail(dx3)) {
             flags |= MEHAS_LIMIT_NUMERIC;
         }
     }

@@ -196,6 +196,12 @@ typedef struct {
     mehas_gain_t lt, qt, mdt, l;         /* l*T, q*T, Md*T, l */
     mehas_num_t ps_pa, margin_pa, umax;  /* Q_P, Q_P, Q_U */
     mehas_num_t period_s, half_period_s; /* Q_T */
+    /* combined constants (configure time), predictive linearization, h = T/2:
+     * v - Lf^3 h at t_k = n1 x1 + n2 x2 + n3 x3 + c Kv e + kdl dhat (local) | q dhat (paper) */
+    mehas_gain_t n1, n2, n3, kdl;        /* Kp0 - lf1 - Kp2 th1, Kp1 + lf2 - Kp2 th2, lf3 + Kp2 th3, Kp2 + th2 */
+    mehas_gain_t inv_th36;               /* 1/(th3 th6) */
+    mehas_gain_t hth4n, hth5n, hth6;     /* -h th4, -h th5, h th6 */
+    mehas_gain_t vm1, vm2, vmw;          /* ckv1 + h ckv0, ckv2 + h ckv1 + h^2/2 ckv0, -h^2/2 ckv0 */
     /* run-time state */
     mehas_num_t xi, dhat, z3_prev, s_prev;
     mehas_nbr_t nbr[MEHAS_MAX_NEIGHBOURS];
