@@ -203,6 +203,8 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
         c.n_nbrs++;
         c.lii = mh_gain_add(c.lii, w);
     }
+    c.vmw_l = mh_gain_mul(c.vmw, c.lii);
+    c.ckv2_l = mh_gain_mul(c.ckv[2], c.lii);
     c.configured = 1u;
     *ctl = c;
     return MEHAS_OK;
@@ -351,13 +353,18 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
                               const node_point_t *mid)
 {
     /* c Kv e' = ckv0 e1 + vm1 e2 + vm2 e3 + vmw (W zc3) + ckv2 W (zc3' - zc3), the constants
-     * folded at configure time (7 products instead of 9) */
+     * folded at configure time (5 products instead of 9 with every neighbour active, else 7) */
     const mehas_gain_t w = cs->lii;
     mh_acc_t vc = mh_acc_gmul(c->ckv[0], cs->e1, Q_X1, Q_V);
     vc = mh_acc_gmac(vc, c->vm1, cs->e2, Q_X2, Q_V);
     vc = mh_acc_gmac(vc, c->vm2, cs->e3, Q_Z3, Q_V);
-    vc = mh_acc_gmac(vc, c->vmw, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3), Q_Z3, Q_V);
-    vc = mh_acc_gmac(vc, c->ckv[2], mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3), Q_Z3, Q_V);
+    if (cs->stale_mask == 0u) { /* W = lii: its products folded at configure time */
+        vc = mh_acc_gmac(vc, c->vmw_l, pt->zc3, Q_Z3, Q_V);
+        vc = mh_acc_gmac(vc, c->ckv2_l, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_V);
+    } else { /* fewer neighbours: cheaper than the full sum by their terms */
+        vc = mh_acc_gmac(vc, c->vmw, mh_gmul(w, pt->zc3, Q_Z3, Q_Z3), Q_Z3, Q_V);
+        vc = mh_acc_gmac(vc, c->ckv[2], mh_gmul(w, mh_sub(mid->zc3, pt->zc3), Q_Z3, Q_Z3), Q_Z3, Q_V);
+    }
     return mh_acc_out(vc, Q_V);
 }
 

@@ -202,6 +202,7 @@ typedef struct {
     mehas_gain_t inv_th36;               /* 1/(th3 th6) */
     mehas_gain_t hth4n, hth5n, hth6;     /* -h th4, -h th5, h th6 */
     mehas_gain_t vm1, vm2, vmw;          /* ckv1 + h ckv0, ckv2 + h ckv1 + h^2/2 ckv0, -h^2/2 ckv0 */
+    mehas_gain_t vmw_l, ckv2_l;          /* vmw lii, ckv2 lii: all neighbours active */
     /* run-time state */
     mehas_num_t xi, dhat, z3_prev, s_prev;
     mehas_nbr_t nbr[MEHAS_MAX_NEIGHBOURS];
