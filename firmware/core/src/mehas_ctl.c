@@ -203,6 +203,11 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
         c.n_nbrs++;
         c.lii = mh_gain_add(c.lii, w);
     }
+    c.omdt = mh_gain_add(one, mh_gain_neg(c.mdt));
+    c.qtl_neg = mh_gain_neg(mh_gain_mul(c.qt, c.lii));
+    for (i = 0; i < c.n_nbrs; i++) {
+        c.qtw[i] = mh_gain_mul(c.qt, c.nbr[i].weight);
+    }
     c.vmw_l = mh_gain_mul(c.vmw, c.lii);
     c.ckv2_l = mh_gain_mul(c.ckv[2], c.lii);
     c.configured = 1u;
@@ -261,7 +266,7 @@ typedef struct {
 typedef struct {
     mehas_num_t s;          /* Q_V: -Kv e */
     mehas_num_t v_cons;     /* Q_V: c Kv e */
-    mehas_num_t sum_as;     /* Q_V: sum_j a_ij s_j over active neighbours */
+    mh_acc_t qas;           /* Q_Z3 accumulator: q T sum_j a_ij s_j over active neighbours */
     mehas_num_t e1, e2, e3; /* Q_X1, Q_X2, Q_Z3: e = sum_j a_ij (zc - z_j) */
     mehas_gain_t lii;       /* sum of active weights */
     uint32_t stale_mask;
@@ -269,7 +274,7 @@ typedef struct {
 } cons_t;
 
 /* Consensus sums at t_k, each neighbour extrapolated over its age (2*age half periods) when
- * extrapolate; sum_as (the paper observer's input) only when want_paper. lii is the sum of the
+ * extrapolate; qas (the paper observer's input) only when want_paper. lii is the sum of the
  * active weights. Bounded by the neighbour table size. */
 static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *pt, int extrapolate,
                       int want_paper, cons_t *out)
@@ -309,7 +314,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         e2 = mh_acc_gmac(e2, n->weight, mh_sub(pt->x2, z2), Q_X2, Q_X2);
         e3 = mh_acc_gmac(e3, n->weight, mh_sub(pt->zc3, z3), Q_Z3, Q_Z3);
         if (want_paper) {
-            as = mh_acc_gmac(as, n->weight, mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_V);
+            as = mh_acc_gmac(as, c->qtw[k], mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_Z3);
         }
         out->n_active++;
     }
@@ -339,7 +344,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         out->s = mh_acc_out(s, Q_V);
         out->v_cons = mh_acc_out(vc, Q_V);
     }
-    out->sum_as = mh_acc_out(as, Q_V);
+    out->qas = as;
 }
 
 /* c Kv e at the predicted mid-period state, from the consensus at t_k (cs, neighbours
@@ -498,8 +503,16 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         if (c->started == 0u) {
             dhat = mh_zero();
         } else {
-            mehas_num_t ls = mh_sub(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V), cs.sum_as);
-            dhat = mh_sub(dhat, mh_add(mh_gmul(c->qt, ls, Q_V, Q_Z3), mh_gmul(c->mdt, dhat, Q_Z3, Q_Z3)));
+            /* dhat - q T (l_ii s_i - sum_j a_ij s_j) - Md T dhat in one accumulator, with
+             * (1 - Md T), q T a_ij and (with every neighbour active) q T l_ii from configure */
+            mh_acc_t a = mh_acc_gmul(c->omdt, dhat, Q_Z3, Q_Z3);
+            if (cs.stale_mask == 0u) {
+                a = mh_acc_gmac(a, c->qtl_neg, c->s_prev, Q_V, Q_Z3);
+            } else {
+                a = mh_acc_gmac(a, c->qt, mh_neg(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V)), Q_V, Q_Z3);
+            }
+            a = mh_acc_sum(a, cs.qas);
+            dhat = mh_acc_out(a, Q_Z3);
         }
         comp = mh_gmul(c->qd, dhat, Q_Z3, Q_V);
     } else if (c->observer == OBS_LOCAL) {

@@ -291,6 +291,19 @@ MH_INLINE mh_acc_t mh_acc_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr
     return mh_acc_gmac(mh_acc_zero(), g, x, qx, qr);
 }
 MH_INLINE mh_acc_t mh_acc_from(int32_t x, int32_t qx, int32_t qr) { return mh_acc_add(mh_acc_zero(), x, qx, qr); }
+/* The sum of two accumulators of the same Q, clamped to +-2^62 (|a|, |b| <= 2^62; the tests
+ * come before the add, so it cannot overflow). Q: as its operands; clamps. */
+MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b)
+{
+    const int64_t lim = (int64_t)1 << 62;
+    if (b > 0 && a > lim - b) {
+        return lim;
+    }
+    if (b < 0 && a < -lim - b) {
+        return -lim;
+    }
+    return a + b;
+}
 MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
     (void)qr;
@@ -514,6 +527,7 @@ MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
     return g * x;
 }
 MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
+MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b) { return a + b; }
 MH_INLINE float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
 MH_INLINE int mh_at_rail(float a) { (void)a; return 0; }
 
