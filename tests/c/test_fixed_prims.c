@@ -151,6 +151,13 @@ static void test_sqrt_div_exact(void)
 
 /* The word-level helpers the Cortex-M0 build uses (mh_mul64_parts, mh_rshr64) equal the plain
  * 64-bit expressions, including the rails. */
+__extension__ typedef __int128 i128_t;
+static int64_t acc_sum_ref(int64_t a, int64_t b)
+{
+    const i128_t s = (i128_t)a + (i128_t)b, lim = (i128_t)1 << 62;
+    return (int64_t)((s > lim) ? lim : ((s < -lim) ? -lim : s));
+}
+
 static void test_word_helpers(void)
 {
     static const int32_t edge[] = {INT32_MIN, INT32_MIN + 1, -65536, -65535, -1, 0, 1, 65535, 65536, INT32_MAX};
@@ -167,6 +174,24 @@ static void test_word_helpers(void)
         int32_t sh = 1 + (int32_t)(rnd() % 62);
         CHECK(mh_mul64_parts(a, b) == (int64_t)a * (int64_t)b);
         CHECK_MSG(mh_rshr64(v, sh) == ((v + ((int64_t)1 << (sh - 1))) >> sh), "rshr64 %lld %d", (long long)v, sh);
+    }
+    /* accumulator + accumulator: the exact sum clamped to +-2^62, rails included (the reference
+     * sums in 128 bits, a host-compiler extension of GCC and Clang) */
+    {
+        static const int64_t ae[] = {-((int64_t)1 << 62), -((int64_t)1 << 62) + 1, -1, 0, 1,
+                                     ((int64_t)1 << 62) - 1, (int64_t)1 << 62};
+        for (i = 0; i < sizeof ae / sizeof ae[0]; i++) {
+            for (j = 0; j < sizeof ae / sizeof ae[0]; j++) {
+                const int64_t a = ae[i], b = ae[j];
+                const int64_t ref = acc_sum_ref(a, b);
+                CHECK_MSG(mh_acc_sum(a, b) == ref, "acc_sum %lld %lld", (long long)a, (long long)b);
+            }
+        }
+        for (k = 0; k < 100000; k++) {
+            const int64_t a = (int64_t)(rnd() >> (2 + rnd() % 40)) * ((rnd() & 1u) ? 1 : -1);
+            const int64_t b = (int64_t)(rnd() >> (2 + rnd() % 40)) * ((rnd() & 1u) ? 1 : -1);
+            CHECK(mh_acc_sum(a, b) == acc_sum_ref(a, b));
+        }
     }
     /* the division's edges: |num| = 2^31, and a divisor below 2^30 after normalization */
     {
