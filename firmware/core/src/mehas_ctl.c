@@ -210,6 +210,10 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     }
     c.vmw_l = mh_gain_mul(c.vmw, c.lii);
     c.ckv2_l = mh_gain_mul(c.ckv[2], c.lii);
+    c.ckv2_l_neg = mh_gain_neg(c.ckv2_l);
+    c.m1 = mh_gain_add(c.n1, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th1)));
+    c.m2 = mh_gain_add(c.n2, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th2)));
+    c.m3 = mh_gain_add(c.n3, mh_gain_mul(c.ckv2_l, c.th3));
     c.configured = 1u;
     *ctl = c;
     return MEHAS_OK;
@@ -393,17 +397,11 @@ CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_
     return mh_acc_out(a, Q_V);
 }
 
-/* Feedback linearization (eq. 5-6). sgn(u) = sgn(v - Lf^3 h) because gamma > 0. Returns u in Q_U,
- * clamped to +-umax, and phi (Q_PHI) for the predictor. */
-CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags,
-                                 mehas_num_t *phi_out)
+/* Feedback linearization (eq. 5-6) from num = v - Lf^3 h (Q_V). sgn(u) = sgn(num) because
+ * gamma > 0. Returns u in Q_U, clamped to +-umax. */
+CTL_INLINE mehas_num_t lin_u(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t num, uint32_t *flags)
 {
-    mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
-    mehas_num_t num, pl, dp, phi, u;
-    a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
-    a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
-    a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
-    num = mh_acc_out(a, Q_V);
+    mehas_num_t pl, dp, phi, u;
     if (mh_at_rail(num)) {
         *flags |= MEHAS_LIMIT_NUMERIC;
     }
@@ -414,7 +412,6 @@ CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, m
         *flags |= MEHAS_LIMIT_SQRT;
     }
     phi = mh_sqrt_pa(dp);
-    *phi_out = phi;
     u = mh_div_gs(num, Q_V, c->th36, phi, Q_PHI, Q_U);
     if (mh_lt(c->umax, u)) {
         u = c->umax;
@@ -424,6 +421,16 @@ CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, m
         *flags |= MEHAS_LIMIT_VALVE;
     }
     return u;
+}
+
+/* u from v: num = v - Lf^3 h, Lf^3 h = lf1 x1 - lf2 x2 - lf3 x3 (eq. 4). */
+CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags)
+{
+    mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
+    a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
+    a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
+    return lin_u(c, pt, mh_acc_out(a, Q_V), flags);
 }
 
 /* The predictive step's first pass: the valve flow term F = phi u of eq. 5-6 at t_k, Q_FLOW, for
@@ -466,7 +473,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     mehas_ctl_t *c = ctl;
     node_point_t pt;
     cons_t cs;
-    mehas_num_t z3, dhat, comp, v, u, phi;
+    mehas_num_t z3, dhat, comp, v, u;
     uint32_t flags = 0u;
     const int predictive = (ctl != 0) && (ctl->linearization == LIN_PREDICTIVE);
     if (ctl == 0 || in == 0 || out == 0 || state_out == 0) {
@@ -538,7 +545,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     /* ---- control ---- */
     if (!predictive) {
         v = v_of(c, &pt, cs.v_cons, comp);
-        u = linearize(c, &pt, v, &flags, &phi);
+        u = linearize(c, &pt, v, &flags);
     } else {
         /* One Euler step of the model over T/2 with the nominal u, then recompute at the
          * predicted mid-period state. x2' = z3 + d uses dhat only where it estimates d. */
@@ -556,11 +563,33 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         mid.x1 = mh_add(pt.x1, mh_smul(h, Q_T, pt.x2, Q_X2, Q_X1));
         mid.x2 = mh_add(pt.x2, mh_smul(h, Q_T, mh_add(z3, d_est), Q_Z3, Q_X2));
         mid.x3 = mh_add(pt.x3, dx3);
-        z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
-        mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
-        v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
         flags &= ~(MEHAS_LIMIT_VALVE | MEHAS_LIMIT_SQRT); /* the final u decides these */
-        u = linearize(c, &mid, v, &flags, &phi);
+        if (cs.stale_mask == 0u) {
+            /* num' = v' - Lf^3 h' in one sum, z3' substituted into the consensus term
+             * ckv2 W (z3' - z3) (constants m1..m3 from configure); then v' = num' + Lf^3 h'. */
+            mehas_num_t num;
+            mh_acc_t b = mh_acc_gmul(c->m1, mid.x1, Q_X1, Q_V);
+            b = mh_acc_gmac(b, c->m2, mid.x2, Q_X2, Q_V);
+            b = mh_acc_gmac(b, c->m3, mid.x3, Q_X3, Q_V);
+            b = mh_acc_gmac(b, c->ckv2_l_neg, z3, Q_Z3, Q_V);
+            b = mh_acc_gmac(b, c->ckv[0], cs.e1, Q_X1, Q_V);
+            b = mh_acc_gmac(b, c->vm1, cs.e2, Q_X2, Q_V);
+            b = mh_acc_gmac(b, c->vm2, cs.e3, Q_Z3, Q_V);
+            b = mh_acc_gmac(b, c->vmw_l, pt.zc3, Q_Z3, Q_V);
+            b = mh_acc_add(b, dterm, Q_V, Q_V);
+            num = mh_acc_out(b, Q_V);
+            b = mh_acc_from(num, Q_V, Q_V);
+            b = mh_acc_gmac(b, c->lf1, mid.x1, Q_X1, Q_V);
+            b = mh_acc_gmac(b, c->lf2, mh_neg(mid.x2), Q_X2, Q_V);
+            b = mh_acc_gmac(b, c->lf3, mh_neg(mid.x3), Q_X3, Q_V);
+            v = mh_acc_out(b, Q_V);
+            u = lin_u(c, &mid, num, &flags);
+        } else { /* fewer neighbours in the sums: the unfolded form */
+            z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
+            mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
+            v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
+            u = linearize(c, &mid, v, &flags);
+        }
         if (mh_at_rail(dx3)) {
             flags |= MEHAS_LIMIT_NUMERIC;
         }

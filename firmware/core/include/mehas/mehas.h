@@ -203,6 +203,7 @@ typedef struct {
     mehas_gain_t hth4n, hth5n, hth6;     /* -h th4, -h th5, h th6 */
     mehas_gain_t vm1, vm2, vmw;          /* ckv1 + h ckv0, ckv2 + h ckv1 + h^2/2 ckv0, -h^2/2 ckv0 */
     mehas_gain_t vmw_l, ckv2_l;          /* vmw lii, ckv2 lii: all neighbours active */
+    mehas_gain_t ckv2_l_neg, m1, m2, m3; /* -ckv2 lii; n1 - ckv2 lii th1, n2 - ckv2 lii th2, n3 + ckv2 lii th3 */
     mehas_gain_t omdt, qtl_neg;          /* paper observer: 1 - Md T, -q T lii */
     mehas_gain_t qtw[MEHAS_MAX_NEIGHBOURS]; /* q T a_ij, in the order of nbr[] */
     /* run-time state */
