@@ -2,7 +2,7 @@
 # Installs the Debian packages the build needs, when missing. As root it installs them; otherwise
 # it prints the exact command and fails.
 set -euo pipefail
-pkgs=(gcc-arm-none-eabi libnewlib-arm-none-eabi libglib2.0-0 iproute2)
+pkgs=(gcc-arm-none-eabi libnewlib-arm-none-eabi libglib2.0-0 iproute2 clang libclang-rt-dev)
 missing=()
 for p in "${pkgs[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
