@@ -57,17 +57,13 @@ static double bits_f64(uint32_t b)
     return (double)f;
 }
 
-int mehas_param_file_load(const char *path, mehas_params_t *p, mehas_node_cfg_t *c, char *err, size_t err_len)
+/* Reads every line of fp (named path in messages) and closes it. */
+static int load_stream(FILE *fp, const char *path, mehas_params_t *p, mehas_node_cfg_t *c, char *err, size_t err_len)
 {
-    FILE *fp = fopen(path, "r");
     char line[512];
     int lineno = 0;
     /* parse into a scratch node so the shared validation applies (mehas_node_param_write) */
     static mehas_node_t scratch;
-    if (fp == NULL) {
-        snprintf(err, err_len, "%s: cannot open: %s", path, strerror(errno));
-        return -1;
-    }
     memset(&scratch, 0, sizeof scratch);
     mehas_params_default(&scratch.params);
     mehas_node_cfg_default(&scratch.cfg);
@@ -135,6 +131,29 @@ int mehas_param_file_load(const char *path, mehas_params_t *p, mehas_node_cfg_t 
     *p = scratch.params;
     *c = scratch.cfg;
     return 0;
+}
+
+int mehas_param_file_load(const char *path, mehas_params_t *p, mehas_node_cfg_t *c, char *err, size_t err_len)
+{
+    FILE *fp = fopen(path, "r");
+    if (fp == NULL) {
+        snprintf(err, err_len, "%s: cannot open: %s", path, strerror(errno));
+        return -1;
+    }
+    return load_stream(fp, path, p, c, err, err_len);
+}
+
+int mehas_param_file_parse(const char *name, const char *text, size_t len, mehas_params_t *p, mehas_node_cfg_t *c,
+                           char *err, size_t err_len)
+{
+    FILE *fp;
+    if (len == 0u) text = "\n"; /* fmemopen takes no empty buffer; an empty file is one blank line */
+    fp = fmemopen((void *)(uintptr_t)text, len == 0u ? 1u : len, "r");
+    if (fp == NULL) {
+        snprintf(err, err_len, "%s: cannot read: %s", name, strerror(errno));
+        return -1;
+    }
+    return load_stream(fp, name, p, c, err, err_len);
 }
 
 int mehas_param_file_save(const char *path, const mehas_params_t *p, const mehas_node_cfg_t *c, char *err,

@@ -22,6 +22,10 @@
 /* Loads path into p/c (starting from defaults). Returns 0, or -1 with "path:line: problem". */
 int mehas_param_file_load(const char *path, mehas_params_t *p, mehas_node_cfg_t *c, char *err, size_t err_len);
 
+/* The same from text[0..len) in memory (name is used in messages, as path is above). */
+int mehas_param_file_parse(const char *name, const char *text, size_t len, mehas_params_t *p, mehas_node_cfg_t *c,
+                           char *err, size_t err_len);
+
 /* Writes every parameter (atomically: temp file + rename). Returns 0 or -1 with a message. */
 int mehas_param_file_save(const char *path, const mehas_params_t *p, const mehas_node_cfg_t *c, char *err,
                           size_t err_len);
