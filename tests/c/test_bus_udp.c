@@ -141,6 +141,12 @@ static void test_parse(void)
     check_parse_ok("udp:239.1.1.1:7000,io=udp:239.1.1.2:7100", U, "239.1.1.1", 7000, U, "239.1.1.2", 7100);
     check_parse_ok("udp,io=socketcan:vcan3", U, "239.74.163.2", 43113, S, "vcan3", 0);
 
+    /* a control character is refused by position, never echoed (found by tests/fuzz/fuzz_bus_spec.c:
+     * the message quoted the spec, so a newline in it split the one-line message) */
+    check_parse_err("udp9.7\n.70", "control character (0x0A) at offset 6");
+    check_parse_err("socketcan:vcan0\t", "control character (0x09) at offset 15");
+    check_parse_err("udp,io=\x7f", "control character (0x7F) at offset 7");
+
     /* field/io may be NULL */
     CHECK(mehas_bus_parse("udp", NULL, NULL, NULL, 0) == 0);
 

@@ -263,6 +263,18 @@ int mehas_bus_parse(const char *spec, mehas_bus_addr_t *field, mehas_bus_addr_t 
         seterr(err, err_len, "bus spec too long (%zu characters)", n);
         return -1;
     }
+    {
+        /* every message below quotes the spec: a control character in it would break the
+         * one-line message (a newline would split it), so it is refused first, by position */
+        size_t k;
+        for (k = 0; k < n; k++) {
+            unsigned char ch = (unsigned char)spec[k];
+            if (ch < 0x20u || ch == 0x7Fu) {
+                seterr(err, err_len, "bus spec has a control character (0x%02X) at offset %zu", (unsigned)ch, k);
+                return -1;
+            }
+        }
+    }
     memcpy(buf, spec, n + 1);
     opt = strchr(buf, ',');
     if (opt) *opt++ = '\0';
