@@ -23,7 +23,7 @@ FUZZ_SAN          := -fsanitize=address,undefined -fno-sanitize-recover=all
 FUZZ_CFLAGS        = $(WARN) -O2 -g $(FUZZ_SAN) $(INC) -Itests/fuzz
 FUZZ_HDR          := tests/fuzz/fuzz_util.h $(ALL_HDR)
 
-.PHONY: fuzz fuzz-build test-fuzz fuzz-check-cc
+.PHONY: fuzz fuzz-build test-fuzz fuzz-check-cc test-observer-ref
 
 fuzz-check-cc:
 	@command -v $(FUZZ_CC) >/dev/null 2>&1 || { echo "fuzz: FAIL: $(FUZZ_CC) not found; the harnesses need clang with libFuzzer (Debian: clang libclang-rt-dev; \`make setup\` as root installs them)"; exit 1; }
@@ -69,3 +69,13 @@ $(FUZZ_DIR)/fuzz_%: tests/fuzz/fuzz_%.c $(FUZZ_HDR) $(SCN_SRC) $(PROTO_SRC) $(AP
                     $(FUZZ_CORES) | fuzz-check-cc
 	@mkdir -p $(FUZZ_DIR)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -fsanitize=fuzzer $< $(FUZZ_SRC_$*) -lm -o $@
+
+# ---- the observers against an independent double-precision reference, many steps under load ----
+$(BIN)/test_observer_ref: tests/c/test_observer_ref.c $(HOST_SRC) $(PLANT_SRC) $(CORES_UBSAN) $(CORE_HDR) sim/plant/eha_plant.h tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_observer_ref.c $(HOST_SRC) $(PLANT_SRC) $(CORES_UBSAN) -lm -o $@
+
+test-observer-ref: $(BIN)/test_observer_ref ## the observers (paper, local) vs a double-precision reference, thousands of steps under load
+	@$(BIN)/test_observer_ref
+
+test-c: test-observer-ref
