@@ -5,7 +5,8 @@
  * node. Each record is one received frame and one value to encode:
  *   - the frame goes through mehas_e2e_check with one receive track for all records, checked
  *     against a reference model of docs/protocol.md (outcome and every counter); flags bit 0
- *     re-protects the frame first (CRC and counter made valid) so the counter logic is reached;
+ *     re-protects the frame first (CRC and counter made valid) so the counter logic is reached,
+ *     bit 1 then keeps the input's DLC, bit 2 sets the counter to 15 under a valid CRC;
  *   - every unpack function reads the frame; pack(unpack(frame)) must decode to the same values
  *     (decode(encode(y)) == y for every decodable y) and pass the E2E check;
  *   - the record's bytes, read as the fields of every frame kind, are packed and unpacked: the
@@ -345,6 +346,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             f.dlc = (flags & 2u) ? f.dlc : 8u;
             mehas_e2e_protect(&f, counter);
             FZ_ASSERT(mehas_frame_counter(&f) == counter % 15u);
+            if (flags & 4u) { /* counter 15 (never sent) with a valid CRC */
+                f.data[1] |= 0x0Fu;
+                f.data[0] = mehas_e2e_crc(f.id, f.data);
+            }
         }
         /* the E2E CRC is the J1850 CRC over id low, id high, data[1..7] */
         {
