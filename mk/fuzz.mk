@@ -5,14 +5,14 @@
 #                                  share of FUZZ_SECONDS (default 60 in all); non-zero exit on
 #                                  any crash, leak, timeout or sanitizer report
 #   make fuzz FUZZ_SECONDS=3600 FUZZ_HARNESSES="proto node"    a long campaign of some harnesses
-#   make test-fuzz                 the short budget `make test` runs (FUZZ_TEST_SECONDS, 16 in all)
+#   make test-fuzz                 the short budget `make test` runs (FUZZ_TEST_SECONDS, 18 in all)
 #
 # Clang is required (libFuzzer ships with it; tools/setup-debian.sh installs clang and
 # libclang-rt-dev). Without it the targets say so and fail.
 
 FUZZ_CC           ?= clang
 FUZZ_SECONDS      ?= 60
-FUZZ_TEST_SECONDS ?= 16
+FUZZ_TEST_SECONDS ?= 18
 FUZZ_DIR          := $(BUILD)/fuzz
 FUZZ_OBJ          := $(FUZZ_DIR)/obj
 # every harness: tests/fuzz/fuzz_<name>.c -> build/fuzz/fuzz_<name>
@@ -34,7 +34,7 @@ fuzz: fuzz-build ## run every libFuzzer harness for its share of FUZZ_SECONDS (d
 	@bash tests/fuzz/run.sh $(FUZZ_DIR) $(FUZZ_SECONDS) $(FUZZ_HARNESSES)
 
 # `make test` runs a short budget: time, not executions, so a slower machine just runs fewer.
-test-fuzz: fuzz-build ## short fuzz run for `make test` (FUZZ_TEST_SECONDS, default 16 in all)
+test-fuzz: fuzz-build ## short fuzz run for `make test` (FUZZ_TEST_SECONDS, default 18 in all)
 	@bash tests/fuzz/run.sh $(FUZZ_DIR) $(FUZZ_TEST_SECONDS) $(FUZZ_ALL)
 
 test: test-fuzz
@@ -63,6 +63,7 @@ FUZZ_SRC_param_file := firmware/port/linux/mehas_param_file.c $(APP_SRC) $(PROTO
 FUZZ_SRC_bus_spec   := $(BUS_SRC)
 FUZZ_SRC_udp_frame  := $(BUS_SRC)
 FUZZ_SRC_text_frame := $(BUS_SRC) $(PROTO_SRC)
+FUZZ_SRC_canframe_cli := $(PROTO_SRC)
 
 $(FUZZ_DIR)/fuzz_%: tests/fuzz/fuzz_%.c $(FUZZ_HDR) $(SCN_SRC) $(PROTO_SRC) $(APP_SRC) $(BUS_SRC) \
                     firmware/port/linux/mehas_param_file.c tools/canframe/mehas_canpipe.c tools/canframe/mehas_canframe.c \
