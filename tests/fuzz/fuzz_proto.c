@@ -11,7 +11,8 @@
  *     (decode(encode(y)) == y for every decodable y) and pass the E2E check;
  *   - the record's bytes, read as the fields of every frame kind, are packed and unpacked: the
  *     result must be the value rounded and saturated as the wire format says (an independent
- *     reference below), and single-bit corruptions of the packed frame must be detected;
+ *     reference of the signal layout in firmware/proto/mehas.dbc), and single-bit corruptions
+ *     of the packed frame must be detected;
  *   - mehas_state_tick must return a broadcast period with the frame's counter, at most 14
  *     broadcast periods old.
  */
@@ -20,7 +21,7 @@
 #include "fuzz_util.h"
 #include "mehas_proto.h"
 
-/* ---- reference wire quantization (docs/protocol.md): round half up, saturate ------------- */
+/* ---- reference wire quantization (firmware/proto/mehas.dbc): round half up, saturate ---- */
 static int64_t ref_floor_div(int64_t x, int64_t d) /* d > 0 */
 {
     return x >= 0 ? x / d : -((-x + d - 1) / d);
