@@ -14,7 +14,8 @@
  * (never BOOT again) and FAULT exactly when a fault is recorded; the valve command is 0 V (the
  * safe value) unless the node stepped the core in RUNNING, and within the valve limit; the
  * IO_VALVE frame carries the returned command; every queued frame is a valid, protected mehas
- * frame of this node on the right bus; no output frame is dropped; the node id never changes.
+ * frame of this node on the right bus, and a STATUS frame's active and stale neighbours add up
+ * to the configured ones; no output frame is dropped; the node id never changes.
  */
 #include <string.h>
 
@@ -80,7 +81,15 @@ static void check_out(const mehas_node_t *n, const mehas_node_out_t *out)
         FZ_ASSERT(out->bus[i] == (fn == MEHAS_FN_IO_VALVE ? MEHAS_NODE_BUS_IO : MEHAS_NODE_BUS_FIELD));
         if (fn == MEHAS_FN_STATUS) {
             mehas_status_wire_t s;
+            uint8_t ids[MEHAS_MAX_NEIGHBOURS];
+            uint32_t n_cfg = mehas_node_neighbours(n, ids);
             mehas_unpack_status(f, &s);
+            /* the neighbours in the sum and those left out add up to the configured ones */
+            if (s.state == MEHAS_NODE_RUNNING) {
+                FZ_ASSERT(s.n_active <= n_cfg && s.n_active + s.n_stale == n_cfg);
+            } else {
+                FZ_ASSERT(s.n_active == 0u && s.n_stale == 0u);
+            }
             FZ_ASSERT(s.state >= MEHAS_NODE_IDLE && s.state <= MEHAS_NODE_FAULT && s.fault <= MEHAS_FAULT_IO_TIMEOUT);
             FZ_ASSERT((s.state == MEHAS_NODE_FAULT) == (s.fault != MEHAS_FAULT_NONE));
             FZ_ASSERT(s.run_id_lsb == (n->run_id & 0x1Fu));
@@ -98,6 +107,7 @@ static void check_node(const mehas_node_t *n, uint8_t id)
     FZ_ASSERT(n->node_id == id);
     FZ_ASSERT(mehas_params_get(&n->params, MEHAS_PARAM_NODE_ID, 0, &bits) == MEHAS_OK && bits == f32_bits((float)id));
     FZ_ASSERT(n->n_nbr_ids <= MEHAS_MAX_NEIGHBOURS);
+    if (n->state == MEHAS_NODE_RUNNING && n->stepped) FZ_ASSERT(n->last_out.n_active_nbrs <= n->n_nbr_ids);
     for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) FZ_ASSERT(n->pending_n[i] <= 2u);
     FZ_ASSERT(mehas_node_period_us(n) >= 10u && mehas_node_period_us(n) <= 100000u);
     FZ_ASSERT(mehas_node_divider(n) >= 1u && mehas_node_divider(n) <= 1000u);
