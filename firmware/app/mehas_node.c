@@ -276,6 +276,21 @@ static void go_idle(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
     queue_status(n, now_us, out);
 }
 
+/* A weighted neighbour slot naming node 0: the core accepts id 0, but node 0 is the supervisor
+ * and the broadcast address, never a node (docs/protocol.md), and mehas_node_neighbours (the
+ * STATUS counts, the hold-back slots, the lockstep wait) leaves it out. Such a set cannot ARM. */
+static int node_has_nbr_zero(const mehas_node_t *n)
+{
+    uint32_t k;
+    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
+        uint32_t w = n->params.nbr_weight_f32[k];
+        if (f32_to_u31(n->params.nbr_id_f32[k]) == 0 && (w & 0x7FFFFFFFu) != 0u && (w & 0x80000000u) == 0u) {
+            return 1;
+        }
+    }
+    return 0;
+}
+
 static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
 {
     mehas_run_cmd_wire_t c;
@@ -289,7 +304,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         if (n->state != MEHAS_NODE_IDLE) {
             return;
         }
-        if (n->core->configure(n->ctl, &n->params) != MEHAS_OK) {
+        if (node_has_nbr_zero(n) || n->core->configure(n->ctl, &n->params) != MEHAS_OK) {
             n->run_id = c.run_id;
             mehas_node_fault(n, MEHAS_FAULT_CONFIG, out);
             return;

@@ -162,11 +162,35 @@ static void test_e2e_and_neighbours(const mehas_core_vt_t *core)
     CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_SUP_HEARTBEAT);
 }
 
+/* A neighbour slot naming node 0 (the supervisor / broadcast address) cannot ARM: the core would
+ * take node 0's STATE frames while the node's own neighbour list (STATUS counts, hold-back,
+ * lockstep wait) leaves it out (found with tests/fuzz/fuzz_node.c, reproducer
+ * tests/fuzz/corpus/node/regress_neighbour_node0). */
+static void test_neighbour_node0(const mehas_core_vt_t *core)
+{
+    static mehas_node_t n;
+    mehas_node_out_t out = {0};
+    mehas_params_t p;
+    mehas_params_default(&p);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, mtest_f32(0.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 0, mtest_f32(1.0f)) == MEHAS_OK);
+    CHECK(mehas_node_init(&n, core, mem, 5, &p, NULL, 0) == MEHAS_OK);
+    run_cmd(&n, 0, MEHAS_CMD_ARM, 1, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_CONFIG);
+    /* weight 0 leaves the slot unused: that set arms */
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 0, mtest_f32(0.0f)) == MEHAS_OK);
+    CHECK(mehas_node_init(&n, core, mem, 5, &p, NULL, 0) == MEHAS_OK);
+    run_cmd(&n, 0, MEHAS_CMD_ARM, 1, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_ARMED);
+}
+
 int main(void)
 {
     test_state_machine(&mehas_core_float);
     test_state_machine(&mehas_core_fixed);
     test_e2e_and_neighbours(&mehas_core_float);
     test_e2e_and_neighbours(&mehas_core_fixed);
+    test_neighbour_node0(&mehas_core_float);
+    test_neighbour_node0(&mehas_core_fixed);
     return MTEST_SUMMARY("test_node");
 }
