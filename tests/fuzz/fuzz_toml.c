@@ -26,10 +26,12 @@ static void check_quote(const char *s)
     for (i = 0; i < len; i++) FZ_ASSERT((unsigned char)q[i] >= 0x20u && q[i] != 0x7F);
 }
 
-static void check_value(const tl_value_t *v, unsigned depth)
+/* tables: nesting from [a.b.c.d] headers; arrays: nesting of array values. Each is limited to
+ * TL_MAX_DEPTH on its own (a 4-deep array may sit in a 4-deep table). */
+static void check_value(const tl_value_t *v, unsigned tables, unsigned arrays)
 {
     size_t i;
-    FZ_ASSERT(depth <= TL_MAX_DEPTH + 2u);
+    FZ_ASSERT(tables <= TL_MAX_DEPTH && arrays <= TL_MAX_DEPTH);
     FZ_ASSERT(v->line >= 1 && v->line <= n_lines);
     switch (v->type) {
     case TL_STRING:
@@ -46,7 +48,7 @@ static void check_value(const tl_value_t *v, unsigned depth)
         FZ_ASSERT(v->n_items == 0u || v->items != NULL);
         n_elems += v->n_items;
         FZ_ASSERT(n_elems <= TL_MAX_ELEMENTS);
-        for (i = 0; i < v->n_items; i++) check_value(&v->items[i], depth + 1u);
+        for (i = 0; i < v->n_items; i++) check_value(&v->items[i], tables, arrays + 1u);
         break;
     case TL_TABLE:
         for (i = 0; i < v->n_kvs; i++) {
@@ -54,7 +56,7 @@ static void check_value(const tl_value_t *v, unsigned depth)
             FZ_ASSERT(kv != NULL && kv->key != NULL && kv->line >= 1 && kv->line <= n_lines);
             FZ_ASSERT(tl_get(v, kv->key) == &kv->val); /* the first with that key is the only one */
             check_quote(kv->key);
-            check_value(&kv->val, depth + 1u);
+            check_value(&kv->val, kv->val.type == TL_TABLE ? tables + 1u : tables, arrays);
         }
         break;
     default:
@@ -81,7 +83,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     }
     FZ_ASSERT(root->type == TL_TABLE);
-    check_value(root, 0u);
+    check_value(root, 0u, 0u);
     FZ_ASSERT(tl_get(root, "") == NULL || tl_get(root, "")->line >= 1);
     tl_free(root);
     return 0;
