@@ -58,7 +58,7 @@ FUZZ_CORES := $(FUZZ_OBJ)/core_float.o $(FUZZ_OBJ)/core_fixed.o
 FUZZ_SRC_proto      := $(PROTO_SRC)
 FUZZ_SRC_node       := $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(FUZZ_CORES)
 FUZZ_SRC_toml       := sim/common/toml_lite.c
-FUZZ_SRC_scenario   := $(SCN_SRC)
+FUZZ_SRC_scenario   := $(SCN_SRC) $(OBJ)/arm/arm2dof.o  # the loader checks the arm load through it
 FUZZ_SRC_param_file := firmware/port/linux/mehas_param_file.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(FUZZ_CORES)
 FUZZ_SRC_bus_spec   := $(BUS_SRC)
 FUZZ_SRC_udp_frame  := $(BUS_SRC)
@@ -67,7 +67,7 @@ FUZZ_SRC_canframe_cli := $(PROTO_SRC)
 
 $(FUZZ_DIR)/fuzz_%: tests/fuzz/fuzz_%.c $(FUZZ_HDR) $(SCN_SRC) $(PROTO_SRC) $(APP_SRC) $(BUS_SRC) \
                     firmware/port/linux/mehas_param_file.c tools/canframe/mehas_canpipe.c tools/canframe/mehas_canframe.c \
-                    $(FUZZ_CORES) | fuzz-check-cc
+                    $(FUZZ_CORES) $(OBJ)/arm/arm2dof.o | fuzz-check-cc
 	@mkdir -p $(FUZZ_DIR)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -fsanitize=fuzzer $< $(FUZZ_SRC_$*) -lm -o $@
 
