@@ -64,9 +64,11 @@ FUZZ_SRC_bus_spec   := $(BUS_SRC)
 FUZZ_SRC_udp_frame  := $(BUS_SRC)
 FUZZ_SRC_text_frame := $(BUS_SRC) $(PROTO_SRC)
 FUZZ_SRC_canframe_cli := $(PROTO_SRC)
+FUZZ_SRC_slcan      := firmware/proto/mehas_slcan.c
 
 $(FUZZ_DIR)/fuzz_%: tests/fuzz/fuzz_%.c $(FUZZ_HDR) $(SCN_SRC) $(PROTO_SRC) $(APP_SRC) $(BUS_SRC) \
                     firmware/port/linux/mehas_param_file.c tools/canframe/mehas_canpipe.c tools/canframe/mehas_canframe.c \
+                    firmware/proto/mehas_slcan.c \
                     $(FUZZ_CORES) $(OBJ)/arm/arm2dof.o | fuzz-check-cc
 	@mkdir -p $(FUZZ_DIR)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -fsanitize=fuzzer $< $(FUZZ_SRC_$*) -lm -o $@
