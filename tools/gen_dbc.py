@@ -28,7 +28,10 @@ NODES = (SUPERVISOR, NODE, EMULATOR)
 # ---- value tables -------------------------------------------------------------------------
 NODE_STATE = {0: "BOOT", 1: "IDLE", 2: "ARMED", 3: "RUNNING", 4: "FAULT"}
 FAULT = {0: "none", 1: "supervisor_heartbeat_lost", 2: "sensor_timeout", 3: "e_stop",
-         4: "core_error", 5: "configure_rejected", 6: "io_timeout"}
+         4: "core_error", 5: "configure_rejected", 6: "io_timeout", 7: "bus_off", 8: "tx_blocked",
+         9: "no_neighbour_left"}
+# 0x80 | id: neighbour id lost (policy "fault")
+FAULT.update({0x80 | i: f"neighbour_{i}_lost" for i in range(1, 128)})
 NUMERIC = {0: "float", 1: "fixed"}
 SUP_STATE = {0: "idle", 1: "running"}
 CMD = {1: "ARM", 2: "START", 3: "STOP", 4: "RESET_FAULT"}
@@ -115,7 +118,7 @@ FRAMES = [
     ], "parameter request, supervisor -> node (field bus)"),
     ("STATUS", 0xE, True, [NODE], [SUPERVISOR], [
         Sig("state", 12, 4, choices=NODE_STATE),
-        Sig("fault", 16, 8, choices=FAULT),
+        Sig("fault", 16, 8, choices=FAULT, comment="mehas_fault_t; 0x80 | id: neighbour id lost (docs/node.md)"),
         Sig("numeric", 24, 1, choices=NUMERIC),
         Sig("n_active", 25, 5, comment="neighbours in the consensus sum (saturates at 31)"),
         Sig("n_stale", 30, 5, comment="configured neighbours not in the sum"),
@@ -128,7 +131,8 @@ FRAMES = [
 SUP_HEARTBEAT = ("SUP_HEARTBEAT", 0xE, False, [SUPERVISOR], [NODE, EMULATOR], [
     Sig("run_id", 12, 16, comment="current run"),
     Sig("sup_state", 28, 4, choices=SUP_STATE),
-], "supervisor heartbeat (field bus)")
+    Sig("session_id", 32, 16, comment="random per supervisor process, never 0; a new one restarts counter tracking"),
+], "supervisor heartbeat, sent by the loop that watches the run (field bus)")
 
 
 def messages():

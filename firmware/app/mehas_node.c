@@ -53,9 +53,10 @@ static void out_push(mehas_node_out_t *out, uint8_t bus, const mehas_frame_t *f)
 void mehas_node_cfg_default(mehas_node_cfg_t *c)
 {
     c->heartbeat_period_ms = 100u;
-    c->sup_timeout_ms = 0u;
+    c->sup_timeout_ms = MEHAS_NODE_SUP_TIMEOUT_DEFAULT_MS;
     c->sensor_timeout_ms = 50u;
     c->lockstep_wait_ms = 500u;
+    c->on_nbr_loss = MEHAS_NBR_LOSS_FAULT;
 }
 
 uint32_t mehas_node_period_us(const mehas_node_t *n)
@@ -186,9 +187,13 @@ int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_
         if (iv < 1 || iv > 60000) return MEHAS_ERR_RANGE;
         n->cfg.sensor_timeout_ms = (uint32_t)iv;
         break;
-    default: /* MEHAS_NPARAM_LOCKSTEP_WAIT_MS */
+    case MEHAS_NPARAM_LOCKSTEP_WAIT_MS:
         if (iv > 60000) return MEHAS_ERR_RANGE;
         n->cfg.lockstep_wait_ms = (uint32_t)iv;
+        break;
+    default: /* MEHAS_NPARAM_ON_NBR_LOSS */
+        if (iv > 1) return MEHAS_ERR_RANGE;
+        n->cfg.on_nbr_loss = (uint32_t)iv;
         break;
     }
     return MEHAS_OK;
@@ -207,6 +212,7 @@ int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, ui
     case MEHAS_NPARAM_SUP_TIMEOUT_MS: *v = u32_to_f32(n->cfg.sup_timeout_ms); return MEHAS_OK;
     case MEHAS_NPARAM_SENSOR_TIMEOUT_MS: *v = u32_to_f32(n->cfg.sensor_timeout_ms); return MEHAS_OK;
     case MEHAS_NPARAM_LOCKSTEP_WAIT_MS: *v = u32_to_f32(n->cfg.lockstep_wait_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_ON_NBR_LOSS: *v = u32_to_f32(n->cfg.on_nbr_loss); return MEHAS_OK;
     default: return MEHAS_ERR_PARAM_ID;
     }
 }
@@ -297,6 +303,8 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         n->run_id = c.run_id;
         n->state = MEHAS_NODE_ARMED;
         n->armed_us = now_us;
+        n->armed_session = n->sup_session;
+        n->sup_hb_seen = 0u;
         queue_status(n, now_us, out);
         break;
     case MEHAS_CMD_START:
@@ -310,12 +318,14 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
                 n->trk_state[i].valid = 0u;
                 n->trk_state_s[i].valid = 0u;
                 n->nbr_seen_k[i] = 0u;
-                n->nbr_s[i] = 0;
             }
             n->n_nbr_ids = (uint8_t)mehas_node_neighbours(n, n->nbr_ids);
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) {
                 n->pending_n[i] = 0u;
+                n->half_state_ctr[i] = MEHAS_COUNTER_MOD;
+                n->half_s_ctr[i] = MEHAS_COUNTER_MOD;
             }
+            n->nbr_fault_armed = 0u;
         }
         n->trk_sens_a.valid = 0u; /* a new run restarts the I/O counters at 0 */
         n->trk_sens_b.valid = 0u;
@@ -332,12 +342,58 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         }
         break;
     case MEHAS_CMD_RESET_FAULT:
-        if (n->state == MEHAS_NODE_FAULT) {
+        /* a bus fault clears only once the bus is back */
+        if (n->state == MEHAS_NODE_FAULT &&
+            !((n->fault == MEHAS_FAULT_BUS_OFF || n->fault == MEHAS_FAULT_TX_BLOCKED) &&
+              (n->bus_state == MEHAS_BUS_STATE_OFF || n->tx_blocked_periods > 0u))) {
             go_idle(n, now_us, out);
         }
         break;
     default:
         break;
+    }
+}
+
+/* The configured-neighbour slot of node id src, or n_nbr_ids when src is not a neighbour. */
+static uint32_t nbr_slot(const mehas_node_t *n, uint32_t src)
+{
+    uint32_t slot;
+    for (slot = 0; slot < n->n_nbr_ids && n->nbr_ids[slot] != src; slot++) {
+    }
+    return slot;
+}
+
+/* A half pair left over (its partner lost) is dropped and counted. */
+static void drop_half_state(mehas_node_t *n, uint32_t slot)
+{
+    if (n->half_state_ctr[slot] != MEHAS_COUNTER_MOD) {
+        n->half_state_ctr[slot] = MEHAS_COUNTER_MOD;
+        n->unpaired++;
+    }
+}
+
+static void drop_half_s(mehas_node_t *n, uint32_t slot)
+{
+    if (n->half_s_ctr[slot] != MEHAS_COUNTER_MOD) {
+        n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
+        n->unpaired++;
+    }
+}
+
+/* A complete neighbour state (STATE with its s_j) for the core. */
+static void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_t *m)
+{
+    n->nbr_seen_k[m->node_id] = m->tick + 1u;
+    /* A state sampled at or after the period we are about to step is held back until the
+     * next one: every neighbour's data is at least one period old, on any transport. */
+    if (m->tick >= (n->stepped ? n->k + 1u : 0u)) {
+        if (n->pending_n[slot] == 2u) { /* keep the two newest */
+            n->pending[slot][0] = n->pending[slot][1];
+            n->pending_n[slot] = 1u;
+        }
+        n->pending[slot][n->pending_n[slot]++] = *m;
+    } else if (n->core->nbr_update(n->ctl, m) == MEHAS_OK) {
+        n->state_frames_rx++;
     }
 }
 
@@ -349,8 +405,29 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
         n->rx_field.unknown_id++;
         return;
     }
+    if (fn == MEHAS_FN_ESTOP && (src == 0u || src == n->node_id)) {
+        /* An e-stop acts whatever its counter (no repetition filter: a second supervisor
+         * process starts its counters at 0 again); only DLC, CRC and the counter value 15 are
+         * checked. It is idempotent, so a burst of copies is harmless. */
+        if (mehas_e2e_check(f, 0, &n->rx_field) == MEHAS_RX_OK) {
+            n->estop_reason = mehas_unpack_estop(f);
+            mehas_node_fault(n, MEHAS_FAULT_ESTOP, out);
+        }
+        return;
+    }
+    if (fn == MEHAS_FN_STATUS && src == 0u && f->dlc == 8u && mehas_e2e_crc(f->id, f->data) == f->data[0]) {
+        /* a supervisor heartbeat with a good CRC: a new session restarts the counter tracking
+         * of every supervisor frame, before this frame's own counter is checked */
+        mehas_sup_hb_wire_t hb;
+        mehas_unpack_sup_heartbeat(f, &hb);
+        if (hb.session_id != n->sup_session) {
+            n->sup_session = hb.session_id;
+            n->trk_run_cmd.valid = 0u;
+            n->trk_param_req.valid = 0u;
+            n->trk_sup_hb.valid = 0u;
+        }
+    }
     switch (fn) {
-    case MEHAS_FN_ESTOP: trk = (src == 0u) ? &n->trk_estop : 0; break;
     case MEHAS_FN_RUN_CMD: trk = &n->trk_run_cmd; break;
     case MEHAS_FN_STATE: trk = (src != n->node_id) ? &n->trk_state[src] : 0; break;
     case MEHAS_FN_STATE_S: trk = (src != n->node_id) ? &n->trk_state_s[src] : 0; break;
@@ -369,57 +446,75 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
         return;
     }
     switch (fn) {
-    case MEHAS_FN_ESTOP:
-        n->estop_reason = mehas_unpack_estop(f);
-        mehas_node_fault(n, MEHAS_FAULT_ESTOP, out);
-        break;
     case MEHAS_FN_RUN_CMD:
         handle_run_cmd(n, f, now_us, out);
         break;
-    case MEHAS_FN_STATUS:
-        n->last_sup_hb_us = now_us;
-        n->sup_hb_seen = 1u;
+    case MEHAS_FN_STATUS: {
+        /* in ARMED/RUNNING only the arming session's heartbeat for the armed run counts */
+        mehas_sup_hb_wire_t hb;
+        mehas_unpack_sup_heartbeat(f, &hb);
+        if ((n->state != MEHAS_NODE_ARMED && n->state != MEHAS_NODE_RUNNING) ||
+            (hb.session_id == n->armed_session && hb.run_id == n->run_id)) {
+            n->last_sup_hb_us = now_us;
+            n->sup_hb_seen = 1u;
+        }
         break;
+    }
     case MEHAS_FN_PARAM_REQ:
         handle_param_req(n, f, now_us, out);
         break;
     case MEHAS_FN_STATE_S: {
+        /* s_j of broadcast b: paired with STATE(b) by the counter, in either order */
         mehas_state_wire_t w;
+        uint32_t slot = nbr_slot(n, src);
+        const uint8_t ctr = mehas_frame_counter(f);
+        uint32_t tick;
+        if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
+            break;
+        }
         mehas_unpack_state_s(f, &w);
-        n->nbr_s[src] = w.s_m_s3_q8;
+        tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, mehas_node_divider(n));
+        if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
+            mehas_state_msg_t m = n->half_state[slot];
+            m.s_m_s3_q8 = w.s_m_s3_q8;
+            n->half_state_ctr[slot] = MEHAS_COUNTER_MOD;
+            drop_half_s(n, slot);
+            deliver_state(n, slot, &m);
+        } else {
+            drop_half_s(n, slot); /* its STATE never came */
+            n->half_s[slot] = w.s_m_s3_q8;
+            n->half_s_tick[slot] = tick;
+            n->half_s_ctr[slot] = ctr;
+        }
         break;
     }
     case MEHAS_FN_STATE: {
         mehas_state_wire_t w;
         mehas_state_msg_t m;
-        uint32_t div = mehas_node_divider(n);
-        if (n->state != MEHAS_NODE_RUNNING) {
+        uint32_t div = mehas_node_divider(n), slot = nbr_slot(n, src);
+        const uint8_t ctr = mehas_frame_counter(f);
+        if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
             break;
         }
         mehas_unpack_state(f, &w);
         m.node_id = (uint8_t)src;
         /* the sender's period: it may be one period ahead of our last step */
-        m.tick = mehas_state_tick(mehas_frame_counter(f), n->stepped ? n->k + 1u : 0u, div);
+        m.tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, div);
         m.z1_m_q24 = w.z1_m_q24;
         m.z2_m_s_q24 = w.z2_m_s_q24;
         m.z3_m_s2_q16 = w.z3_m_s2_q16;
-        m.s_m_s3_q8 = n->nbr_s[src]; /* STATE_S(b) precedes STATE(b) on the bus */
-        n->nbr_seen_k[src] = m.tick + 1u;
-        /* A state sampled at or after the period we are about to step is held back until the
-         * next one: every neighbour's data is at least one period old, on any transport. */
-        if (m.tick >= (n->stepped ? n->k + 1u : 0u)) {
-            uint32_t slot;
-            for (slot = 0; slot < n->n_nbr_ids && n->nbr_ids[slot] != src; slot++) {
-            }
-            if (slot < n->n_nbr_ids) {
-                if (n->pending_n[slot] == 2u) { /* keep the two newest */
-                    n->pending[slot][0] = n->pending[slot][1];
-                    n->pending_n[slot] = 1u;
-                }
-                n->pending[slot][n->pending_n[slot]++] = m;
-            }
-        } else if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
-            n->state_frames_rx++;
+        m.s_m_s3_q8 = 0;
+        if (!node_observer_is_paper(n)) {
+            deliver_state(n, slot, &m); /* no STATE_S is sent */
+        } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m.tick) {
+            m.s_m_s3_q8 = n->half_s[slot];
+            n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
+            drop_half_state(n, slot);
+            deliver_state(n, slot, &m);
+        } else {
+            drop_half_state(n, slot); /* its STATE_S never came */
+            n->half_state[slot] = m;
+            n->half_state_ctr[slot] = ctr;
         }
         break;
     }
@@ -453,6 +548,49 @@ int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensor
     return 2;
 }
 
+/* Neighbour loss: the core drops a neighbour whose data is older than nbr_timeout_us
+ * (stale_mask; a neighbour never heard from is stale too). From nbr_timeout after t0 on, a
+ * stale neighbour is a lost one: policy "fault" faults naming it; "continue" faults only when
+ * no neighbour is left. Returns 1 when the node faulted. */
+static int check_neighbours(mehas_node_t *n, uint32_t k_run, const mehas_output_t *o, mehas_node_out_t *out)
+{
+    uint32_t i;
+    if (n->nbr_fault_armed == 0u) {
+        int32_t t_us = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_NBR_TIMEOUT_US]);
+        if (t_us < 0 || (uint64_t)k_run * mehas_node_period_us(n) <= (uint64_t)t_us) {
+            return 0;
+        }
+        n->nbr_fault_armed = 1u;
+    }
+    if (n->n_nbr_ids == 0u || o->stale_mask == 0u) {
+        return 0;
+    }
+    if (n->cfg.on_nbr_loss == MEHAS_NBR_LOSS_CONTINUE) {
+        if (o->n_active_nbrs != 0u) {
+            return 0;
+        }
+        mehas_node_fault(n, MEHAS_FAULT_NBR_ISOLATED, out);
+        return 1;
+    }
+    for (i = 0; i < n->n_nbr_ids && (o->stale_mask & ((uint32_t)1u << i)) == 0u; i++) {
+    }
+    mehas_node_fault(n, MEHAS_FAULT_NBR_LOST(i < n->n_nbr_ids ? n->nbr_ids[i] : 0u), out);
+    return 1;
+}
+
+void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocked_periods, mehas_node_out_t *out)
+{
+    n->bus_state = bus_state;
+    n->tx_blocked_periods = tx_blocked_periods;
+    if (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING) {
+        if (bus_state == MEHAS_BUS_STATE_OFF) {
+            mehas_node_fault(n, MEHAS_FAULT_BUS_OFF, out);
+        } else if (tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS) {
+            mehas_node_fault(n, MEHAS_FAULT_TX_BLOCKED, out);
+        }
+    }
+}
+
 int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
                           uint8_t io_counter, mehas_node_out_t *out)
 {
@@ -484,7 +622,9 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
             n->stepped = 1u;
             n->periods_run++;
             u = o.u_V_q24;
-            if (o.broadcast_due != 0u) {
+            if (check_neighbours(n, k_run, &o, out) != 0) {
+                u = 0;
+            } else if (o.broadcast_due != 0u) {
                 mehas_state_wire_t w;
                 uint8_t ctr = (uint8_t)((k_run / mehas_node_divider(n)) % MEHAS_COUNTER_MOD);
                 w.z1_m_q24 = st.z1_m_q24;

@@ -9,9 +9,18 @@
  *   IDLE -> ARMED           RUN_CMD ARM: the core is configured from the parameter set
  *   ARMED -> RUNNING        RUN_CMD START with the armed run id; runs from period t0 on
  *   RUNNING/ARMED -> IDLE   RUN_CMD STOP
- *   any -> FAULT            ESTOP, supervisor heartbeat lost (when configured), core error,
- *                           configure rejected, sensor timeout. The valve goes to 0 V at once.
- *   FAULT -> IDLE           RUN_CMD RESET_FAULT
+ *   any -> FAULT            ESTOP (any ESTOP frame with a good CRC, whatever its counter),
+ *                           supervisor heartbeat lost (ARMED/RUNNING, on by default), core error,
+ *                           configure rejected, sensor timeout, neighbour lost (policy "fault"),
+ *                           no neighbour left (policy "continue"), bus-off, transmit blocked.
+ *                           The valve goes to 0 V at once. docs/node.md has the fault table.
+ *   FAULT -> IDLE           RUN_CMD RESET_FAULT (refused for a bus fault while the bus is off)
+ *
+ * Supervisor sessions: every supervisor process picks a random session id, carried by its
+ * heartbeat. A heartbeat with a new session id restarts the receive-counter tracking of the
+ * supervisor's frames (RUN_CMD, PARAM_REQ, ESTOP, heartbeat), so a second process, whose
+ * counters start at 0 again, is never dropped as "repeated". While ARMED or RUNNING only the
+ * heartbeats of the session that armed the node, carrying the armed run id, count.
  */
 #ifndef MEHAS_NODE_H
 #define MEHAS_NODE_H
@@ -28,14 +37,25 @@ typedef enum {
     MEHAS_NPARAM_SUP_TIMEOUT_MS = 65,      /* int 0..60000, default 0 = no supervisor required */
     MEHAS_NPARAM_SENSOR_TIMEOUT_MS = 66,   /* int 1..60000, default 50 (real-time mode) */
     MEHAS_NPARAM_LOCKSTEP_WAIT_MS = 67,    /* int 0..60000, default 500: wait for due neighbour states */
-    MEHAS_NPARAM_END = 68
+    MEHAS_NPARAM_ON_NBR_LOSS = 68,         /* int 0..1, default 0: MEHAS_NBR_LOSS_* */
+    MEHAS_NPARAM_END = 69
 } mehas_nparam_id_t;
+
+/* What a node does when a configured neighbour's data is older than nbr_timeout_us (the
+ * scenario's [safety] on_neighbour_loss; docs/node.md explains what the theory covers). */
+#define MEHAS_NBR_LOSS_FAULT 0u    /* FAULT with MEHAS_FAULT_NBR_LOST(id), valve safe */
+#define MEHAS_NBR_LOSS_CONTINUE 1u /* consensus over the remaining neighbours; FAULT
+                                    * MEHAS_FAULT_NBR_ISOLATED when none is left */
+
+/* The supervisor-heartbeat timeout when nothing else is configured [ms]. */
+#define MEHAS_NODE_SUP_TIMEOUT_DEFAULT_MS 500u
 
 typedef struct {
     uint32_t heartbeat_period_ms;
     uint32_t sup_timeout_ms;
     uint32_t sensor_timeout_ms;
     uint32_t lockstep_wait_ms;
+    uint32_t on_nbr_loss;
 } mehas_node_cfg_t;
 
 #define MEHAS_NODE_BUS_FIELD 0u
@@ -73,18 +93,31 @@ typedef struct {
     uint8_t ctr_state, ctr_state_s, ctr_status, ctr_param_rsp;
     /* receive tracking */
     mehas_rx_track_t trk_state[128], trk_state_s[128];
-    mehas_rx_track_t trk_run_cmd, trk_estop, trk_sup_hb, trk_param_req, trk_sens_a, trk_sens_b;
+    mehas_rx_track_t trk_run_cmd, trk_sup_hb, trk_param_req, trk_sens_a, trk_sens_b;
     mehas_rx_stats_t rx_field, rx_io;
-    int32_t nbr_s[128];             /* latest s_j per node id (STATE_S(b) precedes STATE(b)) */
-    uint32_t nbr_seen_k[128];       /* run tick of the latest STATE per node id (+1; 0 = none) */
+    uint32_t nbr_seen_k[128];       /* run tick of the latest complete STATE per node id (+1; 0 = none) */
     /* States not yet old enough to use, per configured neighbour slot: two deep, because in
      * lockstep a neighbour can be one period ahead of us when its frames arrive. */
     uint8_t n_nbr_ids;
     uint8_t nbr_ids[MEHAS_MAX_NEIGHBOURS];
     mehas_state_msg_t pending[MEHAS_MAX_NEIGHBOURS][2];
     uint8_t pending_n[MEHAS_MAX_NEIGHBOURS];
+    /* STATE + STATE_S pairing by counter (either may come first; a CAN controller that sends
+     * by id priority sends STATE first), per neighbour slot; counter 15 = none held. The two
+     * halves also have to name the same period (tick), so a half left over from a broadcast 15
+     * broadcasts back never pairs with a new one. */
+    mehas_state_msg_t half_state[MEHAS_MAX_NEIGHBOURS];
+    int32_t half_s[MEHAS_MAX_NEIGHBOURS];
+    uint32_t half_s_tick[MEHAS_MAX_NEIGHBOURS];
+    uint8_t half_state_ctr[MEHAS_MAX_NEIGHBOURS], half_s_ctr[MEHAS_MAX_NEIGHBOURS];
+    uint32_t unpaired;              /* STATE or STATE_S replaced before its partner came */
     uint64_t last_sup_hb_us, last_status_us, armed_us;
     uint8_t sup_hb_seen;
+    uint16_t sup_session;           /* session id of the latest supervisor heartbeat (0: none) */
+    uint16_t armed_session;         /* the session current when the node was armed */
+    uint8_t nbr_fault_armed;        /* neighbour-loss checks active (after nbr_timeout from t0) */
+    uint8_t bus_state;              /* MEHAS_BUS_STATE_*, as the port last reported it */
+    uint32_t tx_blocked_periods;    /* as the port last reported it */
     mehas_output_t last_out;
     uint32_t periods_run, state_frames_tx, state_frames_rx;
 } mehas_node_t;
@@ -113,6 +146,17 @@ void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
 
 /* Enters FAULT with `fault` (valve safe, STATUS queued). */
 void mehas_node_fault(mehas_node_t *n, uint8_t fault, mehas_node_out_t *out);
+
+/* Periods in a row with a refused field-bus transmission after which an ARMED or RUNNING node
+ * faults (MEHAS_FAULT_TX_BLOCKED): 10 periods, 1 ms at 10 kHz, 10 ms at 1 kHz. */
+#define MEHAS_TX_BLOCKED_PERIODS 10u
+
+/* Once per period from the port's loop: the field-bus controller state (MEHAS_BUS_STATE_*,
+ * mehas_proto.h) and the number of periods in a row in which a transmission was refused (0 when
+ * the last period sent everything). Bus-off, or tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS,
+ * while ARMED or RUNNING faults the node with the valve safe. A RESET_FAULT of such a fault is
+ * refused while the bus is still off or the last period still failed to send. */
+void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocked_periods, mehas_node_out_t *out);
 
 /* Whether, in lockstep, the STATE of neighbour slot `id` for run period `k_due` has arrived. */
 int mehas_node_has_state(const mehas_node_t *n, uint8_t id, uint32_t k_due);

@@ -57,6 +57,7 @@ static void send_queued(mehas_node_loop_t *L, mehas_node_out_t *out)
          * command goes to mehas_port_write_valve instead */
         if (out->bus[i] == MEHAS_NODE_BUS_FIELD && mehas_port_can_send(MEHAS_PORT_BUS_FIELD, &out->f[i]) != MEHAS_OK) {
             L->tx_errors++;
+            L->tx_failed = 1u;
         }
     }
     out->n = 0;
@@ -86,6 +87,8 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     L->boundary_us = (now_us / period_us + 1u) * period_us;
     L->overruns = 0u;
     L->tx_errors = 0u;
+    L->tx_blocked_periods = 0u;
+    L->tx_failed = 0u;
     L->sensor_errors = 0u;
     L->last_u_V_q24 = 0;
     return MEHAS_OK;
@@ -135,6 +138,12 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     mehas_node_poll(n, now_us, &out);
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     send_queued(L, &out);
+    /* the bus: bus-off or a transmit queue full for too long faults a running node */
+    L->tx_blocked_periods = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
+    L->tx_failed = 0u;
+    mehas_node_bus_state(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), L->tx_blocked_periods, &out);
+    if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
+    send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
     now_us = mehas_port_time_us();
     if (now_us >= L->boundary_us + period_us) { /* late by a whole period: resume at the present one */

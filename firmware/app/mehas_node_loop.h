@@ -6,7 +6,8 @@
  *      neighbour states);
  *   3. sample the sensors (ADC) and run the period: the core steps when RUNNING, the valve
  *      command goes to the DAC (0 V otherwise; the safe state in FAULT);
- *   4. heartbeats and the supervisor timeout, then send what the application queued.
+ *   4. heartbeats and the supervisor timeout, then send what the application queued;
+ *   5. the bus state (port: bus-off, transmit failures) to the application.
  * An overrun (the boundary already passed by a whole period) resumes at the present period and
  * is counted. Portable C99: no OS, no malloc, no floating-point code.
  */
@@ -20,6 +21,8 @@ typedef struct {
     uint64_t boundary_us;   /* the next period boundary */
     uint32_t overruns;      /* periods skipped because the loop was late */
     uint32_t tx_errors;     /* frames the port refused */
+    uint32_t tx_blocked_periods; /* periods in a row with a refused frame (0: the last sent all) */
+    uint8_t tx_failed;      /* a frame was refused in this period */
     uint32_t sensor_errors; /* failed sensor reads (each faults the node) */
     int32_t last_u_V_q24;   /* the command written in the last period */
 } mehas_node_loop_t;

@@ -37,10 +37,19 @@ int mehas_port_write_valve(int32_t u_V_q24);
 /* Puts the valve in its safe state at once (0 V, spool centred). Must not fail. */
 void mehas_port_valve_safe(void);
 
-/* Classic CAN. send queues one frame (MEHAS_ERR_STATE when the mailbox is full); recv is
+/* Classic CAN. send queues one frame (MEHAS_ERR_STATE when the mailbox/queue is full, any other
+ * negative value for another refusal: the loop counts each as a transmit failure, and a full
+ * queue for MEHAS_TX_BLOCKED_PERIODS periods in a row faults a running node); recv is
  * non-blocking: returns 1 with a frame, 0 when none is pending. */
 int mehas_port_can_send(uint8_t bus, const mehas_frame_t *frame);
 int mehas_port_can_recv(uint8_t bus, mehas_frame_t *frame);
+
+/* The controller's fault-confinement state now: MEHAS_BUS_STATE_ACTIVE, _PASSIVE or _OFF
+ * (mehas_proto.h), e.g. from the error counters / status register. Called once per period. A
+ * port that cannot tell returns MEHAS_BUS_STATE_ACTIVE. Bus-off faults an ARMED or RUNNING node;
+ * the port may restart the controller (automatic bus-off recovery) but the node stays in FAULT
+ * until a RESET_FAULT arrives after the port reports the bus back. */
+uint8_t mehas_port_can_state(uint8_t bus);
 
 /* Non-volatile storage of one record of len bytes (the parameter set; the loop adds a CRC).
  * read returns MEHAS_ERR_STATE when nothing was ever written. */

@@ -375,12 +375,13 @@ void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v)
     v->run_id_lsb = (uint8_t)get_bits(f->data, 59u, 5u);
 }
 
-/* SUP_HEARTBEAT: run_id 12|16, sup_state 28|4 */
+/* SUP_HEARTBEAT: run_id 12|16, sup_state 28|4, session_id 32|16 */
 void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v)
 {
     frame_begin(f, MEHAS_FN_STATUS, 0u);
     put_bits(f->data, 12u, 16u, v->run_id);
     put_unsigned_sat(f->data, 28u, 4u, v->sup_state);
+    put_bits(f->data, 32u, 16u, v->session_id);
     mehas_e2e_protect(f, counter);
 }
 
@@ -388,6 +389,7 @@ void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v)
 {
     v->run_id = (uint16_t)get_bits(f->data, 12u, 16u);
     v->sup_state = (uint8_t)get_bits(f->data, 28u, 4u);
+    v->session_id = (uint16_t)get_bits(f->data, 32u, 16u);
 }
 
 /* RUN_CMD: cmd 12|4, run_id 16|16, t0_tick 32|32 */

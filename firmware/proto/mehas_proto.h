@@ -142,8 +142,20 @@ typedef enum {
     MEHAS_FAULT_ESTOP = 3,
     MEHAS_FAULT_CORE = 4,
     MEHAS_FAULT_CONFIG = 5,
-    MEHAS_FAULT_IO_TIMEOUT = 6
+    MEHAS_FAULT_IO_TIMEOUT = 6,
+    MEHAS_FAULT_BUS_OFF = 7,        /* field-bus controller bus-off while ARMED/RUNNING */
+    MEHAS_FAULT_TX_BLOCKED = 8,     /* transmit queue full for MEHAS_TX_BLOCKED_PERIODS periods */
+    MEHAS_FAULT_NBR_ISOLATED = 9,   /* policy "continue": no configured neighbour left */
+    MEHAS_FAULT_NBR_LOST_BASE = 0x80 /* policy "fault": 0x80 | id of the neighbour lost */
 } mehas_fault_t;
+
+/* The fault code naming a lost neighbour (id 1..127). */
+#define MEHAS_FAULT_NBR_LOST(id) ((uint8_t)(0x80u | ((uint32_t)(id) & 0x7Fu)))
+
+/* Field-bus controller states (ISO 11898-1 fault confinement), as a port reports them. */
+#define MEHAS_BUS_STATE_ACTIVE 0u  /* error-active */
+#define MEHAS_BUS_STATE_PASSIVE 1u /* error-passive: still sends, a warning */
+#define MEHAS_BUS_STATE_OFF 2u     /* bus-off: the controller no longer takes part */
 
 typedef struct {
     uint8_t state, fault, numeric_fixed, n_active, n_stale;
@@ -158,6 +170,8 @@ void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v);
 typedef struct {
     uint16_t run_id;
     uint8_t sup_state;
+    uint16_t session_id; /* random per supervisor process, never 0: a new value restarts the
+                          * node's receive-counter tracking of supervisor frames */
 } mehas_sup_hb_wire_t;
 void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v);
 void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v);

@@ -62,6 +62,12 @@ typedef struct {
     uint64_t rng;
     uint32_t tx_errors, dropped_nodes;
     int follow_stop;        /* --wait-start: a STOP from the supervisor ends the run */
+    int supervise;          /* without --wait-start the emulator is the run's supervisor: heartbeats */
+    int serving;            /* --serve, waiting for the next START: a node's FAULT (e-stop, ...) is the
+                             * supervisor's business, and a reset node can start again */
+    uint16_t session_id;    /* its supervisor session (random per process, never 0) */
+    uint8_t ctr_hb;
+    uint64_t last_hb_us;
     double meas[MAXN][3];   /* the sensor samples sent this period (after the sensor model) */
 } emu_t;
 
@@ -151,6 +157,7 @@ static const char *state_name(uint8_t s)
 /* Waits until every node satisfies pred; resends `resend` every second. Returns 0, or -1 on
  * timeout/stop with the missing nodes listed. */
 static void send_run_cmd(emu_t *e, uint8_t cmd);
+static void heartbeat_due(emu_t *e);
 
 static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, double timeout_s, uint8_t resend_cmd)
 {
@@ -158,7 +165,7 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
     for (;;) {
         size_t i, missing = 0;
         for (i = 0; i < e->scn.n_nodes; i++) {
-            if (e->state[i] == MEHAS_NODE_FAULT && e->seen[i] && pred != NULL) {
+            if (e->state[i] == MEHAS_NODE_FAULT && e->seen[i] && pred != NULL && !e->serving) {
                 fprintf(stderr, "mehas-emu: node %zu is in FAULT (fault code %u) while waiting for %s\n", i + 1,
                         e->fault[i], what);
                 return -1;
@@ -179,6 +186,7 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
                 fprintf(stderr, "mehas-emu: timed out after %.0f s waiting for %s: node %s\n", timeout_s, what, list);
             return -1;
         }
+        heartbeat_due(e);
         if (resend_cmd != 0u && mehas_mono_us() > t_resend) {
             send_run_cmd(e, resend_cmd); /* idempotent: nodes already past it ignore it */
             t_resend = mehas_mono_us() + 1000000u;
@@ -190,6 +198,25 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
 static int p_seen(emu_t *e, size_t i) { return e->seen[i]; }
 static int p_armed(emu_t *e, size_t i) { return e->state[i] == MEHAS_NODE_ARMED || e->state[i] == MEHAS_NODE_RUNNING; }
 static int p_running(emu_t *e, size_t i) { return e->state[i] == MEHAS_NODE_RUNNING; }
+
+/* Without --wait-start the emulator starts the run and is its supervisor: it sends the supervisor
+ * heartbeat (every 50 ms; nodes time out after 500 ms by default) from the loops that step the
+ * run, so an emulator that hangs stops the bench. */
+#define EMU_HEARTBEAT_US 50000u
+static void heartbeat_due(emu_t *e)
+{
+    uint64_t now = mehas_mono_us();
+    if (e->supervise && now - e->last_hb_us >= EMU_HEARTBEAT_US) {
+        mehas_frame_t f;
+        mehas_sup_hb_wire_t h;
+        h.run_id = e->run_id;
+        h.sup_state = 1u;
+        h.session_id = e->session_id;
+        mehas_pack_sup_heartbeat(&f, mehas_counter_next(&e->ctr_hb), &h);
+        send(e, &e->field, &f);
+        e->last_hb_us = now;
+    }
+}
 
 static void send_run_cmd(emu_t *e, uint8_t cmd)
 {
@@ -345,7 +372,13 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
                 }
                 break;
             }
-            who = recv_valve(e, (int)((deadline - now) / 1000u) + 1, ctr, u, dh, st);
+            heartbeat_due(e);
+            {
+                /* wake at least every heartbeat period while waiting */
+                int wait_ms = (int)((deadline - now) / 1000u) + 1;
+                if (e->supervise && wait_ms > (int)(EMU_HEARTBEAT_US / 1000u)) wait_ms = (int)(EMU_HEARTBEAT_US / 1000u);
+                who = recv_valve(e, wait_ms, ctr, u, dh, st);
+            }
             if (who >= 0 && !got[who]) {
                 got[who] = 1;
                 if (e->dead[who]) {
@@ -414,6 +447,7 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
             }
         }
         late += n - answered;
+        heartbeat_due(e);
         emit_row(e, o, k, u, dh, st);
         for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, u[i]);
         eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
@@ -507,6 +541,12 @@ int main(int argc, char **argv)
 
     if (serve && !wait_start) { fprintf(stderr, "mehas-emu: --serve needs --wait-start\n"); return 2; }
     e.follow_stop = wait_start;
+    e.supervise = !wait_start;
+    {
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        e.session_id = (uint16_t)(((uint32_t)getpid() * 2654435761u ^ (uint32_t)ts.tv_nsec) % 65535u + 1u);
+    }
     if (!e.quiet) fprintf(stderr, "mehas-emu: %zu nodes, %s, waiting for their heartbeats\n", e.scn.n_nodes, mode ? "real time" : "lockstep");
     if (wait_nodes(&e, p_seen, "heartbeats", start_timeout_s, 0u) != 0) return 1;
     do {
@@ -522,8 +562,10 @@ int main(int argc, char **argv)
         } else {
             e.start_seen = 0;
             if (!e.quiet) fprintf(stderr, "mehas-emu: waiting for the supervisor to start the run\n");
+            e.serving = serve;
             if (wait_nodes(&e, p_running, "RUNNING (the supervisor's START)", serve ? 1e9 : start_timeout_s, 0u) != 0)
                 return g_stop ? 0 : 1;
+            e.serving = 0;
             if (mode == 1 && !e.start_seen) { fprintf(stderr, "mehas-emu: nodes are running but the START frame was not seen\n"); return 1; }
         }
         for (i = 0; i < e.scn.n_nodes; i++) {

@@ -296,7 +296,7 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
 
 /* ------------------------------------------------------------------ sections */
 
-static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", NULL};
+static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
                                       "valve_limit_V", "end_stops_m", "substeps", NULL};
 static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", NULL};
@@ -307,6 +307,7 @@ static const char *const k_control[] = {"rate_hz", "consensus_rate_hz", "Kp", "p
                                         "delta", "k", NULL};
 static const char *const k_initial[] = {"x", NULL};
 static const char *const k_run[] = {"duration_s", NULL};
+static const char *const k_safety[] = {"on_neighbour_loss", NULL};
 static const char *const k_sensors[] = {"position_quantum_m", "velocity_quantum_m_s", "force_quantum_N",
                                         "position_noise_m", "velocity_noise_m_s", "force_noise_N", "seed", NULL};
 
@@ -581,6 +582,12 @@ static int load_control(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     if (opt_uint(c, t, S, "neighbour_delay_periods", 1u, 1u, SCN_MAX_DELAY_PERIODS, &s->neighbour_delay_periods) != 0)
         return -1;
     if (opt_positive(c, t, S, "neighbour_timeout_s", 0.05, &s->neighbour_timeout_s) != 0) return -1;
+    /* the node's core refuses a timeout below two exchange periods (it would drop every
+     * neighbour between two broadcasts); the check in whole control periods is the core's */
+    if (floor(s->neighbour_timeout_s * 1e6 + 0.5) / floor(1e6 / s->rate_hz + 0.5) < 2.0 * (double)s->consensus_divider)
+        return scn_fail(c, S, "neighbour_timeout_s",
+                        "must be at least two exchange periods (2 / consensus_rate_hz = %g s), got %g",
+                        2.0 / s->consensus_rate_hz, s->neighbour_timeout_s);
     if (opt_positive(c, t, S, "delta", 0.1, &s->delta) != 0) return -1;
     if (opt_positive(c, t, S, "k", 1.0, &s->k) != 0) return -1;
     return 0;
@@ -619,6 +626,16 @@ static int load_run(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
+/* [safety] (optional): what a node does when a neighbour falls silent. */
+static int load_safety(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
+{
+    static const char *const policies[] = {"fault", "continue"};
+    size_t choice;
+    if (opt_choice(c, t, "safety", "on_neighbour_loss", policies, 2, 0, &choice) != 0) return -1;
+    s->on_neighbour_loss = choice == 1 ? SCN_NBR_LOSS_CONTINUE : SCN_NBR_LOSS_FAULT;
+    return 0;
+}
+
 /* [sensors] (optional; emulator only): quantization steps and white-noise standard deviations. */
 static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
@@ -644,8 +661,8 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
 {
     char terr[256];
     tl_value_t *root;
-    const tl_value_t *sec[7];
-    const char *const *sec_keys[7] = {k_plant, k_load, k_topology, k_control, k_initial, k_run, k_sensors};
+    const tl_value_t *sec[8];
+    const char *const *sec_keys[8] = {k_plant, k_load, k_topology, k_control, k_initial, k_run, k_sensors, k_safety};
     size_t i;
     int rc = -1;
 
@@ -673,7 +690,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
             goto done;
         }
     }
-    for (i = 0; i < 7; i++) {
+    for (i = 0; i < 8; i++) {
         sec[i] = tl_get(root, k_root[i]);
         if (check_keys(c, sec[i], k_root[i], sec_keys[i]) != 0) goto done;
     }
@@ -684,6 +701,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
     if (load_initial(c, sec[4], out) != 0) goto done;
     if (load_run(c, sec[5], out) != 0) goto done;
     if (load_sensors(c, sec[6], out) != 0) goto done;
+    if (load_safety(c, sec[7], out) != 0) goto done;
     rc = 0;
 done:
     tl_free(root);

@@ -14,6 +14,9 @@
 typedef enum { SCN_OBSERVER_PAPER = 0, SCN_OBSERVER_LOCAL = 1, SCN_OBSERVER_NONE = 2 } scn_observer_t;
 typedef enum { SCN_LIN_PREDICTIVE = 0, SCN_LIN_NAIVE = 1 } scn_linearization_t;
 
+/* [safety] on_neighbour_loss: the node's policy (MEHAS_NBR_LOSS_*, firmware/app/mehas_node.h). */
+typedef enum { SCN_NBR_LOSS_FAULT = 0, SCN_NBR_LOSS_CONTINUE = 1 } scn_nbr_loss_t;
+
 typedef struct {
     size_t n_nodes;                       /* from [initial] x (rows) == adjacency size */
 
@@ -60,6 +63,9 @@ typedef struct {
     double sensor_quantum[3];             /* quantization step: m, m/s, N (0 = none) */
     double sensor_noise[3];               /* white noise std dev: m, m/s, N (0 = none) */
     unsigned long sensor_seed;            /* default 1 */
+
+    /* [safety] */
+    scn_nbr_loss_t on_neighbour_loss;     /* default "fault" */
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to

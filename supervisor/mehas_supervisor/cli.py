@@ -6,6 +6,9 @@
     mehas gains save --bus BUS --node ID
     mehas bench up SCENARIO --bus BUS [--numeric float|fixed] | mehas bench down
     mehas run SCENARIO --bus BUS --log FILE.lcmlog
+    mehas estop --bus BUS [--node N] [--within-ms 100]
+    mehas status --bus BUS [--json]
+    mehas reset --bus BUS [--node N]
     mehas plot LOG [LOG ...] [-o OUTDIR]
     mehas report LOG [--json]
     mehas monitor --bus BUS
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from . import __version__
@@ -74,6 +78,19 @@ def _gains(argv: list[str]) -> int:
     return 0
 
 
+def _scenario_error(path: str) -> str:
+    """'' when the scenario is valid, else the C loader's one-line message (every scenario reader
+    validates through it: mehas-sil, mehas-node, mehas-emu and these subcommands)."""
+    from . import runner
+    if not Path(path).is_file():
+        return f"{path}: no such file"
+    try:
+        runner.node_param_sets(Path(path))
+    except runner.ScenarioError as exc:
+        return str(exc)
+    return ""
+
+
 def _bench(argv: list[str]) -> int:
     from . import bench
     ap = argparse.ArgumentParser(prog="mehas bench", description="start or stop a local HIL bench")
@@ -88,6 +105,10 @@ def _bench(argv: list[str]) -> int:
         return bench.down(Path(a.dir))
     if not a.scenario:
         print("mehas bench up: SCENARIO is required", file=sys.stderr)
+        return 2
+    err = _scenario_error(a.scenario)
+    if err:
+        print(f"mehas bench up: {err}", file=sys.stderr)
         return 2
     return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm)
 
@@ -106,7 +127,152 @@ def _run(argv: list[str]) -> int:
     if not Path(a.scenario).is_file():
         print(f"mehas run: {a.scenario}: no such file", file=sys.stderr)
         return 2
+    err = _scenario_error(a.scenario)
+    if err:
+        print(f"mehas run: {err}", file=sys.stderr)
+        return 2
     return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push)
+
+
+def _nodes_heard(link, listen_s: float) -> list[int]:
+    """Node ids whose STATUS arrived within the last listen_s seconds (listening that long)."""
+    time.sleep(listen_s)
+    now = time.monotonic()
+    return sorted(n for n, v in link.nodes.items() if now - v.last_status_t <= listen_s + 0.05)
+
+
+def _estop(argv: list[str]) -> int:
+    from . import protocol
+    from .link import Link, LinkError
+    ap = argparse.ArgumentParser(prog="mehas estop", description="emergency stop: every node (or one) to FAULT, valve safe")
+    ap.add_argument("--bus", required=True)
+    ap.add_argument("--node", type=int, default=0, help="one node (default: every node on the bus)")
+    ap.add_argument("--within-ms", type=float, default=100.0,
+                    help="each addressed node must report FAULT (e-stop) this soon (default 100)")
+    ap.add_argument("--listen-s", type=float, default=0.35,
+                    help="how long to listen for the bus's nodes after the burst (default 0.35: 3 heartbeat periods)")
+    ap.add_argument("--reason", type=int, default=1, help="reason code carried by the frame (0..255, default 1)")
+    ap.add_argument("--burst", type=int, default=3, help="copies sent (default 3)")
+    a = ap.parse_args(argv)
+    if not 0 <= a.node <= 127 or not 0 <= a.reason <= 255 or a.burst < 1 or a.within_ms <= 0:
+        print("mehas estop: --node 0..127, --reason 0..255, --burst >= 1, --within-ms > 0", file=sys.stderr)
+        return 2
+    confirmed: dict[int, float] = {}
+
+    def tap(m, d):
+        if d.ok and d.kind == "STATUS" and d.node > 0 and d.node not in confirmed:
+            if int(d.signals["state"]) == 4 and int(d.signals["fault"]) == protocol.FAULT_ESTOP:
+                confirmed[d.node] = time.monotonic()
+
+    try:
+        with Link(a.bus) as link:
+            link.add_tap(tap)
+            t0 = link.estop(a.reason, a.node, a.burst)
+            heard = _nodes_heard(link, max(a.listen_s, a.within_ms / 1000.0))
+    except (LinkError, OSError, can_error()) as exc:
+        print(f"mehas estop: {exc}", file=sys.stderr)
+        return 1
+    want = [a.node] if a.node else sorted(set(heard) | set(confirmed))
+    if not want:
+        print(f"mehas estop: ESTOP sent, but no node answered on {a.bus} within {a.listen_s:g} s", file=sys.stderr)
+        return 1
+    bad = []
+    for n in want:
+        if n in confirmed and (confirmed[n] - t0) * 1000.0 <= a.within_ms:
+            print(f"node {n}: FAULT (e-stop), confirmed {1000.0 * (confirmed[n] - t0):.1f} ms after the first ESTOP frame")
+        elif n in confirmed:
+            bad.append(f"node {n} confirmed only after {1000.0 * (confirmed[n] - t0):.1f} ms")
+        else:
+            bad.append(f"node {n} did not report FAULT (e-stop)"
+                       + ("" if n in heard else " and sent no heartbeat"))
+    if bad:
+        print(f"mehas estop: not every node stopped within {a.within_ms:g} ms: " + "; ".join(bad), file=sys.stderr)
+        return 1
+    return 0
+
+
+def can_error():
+    import can
+    return can.CanError
+
+
+def _status(argv: list[str]) -> int:
+    import json
+    from . import protocol
+    from .link import Link, LinkError
+    ap = argparse.ArgumentParser(prog="mehas status", description="each node's state, last fault and error counters")
+    ap.add_argument("--bus", required=True)
+    ap.add_argument("--json", action="store_true", help="a JSON list of objects (node, state, fault, ...)")
+    ap.add_argument("--listen-s", type=float, default=0.35, help="how long to listen for heartbeats (default 0.35)")
+    a = ap.parse_args(argv)
+    try:
+        with Link(a.bus) as link:
+            heard = _nodes_heard(link, a.listen_s)
+            views = {n: link.nodes[n] for n in heard}
+    except (LinkError, OSError, can_error()) as exc:
+        print(f"mehas status: {exc}", file=sys.stderr)
+        return 1
+    if not views:
+        print(f"mehas status: no node heartbeat on {a.bus} within {a.listen_s:g} s", file=sys.stderr)
+        return 1
+    rows = []
+    for n, v in sorted(views.items()):
+        sg = v.signals
+        rows.append({"node": n, "state": protocol.STATE_NAMES.get(v.state, str(v.state)),
+                     "fault": protocol.fault_name(v.fault) if v.state == 4 else "none", "fault_code": int(v.fault),
+                     "crc_errors": int(sg.get("crc_errors", 0)), "counter_errors": int(sg.get("counter_errors", 0)),
+                     "other_drops": int(sg.get("other_drops", 0)), "n_active": int(sg.get("n_active", 0)),
+                     "n_stale": int(sg.get("n_stale", 0)), "numeric": "fixed" if sg.get("numeric") else "float"})
+    if a.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        print(f"{'node':>4} {'state':<8} {'fault':<26} {'crc':>4} {'ctr':>4} {'drop':>4} {'nbrs':>5} {'stale':>5} numeric")
+        for r in rows:
+            print(f"{r['node']:>4} {r['state']:<8} {r['fault']:<26} {r['crc_errors']:>4} {r['counter_errors']:>4} "
+                  f"{r['other_drops']:>4} {r['n_active']:>5} {r['n_stale']:>5} {r['numeric']}")
+    return 0
+
+
+def _reset(argv: list[str]) -> int:
+    from . import protocol
+    from .link import Link, LinkError
+    ap = argparse.ArgumentParser(prog="mehas reset", description="clear the faults of every node (or one): FAULT -> IDLE")
+    ap.add_argument("--bus", required=True)
+    ap.add_argument("--node", type=int, default=0, help="one node (default: every node on the bus)")
+    ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for IDLE (default 2)")
+    ap.add_argument("--listen-s", type=float, default=0.35, help="how long to listen for the bus's nodes first")
+    a = ap.parse_args(argv)
+    if not 0 <= a.node <= 127:
+        print("mehas reset: --node: 1..127", file=sys.stderr)
+        return 2
+    try:
+        with Link(a.bus) as link:
+            nodes = [a.node] if a.node else _nodes_heard(link, a.listen_s)
+            if not nodes:
+                print(f"mehas reset: no node heartbeat on {a.bus} within {a.listen_s:g} s", file=sys.stderr)
+                return 1
+            link.run_cmd("RESET_FAULT", 0, target=a.node)
+            try:
+                link.wait_nodes(nodes, lambda v: v.state == 1, "IDLE after RESET_FAULT", a.timeout, fail_on_fault=False)
+            except LinkError:
+                bad = []
+                for n in nodes:
+                    v = link.nodes.get(n)
+                    if v is None or not link.present(n):
+                        bad.append(f"node {n} is absent")
+                    elif v.state == 4:
+                        hint = " (a bus fault clears only once the bus is back)" if v.fault in (7, 8) else ""
+                        bad.append(f"node {n} is still in FAULT ({protocol.fault_name(v.fault)}){hint}")
+                    elif v.state != 1:
+                        bad.append(f"node {n} is {protocol.STATE_NAMES.get(v.state, '?')} (RESET_FAULT clears only FAULT)")
+                print("mehas reset: " + "; ".join(bad), file=sys.stderr)
+                return 1
+            for n in nodes:
+                print(f"node {n}: IDLE")
+    except (LinkError, OSError, can_error()) as exc:
+        print(f"mehas reset: {exc}", file=sys.stderr)
+        return 1
+    return 0
 
 
 COMMANDS = {
@@ -114,6 +280,9 @@ COMMANDS = {
     "gains": _gains,
     "bench": _bench,
     "run": _run,
+    "estop": _estop,
+    "status": _status,
+    "reset": _reset,
     "plot": lambda argv: __import__("mehas_supervisor.plot", fromlist=["main"]).main(argv),
     "report": lambda argv: __import__("mehas_supervisor.report", fromlist=["main"]).main(argv),
     "monitor": lambda argv: __import__("mehas_supervisor.monitor", fromlist=["main"]).main(argv),

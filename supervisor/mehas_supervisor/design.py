@@ -100,7 +100,7 @@ class SynthesisError(RuntimeError):
 # ================================================================================================
 # Scenario reading and validation (mirrors sim/sil/scenario.c; the same keys, defaults and checks)
 # ================================================================================================
-_ROOT_KEYS = ("plant", "load", "topology", "control", "initial", "run", "sensors")
+_ROOT_KEYS = ("plant", "load", "topology", "control", "initial", "run", "sensors", "safety")
 _TABLE_KEYS = {
     "plant": ("theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2", "valve_limit_V",
               "end_stops_m", "substeps"),
@@ -113,6 +113,7 @@ _TABLE_KEYS = {
     "run": ("duration_s",),
     "sensors": ("position_quantum_m", "velocity_quantum_m_s", "force_quantum_N", "position_noise_m",
                 "velocity_noise_m_s", "force_noise_N", "seed"),
+    "safety": ("on_neighbour_loss",),
 }
 
 
@@ -533,7 +534,11 @@ def load_scenario(scn: dict, require_P: bool = True) -> dict:
         raise r.fail("sqrt_margin_Pa", f"must be < plant.supply_pressure_Pa ({ps:g}), got {margin:g}")
     out["sqrt_margin_Pa"] = margin
     out["neighbour_delay_periods"] = r.opt_uint("neighbour_delay_periods", 1, 1, 100000)
-    out["neighbour_timeout_s"] = r.opt_positive("neighbour_timeout_s", 0.05)
+    out["neighbour_timeout_s"] = tmo = r.opt_positive("neighbour_timeout_s", 0.05)
+    # as the node's core: at least two exchange periods, counted in whole control periods
+    if math.floor(tmo * 1e6 + 0.5) / math.floor(1e6 / rate + 0.5) < 2.0 * out["consensus_divider"]:
+        raise r.fail("neighbour_timeout_s", f"must be at least two exchange periods (2 / consensus_rate_hz = "
+                                            f"{2.0 / crate:g} s), got {tmo:g}")
     out["delta"] = r.opt_positive("delta", DEFAULT_DELTA)
     out["k"] = r.opt_positive("k", DEFAULT_K)
 
@@ -577,6 +582,10 @@ def load_scenario(scn: dict, require_P: bool = True) -> dict:
     seed, _ = r.opt_number("seed", 1.0)
     if seed < 0.0 or seed > 4294967295.0 or seed != math.floor(seed):
         raise r.fail("seed", f"must be an integer 0..4294967295, got {seed:g}")
+
+    # ---- [safety]
+    r = _Reader(scn, "safety")
+    out["on_neighbour_loss"] = r.opt_choice("on_neighbour_loss", ("fault", "continue"), "fault")
     return out
 
 

@@ -1,10 +1,17 @@
 """The supervisor's end of the field bus: one reader thread, node status tracking, the parameter
-protocol (PARAM_REQ/PARAM_RSP with ack/nack and read-back), run commands, the supervisor
-heartbeat, and frame taps for logging."""
+protocol (PARAM_REQ/PARAM_RSP with ack/nack and read-back), run commands, e-stop, the supervisor
+heartbeat, and frame taps for logging.
+
+Sessions: every Link picks a random session id (1..65535). Its first heartbeat goes out before
+its first command, so the nodes restart their counter tracking for it and a second `mehas`
+process is never filtered as "repeated". The heartbeat is not sent by a thread: the loop that
+watches a run calls beat() (wait_nodes does too), so a hung supervisor stops the bench (nodes
+fault after sup_timeout_ms, 500 ms by default, in ARMED and RUNNING)."""
 from __future__ import annotations
 
 import os
 import queue
+import random
 import threading
 import time
 from dataclasses import dataclass, field
@@ -18,6 +25,14 @@ from .params import key_of, parse_key
 
 class LinkError(RuntimeError):
     """A protocol-level failure with a message fit for the user."""
+
+
+class NodeFault(LinkError):
+    """A node reported FAULT: .node and .fault (mehas_fault_t code) name it."""
+
+    def __init__(self, node: int, fault: int, msg: str):
+        super().__init__(msg)
+        self.node, self.fault = node, fault
 
 
 # How long to wait for a node's PARAM_RSP (per try). 0.5 s is ample on a real bus; very slow
@@ -53,16 +68,17 @@ class Link:
         self._stop = threading.Event()
         self.rx_frames = 0
         self.rx_bad = {"crc": 0, "dlc": 0, "counter": 0, "unknown": 0}
-        self._hb_thread: threading.Thread | None = None
-        self._hb_stop = threading.Event()
+        self.session_id = random.SystemRandom().randrange(1, 65536)
         self._hb_run_id = 0
         self._hb_state = 0
+        self._hb_period_s = 0.05
+        self._hb_last = 0.0
+        self._announced = False
         self._reader = threading.Thread(target=self._read_loop, name="mehas-link", daemon=True)
         self._reader.start()
 
     # ---- plumbing -------------------------------------------------------------------------
     def close(self) -> None:
-        self.stop_heartbeat()
         self._stop.set()
         self._reader.join(timeout=2)
         self.bus.shutdown()
@@ -111,6 +127,8 @@ class Link:
                 fn(m, d)
 
     def send(self, kind: str, node: int, **signals) -> None:
+        if kind in ("RUN_CMD", "PARAM_REQ") and not self._announced:
+            self.heartbeat()  # the session first: the nodes reset their counter tracking for it
         fid = protocol.can_id("STATUS" if kind == "SUP_HEARTBEAT" else kind, node)
         with self._lock:
             ctr = self._ctr.setdefault(fid, protocol.Counter())
@@ -135,8 +153,10 @@ class Link:
             faulted = [n for n in nodes if self.present(n) and self.nodes[n].state == 4]
             if faulted and fail_on_fault:
                 n = faulted[0]
-                raise LinkError(f"node {n} is in FAULT ({protocol.FAULT_NAMES.get(self.nodes[n].fault, '?')}) "
+                raise NodeFault(n, self.nodes[n].fault,
+                                f"node {n} is in FAULT ({protocol.fault_name(self.nodes[n].fault)}) "
                                 f"while waiting for {what}")
+            self.beat()
             if time.monotonic() > t_end:
                 parts = []
                 for n in bad:
@@ -201,33 +221,44 @@ class Link:
 
     # ---- run control ----------------------------------------------------------------------
     def run_cmd(self, cmd: str, run_id: int, t0_tick: int = 0, target: int = 0) -> None:
+        if cmd == "ARM":
+            self.supervise(run_id)  # the nodes count only heartbeats for the run they armed
         self.send("RUN_CMD", target, cmd=protocol.CMD[cmd], run_id=run_id, t0_tick=t0_tick)
 
-    def estop(self, reason: int = 1) -> None:
-        self.send("ESTOP", 0, reason=reason)
+    def estop(self, reason: int = 1, node: int = 0, burst: int = 3, gap_s: float = 0.002) -> float:
+        """ESTOP to every node (node 0) or one node, as a burst of `burst` copies `gap_s` apart
+        (a node acts on any copy with a good CRC, whatever its counter). Returns the monotonic
+        time of the first copy."""
+        t0 = time.monotonic()
+        for i in range(max(burst, 1)):
+            try:
+                self.send("ESTOP", node, reason=reason)
+            except can.CanError:
+                if i == burst - 1:
+                    raise
+            if i + 1 < burst:
+                time.sleep(gap_s)
+        return t0
 
-    def start_heartbeat(self, run_id: int, period_s: float = 0.05) -> None:
-        self._hb_run_id, self._hb_state = run_id, 1
-        if self._hb_thread is not None:
-            return
-        self._hb_stop.clear()
+    # ---- supervision ----------------------------------------------------------------------
+    def supervise(self, run_id: int, period_s: float = 0.05) -> None:
+        """From now on beat() sends heartbeats for run_id (sup_state running) every period_s."""
+        self._hb_run_id, self._hb_state, self._hb_period_s = run_id & 0xFFFF, 1, period_s
 
-        def loop():
-            while not self._hb_stop.is_set():
-                try:
-                    self.send("SUP_HEARTBEAT", 0, run_id=self._hb_run_id & 0xFFFF, sup_state=self._hb_state)
-                except can.CanError:
-                    pass
-                self._hb_stop.wait(period_s)
+    def heartbeat(self) -> None:
+        """One supervisor heartbeat now (session id, run id, state)."""
+        self._announced = True
+        self._hb_last = time.monotonic()
+        try:
+            self.send("SUP_HEARTBEAT", 0, run_id=self._hb_run_id, sup_state=self._hb_state,
+                      session_id=self.session_id)
+        except can.CanError:
+            pass
 
-        self._hb_thread = threading.Thread(target=loop, name="mehas-heartbeat", daemon=True)
-        self._hb_thread.start()
-
-    def stop_heartbeat(self) -> None:
-        if self._hb_thread is not None:
-            self._hb_stop.set()
-            self._hb_thread.join(timeout=1)
-            self._hb_thread = None
+    def beat(self) -> None:
+        """Sends the heartbeat when one is due. The loop that watches a run calls this."""
+        if self._hb_state and time.monotonic() - self._hb_last >= self._hb_period_s:
+            self.heartbeat()
 
 
 def keys_for_push(values: dict[str, float]) -> list[tuple[str, float]]:
@@ -235,4 +266,4 @@ def keys_for_push(values: dict[str, float]) -> list[tuple[str, float]]:
     return [(k, v) for k, v in values.items() if not k.startswith("node_id")]
 
 
-__all__ = ["Link", "LinkError", "keys_for_push", "key_of"]
+__all__ = ["Link", "LinkError", "NodeFault", "keys_for_push", "key_of"]

@@ -22,7 +22,7 @@ def table(link: Link, frames_per_s: float, state_rate: dict[int, float]) -> str:
         s = v.signals
         age = now - v.last_status_t if v.last_status_t else float("inf")
         state = protocol.STATE_NAMES.get(v.state, "?") if age < 1.0 else "silent"
-        lines.append(f"{n:>4} {state:>8} {protocol.FAULT_NAMES.get(v.fault, '?'):<26} {s.get('n_active', 0):>5} "
+        lines.append(f"{n:>4} {state:>8} {protocol.fault_name(v.fault):<26} {s.get('n_active', 0):>5} "
                      f"{s.get('n_stale', 0):>5} {s.get('crc_errors', 0):>4} {s.get('counter_errors', 0):>4} "
                      f"{s.get('other_drops', 0):>5} {state_rate.get(n, 0.0):>8.0f} {1e3 * v.z1_m:>9.3f} {age:>5.1f}s")
     if not link.nodes:

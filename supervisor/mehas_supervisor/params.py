@@ -12,7 +12,8 @@ CORE = ["node_id", "period_us", "consensus_divider", "linearization", "observer"
         "c", "qd", "md", "local_gain_per_s", "valve_limit_V", "sqrt_margin_Pa", "nbr_timeout_us",
         "nbr_id", "nbr_weight"]
 INDEXED = {"nbr_id", "nbr_weight"}
-NODE = {"heartbeat_period_ms": 64, "sup_timeout_ms": 65, "sensor_timeout_ms": 66, "lockstep_wait_ms": 67}
+NODE = {"heartbeat_period_ms": 64, "sup_timeout_ms": 65, "sensor_timeout_ms": 66, "lockstep_wait_ms": 67,
+        "on_neighbour_loss": 68}
 
 IDS = {name: i for i, name in enumerate(CORE)}
 IDS.update(NODE)

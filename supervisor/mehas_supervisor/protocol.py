@@ -26,7 +26,20 @@ COUNTER_MOD = 15
 
 STATE_NAMES = {0: "BOOT", 1: "IDLE", 2: "ARMED", 3: "RUNNING", 4: "FAULT"}
 FAULT_NAMES = {0: "none", 1: "supervisor heartbeat lost", 2: "sensor timeout", 3: "e-stop",
-               4: "core error", 5: "configure rejected", 6: "I/O timeout"}
+               4: "core error", 5: "configure rejected", 6: "I/O timeout", 7: "bus-off",
+               8: "transmit queue blocked", 9: "no neighbour left"}
+FAULT_ESTOP = 3
+FAULT_NBR_LOST_BASE = 0x80  # 0x80 | id: neighbour id lost (policy "fault")
+FAULT_CODES = sorted(FAULT_NAMES) + [FAULT_NBR_LOST_BASE | i for i in range(1, 128)]
+
+
+def fault_name(code: int) -> str:
+    """The fault's text (docs/node.md, fault table); 0x80 | id names the lost neighbour."""
+    code = int(code)
+    if code & FAULT_NBR_LOST_BASE and code & 0x7F:
+        return f"neighbour {code & 0x7F} lost"
+    return FAULT_NAMES.get(code, f"fault code {code}")
+
 CMD = {"ARM": 1, "START": 2, "STOP": 3, "RESET_FAULT": 4}
 OP = {"READ": 1, "WRITE": 2, "SAVE": 3, "RESTORE": 4, "DEFAULTS": 5}
 ERR_NAMES = {0: "ok", -1: "bad argument", -2: "unknown parameter", -3: "value out of range",

@@ -1,6 +1,10 @@
 """`mehas run`: check the bench, push the parameters, arm, start every node on the same period,
 run for the scenario's duration with a progress bar, stop, and log everything to one LCM log.
 
+Exit codes: 0 ok, 1 a bench or link failure, 2 bad input (scenario), 3 a node's FAULT ended the
+run (the message names the node and the fault), 130 interrupted. The supervisor heartbeat is sent
+by the loop below that watches the run (Link.beat), never by a thread of its own.
+
 The log (docs/supervisor.md) holds MEHAS_RUN_META (first, and again at the end), MEHAS_PARAMS,
 MEHAS_CAN_FIELD (every field-bus frame), MEHAS_NODE_STATE, MEHAS_STATUS, MEHAS_TRUTH and MEHAS_IO
 (the emulator's LCM output), MEHAS_FAULT and MEHAS_RUN_STATS (last). Every event is written as it
@@ -25,7 +29,7 @@ from . import __version__, protocol
 from .lcmlog import LogWriter, now_us
 from .lcmtypes import (can_frame_t, fault_t, node_state_t, param_set_t, run_meta_t, run_stats_t, status_t,
                        truth_t)
-from .link import Link, LinkError
+from .link import Link, LinkError, NodeFault
 from .params import parse_key
 
 REPO = Path(__file__).resolve().parents[2]
@@ -42,9 +46,17 @@ def software_version() -> str:
     return f"mehas {__version__}" + (f" ({g})" if g else "")
 
 
+class ScenarioError(ValueError):
+    """The scenario is invalid: one line naming the key (the C loader's message)."""
+
+
 def node_param_sets(scenario: Path) -> dict[int, dict[str, float]]:
-    """Per-node core parameters, from the C scenario loader (the one implementation of the mapping)."""
+    """Per-node core parameters, from the C scenario loader (the one implementation of the mapping
+    and of the validation): ScenarioError with its one-line message when the scenario is invalid."""
     cp = subprocess.run([str(BIN / "mehas-sil"), str(scenario), "--print-params"], capture_output=True, text=True)
+    if cp.returncode == 2:
+        line = (cp.stderr.strip().splitlines() or ["invalid scenario"])[-1]
+        raise ScenarioError(line.removeprefix("mehas-sil: "))
     if cp.returncode != 0:
         raise SystemExit(cp.stderr.strip() or f"mehas-sil --print-params failed ({cp.returncode})")
     sets: dict[int, dict[str, float]] = {}
@@ -92,7 +104,7 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
     duration = float(scn["run"]["duration_s"])
     periods = int(round(duration * rate))
     run_id = run_id if run_id is not None else int(time.time()) % 65535 + 1
-    sets = node_param_sets(scenario) if push else {}
+    sets = node_param_sets(scenario)  # validates the scenario (exit 2 on a bad one) even with --no-push
 
     writer = LogWriter(log_path)
     wlock = threading.Lock()
@@ -178,7 +190,7 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 faults_seen.add((d.node, s.fault))
                 f = fault_t()
                 f.utime, f.run_id, f.node, f.fault = fr.utime, run_id, d.node, s.fault
-                f.text = f"node {d.node} entered FAULT: {protocol.FAULT_NAMES.get(s.fault, '?')}"
+                f.text = f"node {d.node} entered FAULT: {protocol.fault_name(s.fault)}"
                 wlog("MEHAS_FAULT", f, fr.utime)
                 sys.stderr.write(f"\nmehas run: {f.text}\n")
 
@@ -235,7 +247,9 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 ps = param_set_t()
                 ps.utime, ps.run_id, ps.node = now_us(), run_id, i
                 names, values = [], []
-                for key, value in list(sets[i].items()) + [("sup_timeout_ms", float(sup_timeout_ms))]:
+                policy = 1.0 if scn.get("safety", {}).get("on_neighbour_loss", "fault") == "continue" else 0.0
+                node_keys = [("sup_timeout_ms", float(sup_timeout_ms)), ("on_neighbour_loss", policy)]
+                for key, value in list(sets[i].items()) + node_keys:
                     if key.startswith("node_id"):
                         continue
                     values.append(link.write(i, key, value))
@@ -243,7 +257,8 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 ps.n, ps.name, ps.value = len(names), names, values
                 wlog("MEHAS_PARAMS", ps)
             sys.stderr.write(f"mehas run: parameters pushed and read back on {n} nodes\n")
-        link.start_heartbeat(run_id)
+        link.supervise(run_id)
+        link.heartbeat()
         time.sleep(0.1)
         link.run_cmd("ARM", run_id)
         link.wait_nodes(nodes, lambda v: v.state == 2, "every node ARMED", 3.0)
@@ -263,13 +278,15 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             faulted = [i for i in nodes if link.nodes[i].state == 4]
             if faulted:
                 prog.done()
-                raise LinkError(f"node {faulted[0]} entered FAULT "
-                                f"({protocol.FAULT_NAMES.get(link.nodes[faulted[0]].fault, '?')}); run aborted")
+                i = faulted[0]
+                raise NodeFault(i, link.nodes[i].fault,
+                                f"node {i} entered FAULT ({protocol.fault_name(link.nodes[i].fault)}); run aborted")
             if time.monotonic() - truth["t_last"] > stall_s:
                 prog.done()
                 raise LinkError(f"no truth from the emulator for {stall_s:g} s (last period {truth['last_tick']}); "
                                 f"is `mehas bench up` running with the same scenario and LCM URL?")
-            time.sleep(0.05)
+            link.beat()
+            time.sleep(0.02)
         prog.done()
         # the emulator publishes every N-th period, and LCM and CAN are read by different threads:
         # wait for the last broadcasts while they keep coming in, before STOP
@@ -279,10 +296,17 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             total = sum(st_frames.values())
             if total != last_total:
                 last_total, t_quiet = total, time.monotonic()
+            link.beat()
             time.sleep(0.02)
     except KeyboardInterrupt:
         sys.stderr.write(f"\nmehas run: interrupted; stopping the run, the log is kept\n")
         rc = 130
+    except NodeFault as exc:
+        sys.stderr.write(f"mehas run: {exc}\n")
+        f = fault_t()
+        f.utime, f.run_id, f.node, f.fault, f.text = now_us(), run_id, exc.node, exc.fault, str(exc)
+        wlog("MEHAS_FAULT", f)
+        rc = 3
     except LinkError as exc:
         sys.stderr.write(f"mehas run: {exc}\n")
         f = fault_t()
@@ -300,7 +324,6 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 rc = rc or 1
             running.clear()
             time.sleep(0.2)
-            link.stop_heartbeat()
             link.remove_tap(tap)
             link.close()
         lcm_stop.set()

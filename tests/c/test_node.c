@@ -114,7 +114,7 @@ static void test_e2e_and_neighbours(const mehas_core_vt_t *core)
     mehas_frame_t f, g;
     mehas_state_wire_t w;
     mehas_sensors_t s = {0, 0, 0};
-    mehas_sup_hb_wire_t hb = {1, 1};
+    mehas_sup_hb_wire_t hb = {1, 1, 0};
     uint32_t crc0;
     mehas_params_default(&p);
     CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, mtest_f32(2.0f)) == MEHAS_OK);
@@ -162,8 +162,303 @@ static void test_e2e_and_neighbours(const mehas_core_vt_t *core)
     CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_SUP_HEARTBEAT);
 }
 
+static void sup_hb(mehas_node_t *n, uint8_t *ctr, uint16_t session, uint16_t run, uint64_t now, mehas_node_out_t *out)
+{
+    mehas_frame_t f;
+    mehas_sup_hb_wire_t hb;
+    hb.run_id = run;
+    hb.sup_state = 1;
+    hb.session_id = session;
+    mehas_pack_sup_heartbeat(&f, mehas_counter_next(ctr), &hb);
+    mehas_node_on_field_frame(n, &f, now, out);
+}
+
+static void estop(mehas_node_t *n, uint8_t target, uint8_t counter, uint64_t now, mehas_node_out_t *out)
+{
+    mehas_frame_t f;
+    mehas_pack_estop(&f, counter, 9);
+    f.id = MEHAS_CAN_ID(MEHAS_FN_ESTOP, target);
+    mehas_e2e_protect(&f, counter);
+    mehas_node_on_field_frame(n, &f, now, out);
+}
+
+/* issue 8: ESTOP acts whatever its counter; a new supervisor session restarts counter tracking;
+ * supervision is on by default and counts only the arming session's heartbeat for its run. */
+static void test_estop_and_sessions(const mehas_core_vt_t *core)
+{
+    static mehas_node_t n;
+    mehas_node_out_t out = {0};
+    mehas_frame_t f;
+    uint8_t a_run = 0, a_hb = 0, b_run = 0, b_hb = 0;
+    mehas_run_cmd_wire_t c = {MEHAS_CMD_ARM, 5, 0};
+    CHECK(mehas_node_init(&n, core, mem, 2, NULL, NULL, 0) == MEHAS_OK);
+    CHECK(n.cfg.sup_timeout_ms == 500u); /* on by default */
+    /* supervisor A: heartbeat, ARM, ESTOP with counter 0 */
+    sup_hb(&n, &a_hb, 0x1111, 5, 0, &out);
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&a_run), &c);
+    mehas_node_on_field_frame(&n, &f, 1000, &out);
+    CHECK(n.state == MEHAS_NODE_ARMED && n.armed_session == 0x1111);
+    estop(&n, 0, 0, 2000, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_ESTOP);
+    /* supervisor B, a new process: counters from 0 again. Without its heartbeat, its RUN_CMD
+     * with counter 0 is taken for A's repeated frame (A's last one had counter 0)... */
+    c.cmd = MEHAS_CMD_RESET_FAULT;
+    mehas_pack_run_cmd(&f, 0, 0, &c);
+    mehas_node_on_field_frame(&n, &f, 3000, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.rx_field.repeated == 1u);
+    /* ...after its heartbeat (a new session) it is not */
+    sup_hb(&n, &b_hb, 0x2222, 6, 4000, &out); /* counter 0, like A's first heartbeat */
+    CHECK(n.sup_session == 0x2222 && n.rx_field.repeated == 1u);
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&b_run), &c);
+    mehas_node_on_field_frame(&n, &f, 5000, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE);
+    c.cmd = MEHAS_CMD_ARM;
+    c.run_id = 6;
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&b_run), &c);
+    mehas_node_on_field_frame(&n, &f, 6000, &out);
+    CHECK(n.state == MEHAS_NODE_ARMED && n.armed_session == 0x2222);
+    /* B's ESTOP with counter 0 (the counter A's ESTOP had) acts */
+    estop(&n, 0, 0, 7000, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_ESTOP);
+    /* a corrupted ESTOP does nothing; one for another node neither; one for this node acts */
+    sup_hb(&n, &b_hb, 0x2222, 6, 8000, &out);
+    c.cmd = MEHAS_CMD_RESET_FAULT;
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&b_run), &c);
+    mehas_node_on_field_frame(&n, &f, 8000, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE);
+    mehas_pack_estop(&f, 3, 9);
+    f.data[3] ^= 1u;
+    mehas_node_on_field_frame(&n, &f, 8000, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE);
+    estop(&n, 7, 4, 8000, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE);
+    estop(&n, 2, 4, 8000, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_ESTOP);
+    /* supervision: only the arming session's heartbeat for the armed run keeps the node ARMED */
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&b_run), &c);
+    mehas_node_on_field_frame(&n, &f, 10000, &out);
+    c.cmd = MEHAS_CMD_ARM;
+    c.run_id = 7;
+    mehas_pack_run_cmd(&f, 0, mehas_counter_next(&b_run), &c);
+    mehas_node_on_field_frame(&n, &f, 10000, &out);
+    CHECK(n.state == MEHAS_NODE_ARMED);
+    {
+        uint64_t t;
+        for (t = 100000; t <= 1000000; t += 100000) {
+            sup_hb(&n, &b_hb, 0x2222, 7, t, &out); /* the right one */
+            mehas_node_poll(&n, t + 50000, &out);
+        }
+        CHECK(n.state == MEHAS_NODE_ARMED);
+        for (t = 1100000; t <= 1700000; t += 100000) {
+            sup_hb(&n, &b_hb, 0x2222, 8, t, &out);   /* wrong run id */
+            sup_hb(&n, &a_hb, 0x1111, 7, t, &out);   /* another session */
+            sup_hb(&n, &b_hb, 0x2222, 8, t + 1, &out);
+            mehas_node_poll(&n, t + 50000, &out);
+        }
+        CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_SUP_HEARTBEAT);
+    }
+}
+
+static void arm_and_start(mehas_node_t *n, const mehas_params_t *p, const mehas_node_cfg_t *cfg,
+                          const mehas_core_vt_t *core, uint8_t id, mehas_node_out_t *out)
+{
+    CHECK(mehas_node_init(n, core, mem, id, p, cfg, 0) == MEHAS_OK);
+    n->cfg.sup_timeout_ms = 0u; /* not under test here */
+    run_cmd(n, 0, MEHAS_CMD_ARM, 1, 0, 0, out);
+    run_cmd(n, 0, MEHAS_CMD_START, 1, 0, 0, out);
+    CHECK(n->state == MEHAS_NODE_RUNNING);
+}
+
+/* STATE and STATE_S of one broadcast are paired by counter, in either order; one lost. */
+static void test_state_s_pairing(const mehas_core_vt_t *core)
+{
+    static mehas_node_t n;
+    mehas_node_out_t out = {0};
+    mehas_params_t p;
+    mehas_frame_t st, ss;
+    mehas_state_wire_t w;
+    mehas_sensors_t s = {0, 0, 0};
+    mehas_params_default(&p);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_OBSERVER, 0, mtest_f32(0.0f)) == MEHAS_OK); /* paper: sends STATE_S */
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, mtest_f32(2.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 0, mtest_f32(1.0f)) == MEHAS_OK);
+    arm_and_start(&n, &p, NULL, core, 1, &out);
+    (void)mehas_node_period(&n, 0, &s, 0, 0, &out);
+    memset(&w, 0, sizeof w);
+    /* broadcast 1: STATE first (a controller sending by id priority), then STATE_S */
+    w.z1_m_q24 = 1 << 20;
+    w.s_m_s3_q8 = 1111;
+    mehas_pack_state(&st, 2, 1, &w);
+    mehas_pack_state_s(&ss, 2, 1, &w);
+    mehas_node_on_field_frame(&n, &st, 0, &out);
+    CHECK(!mehas_node_has_state(&n, 2, 1)); /* half a pair is not a state */
+    mehas_node_on_field_frame(&n, &ss, 0, &out);
+    CHECK(mehas_node_has_state(&n, 2, 1));
+    CHECK(n.pending_n[0] == 1u && n.pending[0][0].tick == 1u && n.pending[0][0].s_m_s3_q8 == 1111);
+    CHECK(n.pending[0][0].z1_m_q24 == (1 << 20));
+    (void)mehas_node_period(&n, 1, &s, 0, 1, &out);
+    (void)mehas_node_period(&n, 2, &s, 0, 2, &out); /* uses it */
+    CHECK(n.pending_n[0] == 0u && n.last_out.n_active_nbrs == 1u);
+    /* broadcast 3: STATE_S first, then STATE */
+    w.s_m_s3_q8 = 3333;
+    mehas_pack_state(&st, 2, 3, &w);
+    mehas_pack_state_s(&ss, 2, 3, &w);
+    mehas_node_on_field_frame(&n, &ss, 0, &out);
+    CHECK(!mehas_node_has_state(&n, 2, 3));
+    mehas_node_on_field_frame(&n, &st, 0, &out);
+    CHECK(mehas_node_has_state(&n, 2, 3) && n.pending_n[0] == 1u && n.pending[0][0].s_m_s3_q8 == 3333);
+    (void)mehas_node_period(&n, 3, &s, 0, 3, &out);
+    (void)mehas_node_period(&n, 4, &s, 0, 4, &out);
+    /* broadcast 5: its STATE_S is lost; broadcast 6 pairs with its own s, not with 5's */
+    w.s_m_s3_q8 = 5555;
+    mehas_pack_state(&st, 2, 5, &w);
+    mehas_node_on_field_frame(&n, &st, 0, &out);
+    (void)mehas_node_period(&n, 5, &s, 0, 5, &out);
+    w.s_m_s3_q8 = 6666;
+    mehas_pack_state_s(&ss, 2, 6, &w);
+    mehas_node_on_field_frame(&n, &ss, 0, &out);
+    CHECK(!mehas_node_has_state(&n, 2, 5) && n.pending_n[0] == 0u);
+    mehas_pack_state(&st, 2, 6, &w);
+    mehas_node_on_field_frame(&n, &st, 0, &out);
+    CHECK(n.pending_n[0] == 1u && n.pending[0][0].tick == 6u && n.pending[0][0].s_m_s3_q8 == 6666);
+    CHECK(n.unpaired == 1u); /* broadcast 5's STATE, replaced */
+    /* and the one where STATE is lost: STATE_S 7 alone, then the pair 8 in STATE-first order */
+    (void)mehas_node_period(&n, 6, &s, 0, 6, &out);
+    (void)mehas_node_period(&n, 7, &s, 0, 7, &out);
+    w.s_m_s3_q8 = 7777;
+    mehas_pack_state_s(&ss, 2, 7, &w);
+    mehas_node_on_field_frame(&n, &ss, 0, &out);
+    w.s_m_s3_q8 = 8888;
+    mehas_pack_state(&st, 2, 8, &w);
+    mehas_pack_state_s(&ss, 2, 8, &w);
+    mehas_node_on_field_frame(&n, &st, 0, &out);
+    CHECK(!mehas_node_has_state(&n, 2, 8));
+    mehas_node_on_field_frame(&n, &ss, 0, &out);
+    CHECK(mehas_node_has_state(&n, 2, 8) && n.pending[0][n.pending_n[0] - 1u].s_m_s3_q8 == 8888);
+    CHECK(n.unpaired == 2u);
+}
+
+/* A neighbour silent longer than nbr_timeout_us: policy fault / continue; a timeout shorter
+ * than two exchange periods (or 0) is refused at ARM. */
+static void test_neighbour_loss(const mehas_core_vt_t *core)
+{
+    static mehas_node_t n;
+    mehas_node_out_t out = {0};
+    mehas_params_t p;
+    mehas_node_cfg_t cfg;
+    mehas_frame_t st;
+    mehas_state_wire_t w;
+    mehas_sensors_t s = {0, 0, 0};
+    uint32_t k, k_fault = 0;
+    const uint32_t timeout_ticks = 500u; /* default 50 ms at the default 100 us period */
+    mehas_params_default(&p);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 0, mtest_f32(2.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 0, mtest_f32(1.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 1, mtest_f32(3.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_WEIGHT, 1, mtest_f32(1.0f)) == MEHAS_OK);
+    memset(&w, 0, sizeof w);
+    /* policy fault (the default): neighbour 3 sends until period 100, neighbour 2 throughout */
+    arm_and_start(&n, &p, NULL, core, 1, &out);
+    for (k = 0; k < 1000u && n.state == MEHAS_NODE_RUNNING; k++) {
+        int32_t u;
+        mehas_pack_state(&st, 2, (uint8_t)(k % 15u), &w);
+        mehas_node_on_field_frame(&n, &st, 0, &out);
+        if (k <= 100u) {
+            mehas_pack_state(&st, 3, (uint8_t)(k % 15u), &w);
+            mehas_node_on_field_frame(&n, &st, 0, &out);
+        }
+        out.n = 0;
+        u = mehas_node_period(&n, k, &s, 0, (uint8_t)(k % 15u), &out);
+        if (n.state == MEHAS_NODE_FAULT) {
+            k_fault = k;
+            CHECK(u == 0);
+        }
+    }
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_NBR_LOST(3));
+    /* its last state was sampled at 100 (used from 101 on): stale once older than the timeout,
+     * at the latest within the timeout plus one period */
+    CHECK_MSG(k_fault > 100u + timeout_ticks && k_fault <= 100u + timeout_ticks + 2u, "fault at period %u", k_fault);
+    /* a neighbour never heard from faults the node once the timeout has passed since t0 */
+    arm_and_start(&n, &p, NULL, core, 1, &out);
+    for (k = 0; k < 1000u && n.state == MEHAS_NODE_RUNNING; k++) {
+        mehas_pack_state(&st, 3, (uint8_t)(k % 15u), &w);
+        mehas_node_on_field_frame(&n, &st, 0, &out);
+        (void)mehas_node_period(&n, k, &s, 0, 0, &out);
+    }
+    CHECK(n.fault == MEHAS_FAULT_NBR_LOST(2) && k == timeout_ticks + 2u); /* faulted in period 501 */
+    /* policy continue: losing 3 is tolerated, losing 2 as well is not */
+    mehas_node_cfg_default(&cfg);
+    cfg.on_nbr_loss = MEHAS_NBR_LOSS_CONTINUE;
+    arm_and_start(&n, &p, &cfg, core, 1, &out);
+    for (k = 0; k < 3000u && n.state == MEHAS_NODE_RUNNING; k++) {
+        if (k <= 1500u) {
+            mehas_pack_state(&st, 2, (uint8_t)(k % 15u), &w);
+            mehas_node_on_field_frame(&n, &st, 0, &out);
+        }
+        if (k <= 100u) {
+            mehas_pack_state(&st, 3, (uint8_t)(k % 15u), &w);
+            mehas_node_on_field_frame(&n, &st, 0, &out);
+        }
+        (void)mehas_node_period(&n, k, &s, 0, 0, &out);
+        if (k == 1000u) CHECK(n.state == MEHAS_NODE_RUNNING && n.last_out.n_active_nbrs == 1u);
+    }
+    CHECK(n.fault == MEHAS_FAULT_NBR_ISOLATED && k > 1500u + timeout_ticks && k <= 1500u + timeout_ticks + 3u);
+    /* a timeout shorter than two exchange periods, or 0, is a configuration error */
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_CONSENSUS_DIVIDER, 0, mtest_f32(10.0f)) == MEHAS_OK);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, mtest_f32(1900.0f)) == MEHAS_OK); /* 19 < 20 periods */
+    CHECK(mehas_node_init(&n, core, mem, 1, &p, NULL, 0) == MEHAS_OK);
+    run_cmd(&n, 0, MEHAS_CMD_ARM, 1, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_CONFIG);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, mtest_f32(0.0f)) == MEHAS_OK);
+    CHECK(mehas_node_init(&n, core, mem, 1, &p, NULL, 0) == MEHAS_OK);
+    run_cmd(&n, 0, MEHAS_CMD_ARM, 1, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_CONFIG);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, mtest_f32(2000.0f)) == MEHAS_OK); /* exactly 2 */
+    CHECK(mehas_node_init(&n, core, mem, 1, &p, NULL, 0) == MEHAS_OK);
+    run_cmd(&n, 0, MEHAS_CMD_ARM, 1, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_ARMED);
+}
+
+/* Bus-off and a blocked transmit queue fault a running node; RESET only once the bus is back. */
+static void test_bus_faults(const mehas_core_vt_t *core)
+{
+    static mehas_node_t n;
+    mehas_node_out_t out = {0};
+    uint32_t k;
+    arm_and_start(&n, NULL, NULL, core, 1, &out);
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_PASSIVE, 0, &out); /* a warning only */
+    CHECK(n.state == MEHAS_NODE_RUNNING);
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_OFF, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_BUS_OFF);
+    run_cmd(&n, 0, MEHAS_CMD_RESET_FAULT, 0, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT); /* the bus is still off */
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_ACTIVE, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT); /* no recovery by itself */
+    run_cmd(&n, 0, MEHAS_CMD_RESET_FAULT, 0, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE);
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_OFF, 0, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE); /* IDLE: no fault, nothing to make safe */
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_ACTIVE, 0, &out);
+    arm_and_start(&n, NULL, NULL, core, 1, &out);
+    for (k = 1; k < MEHAS_TX_BLOCKED_PERIODS; k++) mehas_node_bus_state(&n, MEHAS_BUS_STATE_ACTIVE, k, &out);
+    CHECK(n.state == MEHAS_NODE_RUNNING);
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_ACTIVE, MEHAS_TX_BLOCKED_PERIODS, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_TX_BLOCKED);
+    run_cmd(&n, 0, MEHAS_CMD_RESET_FAULT, 0, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_FAULT); /* still blocked */
+    mehas_node_bus_state(&n, MEHAS_BUS_STATE_ACTIVE, 0, &out);
+    run_cmd(&n, 0, MEHAS_CMD_RESET_FAULT, 0, 0, 0, &out);
+    CHECK(n.state == MEHAS_NODE_IDLE);
+}
+
 int main(void)
 {
+    test_estop_and_sessions(&mehas_core_float);
+    test_state_s_pairing(&mehas_core_float);
+    test_state_s_pairing(&mehas_core_fixed);
+    test_neighbour_loss(&mehas_core_float);
+    test_neighbour_loss(&mehas_core_fixed);
+    test_bus_faults(&mehas_core_float);
     test_state_machine(&mehas_core_float);
     test_state_machine(&mehas_core_fixed);
     test_e2e_and_neighbours(&mehas_core_float);

@@ -26,12 +26,16 @@
 /* ---- the fake port: one instance per node, selected by `cur` -------------------------------- */
 typedef struct {
     mehas_frame_t q[QCAP];
+    uint64_t q_at_us[QCAP]; /* when each frame arrives (is receivable) */
     uint32_t head, tail;
     int32_t u_V_q24;
     uint32_t safe_calls;
+    uint64_t first_safe_us; /* time of the first safe-state call since it was cleared (0: none) */
     int sensor_fail;
     uint8_t nv[1024];
     uint32_t nv_len;
+    uint8_t bus_state;     /* MEHAS_BUS_STATE_* the port reports */
+    int tx_full;           /* the transmit mailbox refuses every frame */
 } fake_node_t;
 
 static fake_node_t fake[MAXN];
@@ -40,10 +44,15 @@ static uint64_t now_us;
 static eha_plant_t plant;
 static uint32_t frames_sent;
 
-static void q_push(fake_node_t *p, const mehas_frame_t *f)
+static void q_push_at(fake_node_t *p, const mehas_frame_t *f, uint64_t at_us)
 {
-    if (p->head - p->tail < QCAP) p->q[p->head++ % QCAP] = *f;
+    if (p->head - p->tail < QCAP) {
+        p->q_at_us[p->head % QCAP] = at_us;
+        p->q[p->head++ % QCAP] = *f;
+    }
 }
+
+static void q_push(fake_node_t *p, const mehas_frame_t *f) { q_push_at(p, f, 0u); }
 
 int mehas_port_init(void) { return MEHAS_OK; }
 uint64_t mehas_port_time_us(void) { return now_us; }
@@ -62,20 +71,27 @@ int mehas_port_read_sensors(mehas_sensors_t *s)
     return MEHAS_OK;
 }
 int mehas_port_write_valve(int32_t u) { fake[cur].u_V_q24 = u; return MEHAS_OK; }
-void mehas_port_valve_safe(void) { fake[cur].u_V_q24 = 0; fake[cur].safe_calls++; }
+void mehas_port_valve_safe(void)
+{
+    fake[cur].u_V_q24 = 0;
+    fake[cur].safe_calls++;
+    if (fake[cur].first_safe_us == 0u) fake[cur].first_safe_us = now_us;
+}
 int mehas_port_can_send(uint8_t bus, const mehas_frame_t *f)
 {
     size_t i;
     if (bus != MEHAS_PORT_BUS_FIELD) return MEHAS_ERR_ARG;
+    if (fake[cur].tx_full || fake[cur].bus_state == MEHAS_BUS_STATE_OFF) return MEHAS_ERR_STATE;
     for (i = 0; i < n_fake; i++)
         if (i != cur) q_push(&fake[i], f);
     frames_sent++;
     return MEHAS_OK;
 }
+uint8_t mehas_port_can_state(uint8_t bus) { (void)bus; return fake[cur].bus_state; }
 int mehas_port_can_recv(uint8_t bus, mehas_frame_t *f)
 {
     fake_node_t *p = &fake[cur];
-    if (bus != MEHAS_PORT_BUS_FIELD || p->tail == p->head) return 0;
+    if (bus != MEHAS_PORT_BUS_FIELD || p->tail == p->head || p->q_at_us[p->tail % QCAP] > now_us) return 0;
     *f = p->q[p->tail++ % QCAP];
     return 1;
 }
@@ -115,8 +131,30 @@ static void run_cmd_all(uint8_t cmd, uint16_t run, uint32_t t0)
     to_all(&f);
 }
 
+/* The supervisor's heartbeat (session 0x5E55, run hb_run) every 50 ms of simulated time:
+ * supervision is on by default in ARMED and RUNNING. */
+static uint16_t hb_run;
+static uint64_t hb_last_us;
+static uint8_t ctr_hb;
+
+static void sup_heartbeat_due(void)
+{
+    if (hb_run != 0u && (hb_last_us == 0u || now_us - hb_last_us >= 50000u)) {
+        mehas_frame_t f;
+        mehas_sup_hb_wire_t h;
+        size_t i;
+        h.run_id = hb_run;
+        h.sup_state = 1u;
+        h.session_id = 0x5E55u;
+        mehas_pack_sup_heartbeat(&f, mehas_counter_next(&ctr_hb), &h);
+        for (i = 0; i < n_fake; i++) q_push(&fake[i], &f);
+        hb_last_us = now_us == 0u ? 1u : now_us;
+    }
+}
+
 static void one_period_all(void)
 {
+    sup_heartbeat_due();
     for (cur = 0; cur < n_fake; cur++) mehas_node_loop_period(&loops[cur]);
 }
 
@@ -159,6 +197,9 @@ static size_t run_loops(const scenario_t *scn, const mehas_core_vt_t *core, size
         cur = i;
         CHECK(mehas_node_loop_init(&loops[i], core, mem[i], (uint8_t)(i + 1), &p, NULL) == MEHAS_OK);
     }
+    hb_run = 3u;
+    hb_last_us = 0u;
+    sup_heartbeat_due(); /* the session that arms */
     run_cmd_all(MEHAS_CMD_ARM, 3, 0);
     run_cmd_all(MEHAS_CMD_START, 3, t0);
     /* boot to t0: the nodes arm and start; the plant waits at x0 */
@@ -283,6 +324,103 @@ static void test_storage_sensor_fault_estop(const mehas_core_vt_t *core)
     }
 }
 
+/* issue 8: an ESTOP that arrives at a random instant puts the valve safe within one control
+ * period of its arrival (the loop's structure: frames are taken at every period boundary); a
+ * bus-off or a transmit queue full for MEHAS_TX_BLOCKED_PERIODS periods faults a running node,
+ * and only a RESET after the bus is back clears it. Simulated time. */
+static void test_estop_latency_and_bus_faults(const mehas_core_vt_t *core)
+{
+    const uint32_t trials = 500u;
+    uint32_t t, i, worst_us = 0u;
+    uint64_t sum_us = 0u, P;
+    uint32_t rng = 12345u;
+    uint16_t run = 20u;
+    memset(fake, 0, sizeof fake);
+    n_fake = 1;
+    cur = 0;
+    now_us = 0;
+    memset(&plant, 0, sizeof plant);
+    CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 1, NULL, NULL) == MEHAS_OK);
+    P = mehas_node_period_us(&loops[0].node);
+    for (t = 0; t < trials; t++) {
+        mehas_frame_t f;
+        uint64_t t_arrive, lat;
+        run++;
+        hb_run = run;
+        hb_last_us = 0u;
+        run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+        sup_heartbeat_due();
+        run_cmd_all(MEHAS_CMD_ARM, run, 0);
+        run_cmd_all(MEHAS_CMD_START, run, (uint32_t)(loops[0].boundary_us / P) + 1u);
+        for (i = 0; i < 5u; i++) one_period_all();
+        CHECK(loops[0].node.state == MEHAS_NODE_RUNNING);
+        rng = rng * 1103515245u + 12345u;
+        /* between the boundary just handled and the next one, anywhere */
+        t_arrive = loops[0].boundary_us - P + 1u + (uint64_t)((rng >> 8) % (uint32_t)P);
+        mehas_pack_estop(&f, (uint8_t)(t % 15u), 1);
+        q_push_at(&fake[0], &f, t_arrive);
+        fake[0].first_safe_us = 0u;
+        for (i = 0; i < 3u && fake[0].first_safe_us == 0u; i++) one_period_all();
+        CHECK(loops[0].node.state == MEHAS_NODE_FAULT && loops[0].node.fault == MEHAS_FAULT_ESTOP);
+        CHECK(fake[0].first_safe_us >= t_arrive && fake[0].u_V_q24 == 0);
+        lat = fake[0].first_safe_us - t_arrive;
+        CHECK_MSG(lat <= P, "ESTOP latency %llu us > one period (%llu us)", (unsigned long long)lat, (unsigned long long)P);
+        if (lat > worst_us) worst_us = (uint32_t)lat;
+        sum_us += lat;
+    }
+    printf("test_node_loop: ESTOP at %u random instants (%s core, period %llu us): valve safe after %.1f us on average, "
+           "%u us at worst (bound: one period), simulated time\n", trials, core->name, (unsigned long long)P,
+           (double)sum_us / trials, worst_us);
+    /* bus-off while RUNNING */
+    hb_run = ++run;
+    hb_last_us = 0u;
+    run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+    sup_heartbeat_due();
+    run_cmd_all(MEHAS_CMD_ARM, run, 0);
+    run_cmd_all(MEHAS_CMD_START, run, (uint32_t)(loops[0].boundary_us / P) + 1u);
+    for (i = 0; i < 5u; i++) one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_RUNNING);
+    fake[0].bus_state = MEHAS_BUS_STATE_PASSIVE;
+    one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_RUNNING); /* error-passive: a warning */
+    fake[0].bus_state = MEHAS_BUS_STATE_OFF;
+    fake[0].safe_calls = 0u;
+    one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT && loops[0].node.fault == MEHAS_FAULT_BUS_OFF);
+    CHECK(fake[0].safe_calls > 0u && fake[0].u_V_q24 == 0);
+    run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+    for (i = 0; i < 3u; i++) one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT); /* still off: refused */
+    fake[0].bus_state = MEHAS_BUS_STATE_ACTIVE;
+    for (i = 0; i < 3u; i++) one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT); /* back, but no recovery without a RESET */
+    run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+    one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_IDLE);
+    /* a transmit queue that stays full */
+    hb_run = ++run;
+    hb_last_us = 0u;
+    sup_heartbeat_due();
+    run_cmd_all(MEHAS_CMD_ARM, run, 0);
+    run_cmd_all(MEHAS_CMD_START, run, (uint32_t)(loops[0].boundary_us / P) + 1u);
+    for (i = 0; i < 5u; i++) one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_RUNNING);
+    fake[0].tx_full = 1;
+    for (i = 0; i < 100u && loops[0].node.state == MEHAS_NODE_RUNNING; i++) one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT && loops[0].node.fault == MEHAS_FAULT_TX_BLOCKED);
+    CHECK_MSG(i + 1u >= MEHAS_TX_BLOCKED_PERIODS && i <= MEHAS_TX_BLOCKED_PERIODS + 1u, "faulted after %u periods", i + 1u);
+    CHECK(fake[0].u_V_q24 == 0);
+    run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+    for (i = 0; i < 3u; i++) one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_FAULT);
+    fake[0].tx_full = 0;
+    one_period_all(); /* sends again */
+    run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+    one_period_all();
+    CHECK(loops[0].node.state == MEHAS_NODE_IDLE);
+    hb_run = 0u;
+}
+
 int main(void)
 {
     const mehas_core_vt_t *cores[2] = {&mehas_core_float, &mehas_core_fixed};
@@ -292,6 +430,7 @@ int main(void)
         test_loop_equals_sil(SCENARIO_DIR "/paper_sec4.toml", cores[c], 15000);
         test_loop_equals_sil(SCENARIO_DIR "/ring4_weighted.toml", cores[c], 15000);
         test_storage_sensor_fault_estop(cores[c]);
+        test_estop_latency_and_bus_faults(cores[c]);
     }
     return MTEST_SUMMARY("test_node_loop");
 }

@@ -429,14 +429,16 @@ static void test_supervisor_frames(void)
 
         h.run_id = (uint16_t)(rnd() & 0xFFFFu);
         h.sup_state = (it < 256u) ? (uint8_t)it : rnd_u8();
+        h.session_id = (uint16_t)(rnd() & 0xFFFFu);
         mehas_pack_sup_heartbeat(&f, c, &h);
-        check_header(&f, MEHAS_FN_STATUS, 0u, c, span(12u, 16u) | span(28u, 4u), "SUP_HEARTBEAT");
+        check_header(&f, MEHAS_FN_STATUS, 0u, c, span(12u, 16u) | span(28u, 4u) | span(32u, 16u), "SUP_HEARTBEAT");
         CHECK(f.id == MEHAS_ID_SUP_HEARTBEAT && f.id == 0x700u);
         w = frame_word(&f);
         CHECK(field_u(w, 12u, 16u) == h.run_id);
         CHECK(field_u(w, 28u, 4u) == sat_u(h.sup_state, 4u));
+        CHECK(field_u(w, 32u, 16u) == h.session_id);
         mehas_unpack_sup_heartbeat(&f, &ho);
-        CHECK(ho.run_id == h.run_id && ho.sup_state == sat_u(h.sup_state, 4u));
+        CHECK(ho.run_id == h.run_id && ho.sup_state == sat_u(h.sup_state, 4u) && ho.session_id == h.session_id);
 
         r.cmd = (it < 256u) ? (uint8_t)it : rnd_u8();
         r.run_id = (uint16_t)(rnd() & 0xFFFFu);
@@ -521,7 +523,7 @@ static unsigned make_frames(mehas_frame_t *fr, uint8_t node, uint8_t c)
     mehas_sensors_t s;
     mehas_valve_wire_t v;
     mehas_status_wire_t st = {3u, 0u, 1u, 4u, 1u, 2u, 3u, 4u, 5u};
-    mehas_sup_hb_wire_t h = {0xBEEFu, 1u};
+    mehas_sup_hb_wire_t h = {0xBEEFu, 1u, 0x5A5Au};
     mehas_run_cmd_wire_t r = {MEHAS_CMD_START, 0x1234u, 0u};
     mehas_param_req_wire_t q = {MEHAS_OP_WRITE, 5u, 0u, 0u};
     mehas_param_rsp_wire_t p = {MEHAS_OP_READ, 0, 5u, 0u};

@@ -194,6 +194,17 @@ static void test_ring4_file(void)
     }
 }
 
+static void test_safety(void)
+{
+    char err[512];
+    CHECK(scenario_parse("m", MINIMAL, &g_scn, err, sizeof err) == 0 && g_scn.on_neighbour_loss == SCN_NBR_LOSS_FAULT);
+    CHECK_MSG(scenario_parse("m", replace(MINIMAL, "[run]\n", "[safety]\non_neighbour_loss = \"continue\"\n[run]\n"),
+                             &g_scn, err, sizeof err) == 0, "%s", err);
+    CHECK(g_scn.on_neighbour_loss == SCN_NBR_LOSS_CONTINUE);
+    CHECK_MSG(scenario_parse("m", replace(MINIMAL, "[control]\n", "[control]\nneighbour_timeout_s = 0.0004\n"), &g_scn,
+                             err, sizeof err) == 0, "%s", err); /* exactly two exchange periods */
+}
+
 static void test_defaults(void)
 {
     if (EXPECT_OK(MINIMAL) != 0) return;
@@ -536,6 +547,16 @@ static void test_errors(void)
     EXPECT_FAIL(replace(MINIMAL, "[control]\n", "[control]\nneighbour_timeout_s = -1\n"), "control.neighbour_timeout_s",
                 "> 0");
     EXPECT_FAIL(replace(MINIMAL, "[control]\n", "[control]\nvalve_limit_V = 0\n"), "control.valve_limit_V", "> 0");
+    /* issue 8: a timeout shorter than two exchange periods (MINIMAL: 5 kHz, exchange every
+     * period: 0.4 ms) is refused; exactly two are accepted (below) */
+    EXPECT_FAIL(replace(MINIMAL, "[control]\n", "[control]\nneighbour_timeout_s = 0.0003\n"),
+                "control.neighbour_timeout_s", "two exchange periods");
+    EXPECT_FAIL(replace(PAPER, "[control]\n", "[control]\nneighbour_timeout_s = 0.0019\n"),
+                "control.neighbour_timeout_s", "2 / consensus_rate_hz = 0.002 s");
+    EXPECT_FAIL(replace(MINIMAL, "[run]\n", "[safety]\non_neighbour_loss = \"ignore\"\n[run]\n"),
+                "safety.on_neighbour_loss", "\"fault\", \"continue\"");
+    EXPECT_FAIL(replace(MINIMAL, "[run]\n", "[safety]\nneighbour_loss = \"fault\"\n[run]\n"),
+                "safety.neighbour_loss", "unknown key");
     EXPECT_FAIL(replace(MINIMAL, "[control]\n", "[control]\ndelta = 0\n"), "control.delta", "> 0");
     EXPECT_FAIL(replace(MINIMAL, "[control]\n", "[control]\nk = -1\n"), "control.k", "> 0");
     EXPECT_FAIL(replace(MINIMAL, "[plant]\n", "[plant]\nvalve_limit_V = -10\n"), "plant.valve_limit_V", "> 0");
@@ -658,6 +679,7 @@ static void test_api_edges(void)
 
 int main(void)
 {
+    test_safety();
     test_paper();
     test_ring4_file();
     test_defaults();

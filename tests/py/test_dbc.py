@@ -101,7 +101,7 @@ KINDS = [
         Sig("counter_errors", 43, 8), Sig("other_drops", 51, 8),
         Sig("run_id_lsb", 59, 5, mask=True))),
     Kind("sup_heartbeat", "SUP_HEARTBEAT", 0xE, (
-        Sig("run_id", 12, 16, ctype=U16), Sig("sup_state", 28, 4)),
+        Sig("run_id", 12, 16, ctype=U16), Sig("sup_state", 28, 4), Sig("session_id", 32, 16, ctype=U16)),
         node0_name="SUP_HEARTBEAT", per_node=False),
     Kind("run_cmd", "RUN_CMD", 0x1, (
         Sig("cmd", 12, 4), Sig("run_id", 16, 16, ctype=U16), Sig("t0_tick", 32, 32, ctype=U32)),
@@ -267,7 +267,11 @@ def test_dbc_layout_matches_protocol(db):
     st = db.get_message_by_name("STATUS_1")
     assert {k: str(v) for k, v in st.get_signal_by_name("state").choices.items()} == {
         0: "BOOT", 1: "IDLE", 2: "ARMED", 3: "RUNNING", 4: "FAULT"}
-    assert len(st.get_signal_by_name("fault").choices) == 7
+    # mehas_fault_t 0..9 and 0x80 | id for every neighbour id 1..127 (docs/node.md, fault table)
+    fault_choices = st.get_signal_by_name("fault").choices
+    assert set(fault_choices) == set(range(10)) | {0x80 | i for i in range(1, 128)}
+    from mehas_supervisor import protocol as P
+    assert set(fault_choices) == set(P.FAULT_CODES)
     assert set(db.get_message_by_name("RUN_CMD_ALL").get_signal_by_name("cmd").choices) == {1, 2, 3, 4}
     assert set(db.get_message_by_name("PARAM_REQ_1").get_signal_by_name("op").choices) == {1, 2, 3, 4, 5}
     assert set(db.get_message_by_name("PARAM_RSP_1").get_signal_by_name("op").choices) == {1, 2, 3, 4, 5}

@@ -3,8 +3,10 @@ namespace: the emulator plus one mehas-node process per node, lockstep.
 
 - the truth matches SIL (same scenario, same numeric build) to <= 0.2 % of the initial spread;
 - it matches the exact oracle to the same bound as SIL (1 % float, 1.5 % fixed);
-- faults: a node killed mid-run is dropped by its neighbours, which run on; a lost supervisor
-  heartbeat stops every node safely (u = 0, FAULT, reason given).
+- faults: a node killed mid-run is dropped by its neighbours, which run on (policy "continue") or
+  stop (policy "fault", the default, naming it); a hung supervisor (the emulator, stopped) stops
+  every node safely (u = 0, FAULT, reason given); a bus-off error frame faults the nodes, and
+  only a RESET after the bus is back clears it.
 """
 from __future__ import annotations
 
@@ -81,13 +83,15 @@ def _status_listener(stop: threading.Event, seen: list):
 
 
 def test_killed_node_is_dropped_and_the_rest_run_on(tmp_path):
-    """Node 3 of the weighted 4-node graph is killed mid-run (SIGKILL). The emulator names it and
-    holds its valve at 0 V; nodes 2 and 4 (its neighbours) stop waiting for it, drop it from the
-    consensus sum once its data is older than the timeout, and the survivors still agree."""
+    """Node 3 of the weighted 4-node graph is killed mid-run (SIGKILL), policy "continue". The
+    emulator names it and holds its valve at 0 V; nodes 2 and 4 (its neighbours) stop waiting for
+    it, drop it from the consensus sum once its data is older than the timeout, and the survivors
+    still agree."""
     hil.require_netns()
     scn = weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=30.0,
                              load_kind="none")
     scn["control"]["neighbour_timeout_s"] = 0.02
+    scn["safety"] = {"on_neighbour_loss": "continue"}
     seen: list = []
     stop = threading.Event()
     killed_at = {}
@@ -125,54 +129,141 @@ def test_killed_node_is_dropped_and_the_rest_run_on(tmp_path):
     assert np.ptp(x1[-1]) < 0.02 * harness.initial_spread(scn), x1[-1]
 
 
-def test_supervisor_heartbeat_loss_stops_every_node(tmp_path):
-    """Nodes configured to require the supervisor heartbeat (300 ms) run while a python-can
-    sender emits it; when it stops, every node enters FAULT (reason 1) and holds u = 0."""
+def test_killed_node_faults_its_neighbours_by_default(tmp_path):
+    """Policy "fault" (the default): node 3 of the weighted 4-node graph is killed mid-run; every
+    node that loses it (1, 2, 4) goes to FAULT naming it (fault 0x80 | 3) and puts its valve at
+    0 V within the neighbour timeout plus one period, counted in the run's own periods."""
+    hil.require_netns()
+    scn = weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=30.0,
+                             load_kind="none")
+    scn["control"]["neighbour_timeout_s"] = 0.02  # 200 periods
+    seen: list = []
+    stop = threading.Event()
+
+    def during(procs, emu):
+        lt = threading.Thread(target=_status_listener, args=(stop, seen), daemon=True)
+        lt.start()
+        _wait_run_started(tmp_path)
+        time.sleep(0.7)
+        procs[3].send_signal(signal.SIGKILL)
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not all(
+                any(node == i and s["state"] == 4 for (_, node, s) in seen) for i in (1, 2, 4)):
+            time.sleep(0.05)
+        emu.wait()  # the run goes on to its end with every valve at 0 V
+        stop.set()
+        lt.join(timeout=5)
+
+    res = hil.run_bench(scn, tmp_path, emu_args=["--node-timeout-ms", "1500"], during=during)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    for i in (1, 2, 4):
+        assert "FAULT: neighbour 3 lost; valve at 0 V" in res.node_logs[i], res.node_logs[i]
+        codes = {s["fault"] for (_, node, s) in seen if node == i and s["state"] == 4}
+        assert codes == {0x83}, codes
+    u = res.run.u
+    k_dead = int(np.flatnonzero(u[:, 2] != 0.0)[-1]) + 1  # node 3's first period without a command
+    timeout_periods = 200
+    for i in (0, 1, 3):
+        nz = np.flatnonzero(u[:, i] != 0.0)
+        k_safe = int(nz[-1]) + 1  # 0 V from here to the end
+        # node 3's last state was sampled at most one exchange period (10) before k_dead, and is
+        # used one period later: stale after the timeout, safe in the period that sees it
+        assert k_dead + timeout_periods - 10 <= k_safe <= k_dead + timeout_periods + 2, (i + 1, k_dead, k_safe)
+        assert not u[k_safe:, i].any()
+
+
+def test_hung_supervisor_stops_every_node(tmp_path):
+    """The supervisor heartbeat is on by default (500 ms in ARMED/RUNNING) and is sent by the loop
+    that runs the bench (here the emulator, which started the run): when that loop hangs
+    (SIGSTOP), every node enters FAULT (reason 1) and holds u = 0."""
     hil.require_netns()
     scn = paper_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=60.0,
                          load_kind="none")
-    stop_hb = threading.Event()
     stop_listen = threading.Event()
     seen: list = []
     marks = {}
-
-    def heartbeat():
-        bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
-        ctr = protocol.Counter()
-        try:
-            while not stop_hb.is_set():
-                bus.send(protocol.encode("STATUS", 0, ctr.next(), run_id=1, sup_state=1))
-                time.sleep(0.05)
-        finally:
-            bus.shutdown()
-
-    hb = threading.Thread(target=heartbeat, daemon=True)
-    hb.start()
 
     def during(procs, emu):
         lt = threading.Thread(target=_status_listener, args=(stop_listen, seen), daemon=True)
         lt.start()
         _wait_run_started(tmp_path)
         time.sleep(1.0)
-        stop_hb.set()
+        emu.send_signal(signal.SIGSTOP)
         marks["stop"] = time.monotonic()
         time.sleep(1.5)
+        emu.send_signal(signal.SIGCONT)
         emu.send_signal(signal.SIGTERM)   # enough seen; end the long run early
         emu.wait()
         stop_listen.set()
         lt.join(timeout=5)
 
-    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "300"], during=during)
-    hb.join(timeout=5)
+    res = hil.run_bench(scn, tmp_path, during=during)
     assert res.emu_rc in (0, 1), hil.describe(res)  # SIGTERM ends it early with 1
     for i in (1, 2):
         assert "FAULT: supervisor heartbeat lost; valve at 0 V" in res.node_logs[i], res.node_logs[i]
         faults = [t for (t, node, s) in seen if node == i and s["state"] == 4 and s["fault"] == 1]
         assert faults, f"node {i} never reported FAULT(supervisor heartbeat lost)"
         dt = faults[0] - marks["stop"]
-        assert 0.2 < dt < 1.0, dt
+        assert 0.4 < dt < 1.4, dt  # 500 ms after the last heartbeat (every 50 ms), polled every 10 ms
         running_before = [t for (t, node, s) in seen if node == i and s["state"] == 3 and t < marks["stop"]]
         assert running_before, "the node was not running while the heartbeat was present"
+
+
+def test_bus_off_faults_the_nodes_until_reset_after_recovery(tmp_path):
+    """A bus-off error frame (SocketCAN's layout, CAN_ERR_BUSOFF, carried by the user-space bus)
+    while RUNNING faults every node (fault 7, valve 0 V); `mehas reset` is refused while the bus is
+    off and clears the fault once a CAN_ERR_RESTARTED error frame says it is back."""
+    hil.require_netns()
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": f"{repo / 'supervisor'}:{repo / 'build' / 'gen' / 'py'}"}
+    mehas = [sys.executable, "-m", "mehas_supervisor.cli"]
+    scn = paper_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=60.0,
+                         load_kind="none")
+    out = {}
+    # a long run that ends by itself (the CSV is kept): the steps below take a few seconds
+
+    def error_frame(err_class: int):
+        bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
+        try:
+            bus.send(can.Message(arbitration_id=err_class, is_error_frame=True, is_extended_id=False,
+                                 data=bytes(8)))
+        finally:
+            bus.shutdown()
+
+    def during(procs, emu):
+        _wait_run_started(tmp_path)
+        time.sleep(0.5)
+        error_frame(0x40)  # CAN_ERR_BUSOFF
+        time.sleep(0.5)
+        out["status"] = subprocess.run([*mehas, "status", "--bus", "udp", "--json"], capture_output=True,
+                                       text=True, env=env, timeout=60)
+        out["refused"] = subprocess.run([*mehas, "reset", "--bus", "udp", "--timeout", "1"], capture_output=True,
+                                        text=True, env=env, timeout=60)
+        error_frame(0x100)  # CAN_ERR_RESTARTED: the controller is back
+        time.sleep(0.3)
+        out["reset"] = subprocess.run([*mehas, "reset", "--bus", "udp"], capture_output=True, text=True, env=env,
+                                      timeout=60)
+        out["emu_running"] = emu.poll() is None
+
+    res = hil.run_bench(scn, tmp_path, during=during)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    assert out["emu_running"], "the run ended before the checks did: make it longer"
+    import json
+    st = json.loads(out["status"].stdout)
+    assert [(r["node"], r["state"], r["fault"], r["fault_code"]) for r in st] == \
+        [(1, "FAULT", "bus-off", 7), (2, "FAULT", "bus-off", 7)], out["status"].stdout
+    for i in (1, 2):
+        assert "FAULT: bus-off; valve at 0 V" in res.node_logs[i], res.node_logs[i]
+    assert out["refused"].returncode == 1 and "still in FAULT (bus-off)" in out["refused"].stderr, out["refused"].stderr
+    assert out["reset"].returncode == 0 and "node 1: IDLE" in out["reset"].stdout, out["reset"].stderr
+    # each valve went to 0 V (each node in the period it read the error frame) and stayed there
+    u = res.run.u
+    for i in (0, 1):
+        k = int(np.flatnonzero(u[:, i] != 0.0)[-1]) + 1
+        assert k < len(u) - 1000 and not u[k:, i].any()
 
 
 def test_emulator_waits_for_late_nodes(tmp_path):
@@ -320,3 +411,96 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
         assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])
     for log in logs:
         assert "real-time mode" in log and "periods skipped" in log, log
+
+
+# The flooder: its own process, python-can on the field bus, paced at the most frames a classic
+# CAN bus at 1 Mbit/s can carry (an 8-byte frame with an 11-bit id is at least 111 bits:
+# 1e6 / 111 = 9009 frames/s). Half the frames have ids no mehas receiver knows (function 0x8),
+# half are STATE frames of nodes 1 and 2 with a broken CRC. Runs until the file argv[2] exists,
+# then prints "sent UNKNOWN BAD".
+FLOODER = r"""
+import pathlib, sys, time, can
+from mehas_supervisor import protocol
+rate, stop_file = float(sys.argv[1]), pathlib.Path(sys.argv[2])
+bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=43113, hop_limit=0)
+unknown = can.Message(arbitration_id=(0x8 << 7) | 1, data=bytes(8), is_extended_id=False)
+bad = []
+for n in (1, 2):
+    m = protocol.encode("STATE", n, 3, z1=0.01)
+    d = bytearray(m.data); d[0] ^= 0x5A
+    bad.append(can.Message(arbitration_id=m.arbitration_id, data=bytes(d), is_extended_id=False))
+t0 = time.perf_counter(); sent = 0; nu = nb = 0
+while not stop_file.exists():
+    due = int((time.perf_counter() - t0) * rate)
+    while sent < due:
+        if sent % 2 == 0:
+            bus.send(unknown); nu += 1
+        else:
+            bus.send(bad[(sent // 2) % 2]); nb += 1
+        sent += 1
+    time.sleep(0.0005)
+bus.shutdown()
+print("sent", nu, nb, flush=True)
+"""
+
+
+def test_flood_is_counted_and_the_run_stays_sil_exact(tmp_path, sil):
+    """A process floods the field bus at the full rate of a 1 Mbit/s CAN bus during a lockstep
+    run, with unknown ids and with neighbour STATE frames whose CRC is bad. The node handles at
+    most 1024 field frames per drain, so the control periods go on: the run equals SIL (same
+    CSV values), no period is missed (no sequence error, no neighbour waited out, no node
+    dropped), and every flood frame is counted by both nodes."""
+    hil.require_netns()
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": f"{repo / 'supervisor'}:{repo / 'build' / 'gen' / 'py'}"}
+    scn = paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=6.0,
+                         load_kind="none")
+    rate = 9009.0
+    out = {}
+
+    def during(procs, emu):
+        # from the run's start (every node's buses are open) until the emulator is done; the
+        # nodes are stopped only after this returns, so they see every flood frame
+        _wait_run_started(tmp_path)
+        t0 = time.monotonic()
+        fl = subprocess.Popen([sys.executable, "-c", FLOODER, str(rate), str(tmp_path / "stop")],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        emu.wait()
+        (tmp_path / "stop").write_text("")
+        out["fl"] = fl.communicate(timeout=60) + (fl.returncode,)
+        out["wall"] = time.monotonic() - t0
+        time.sleep(0.3)  # the last frames in flight
+
+    res = hil.run_bench(scn, tmp_path, during=during)
+    fo, fe, frc = out["fl"]
+    wall = out["wall"]
+    assert frc == 0, fe
+    n_unknown, n_bad = map(int, fo.split()[1:3])
+    assert n_unknown + n_bad >= 0.5 * rate, "the flood did not overlap the run"  # >= 0.5 s of it
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    assert "0 nodes dropped" in res.emu_log, res.emu_log
+    ref = sil.run(scn, numeric="float")
+    assert res.run.x.shape == ref.x.shape
+    assert np.array_equal(res.run.x, ref.x) and np.array_equal(res.run.u, ref.u), \
+        float(np.abs(res.run.x - ref.x).max())
+    counted = {}
+    for i in (1, 2):
+        log = res.node_logs[i]
+        assert "sent no state" not in log and "sensor pair counter" not in log, log
+        m = re.search(r"field rx: (\d+) frames, (\d+) ok, (\d+) crc, (\d+) repeated, (\d+) lost, (\d+) other, "
+                      r"(\d+) drains capped.*; (\d+) sequence errors", log)
+        assert m, log
+        rx, ok, crc, rep, lost, other, capped, seq = map(int, m.groups())
+        assert seq == 0 and lost == 0 and rep == 0, hil.describe(res)
+        counted[i] = (crc, other)
+        # the node started before the flood and stopped before it ended: it saw every frame, once
+        # (STATE_1 with a bad CRC is node 1's own id: unknown there, a CRC error at node 2)
+        assert crc == n_bad // 2 or crc == n_bad - n_bad // 2, (i, crc, n_unknown, n_bad)
+        assert other == n_unknown + (n_bad - crc), (i, other, n_unknown, n_bad)
+    print(f"\nflood: {n_unknown + n_bad} frames in {wall:.1f} s ({rate:.0f}/s: {n_unknown} unknown ids, {n_bad} bad CRC); "
+          f"counted by node 1 (crc, other) {counted[1]}, node 2 {counted[2]}; 0 periods missed, HIL == SIL "
+          f"({res.run.t.size} periods); command: tools/netns-run.sh .venv/bin/python -m pytest -q -s "
+          f"tests/py/test_hil_udp.py -k flood")

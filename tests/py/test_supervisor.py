@@ -94,8 +94,9 @@ def test_gains_refused_while_running(bench):
         link.wait_nodes([1, 2], lambda v: v.state == 3, "RUNNING", 3)
         try:
             # a lockstep bench runs flat out; on a slow host (the TCG micro-VM) a fresh process
-            # may need a while to catch up with the bus before it hears a heartbeat
-            r = mehas("gains", "set", "--bus", BUS, "--node", "1", "theta1=505", "--timeout", "30")
+            # may need a while to catch up with the bus before it hears a heartbeat. This test is
+            # the run's supervisor meanwhile: its loop sends the heartbeat (on by default, 500 ms)
+            r = _while_beating(link, "gains", "set", "--bus", BUS, "--node", "1", "theta1=505", "--timeout", "30")
         finally:
             link.run_cmd("STOP", 77)
             link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5)
@@ -104,6 +105,80 @@ def test_gains_refused_while_running(bench):
         in r.stderr, r.stderr
     r = mehas("gains", "get", "--bus", BUS, "--node", "1", "theta1", check=True)
     assert r.stdout.strip() == "theta1 = 500"
+
+
+def _while_beating(link, *args, timeout=120):
+    """Runs `mehas ARGS` while this process's supervision loop keeps the heartbeat going."""
+    p = subprocess.Popen([*MEHAS, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=ENV, cwd=REPO)
+    t_end = time.monotonic() + timeout
+    while p.poll() is None and time.monotonic() < t_end:
+        link.beat()
+        time.sleep(0.02)
+    if p.poll() is None:
+        p.kill()
+    out, err = p.communicate()
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+def _estop_ms(stdout: str) -> list[float]:
+    return [float(v) for v in re.findall(r"confirmed ([0-9.]+) ms after the first ESTOP frame", stdout)]
+
+
+def test_estop_acts_from_any_process_and_reset_clears_it(bench):
+    """The issue's reproduction: ESTOP from one `mehas` process, RESET and ARM from a second, then
+    ESTOP from a third, whose counter starts at 0 again: every node stops each time, within
+    100 ms of the burst (measured per node by `mehas estop`). `mehas status --json` shows it."""
+    r = mehas("estop", "--bus", BUS, "--within-ms", "100", timeout=60)
+    assert r.returncode == 0, r.stderr
+    first = _estop_ms(r.stdout)
+    assert len(first) == 2, r.stdout
+    st = json.loads(mehas("status", "--bus", BUS, "--json", check=True).stdout)
+    assert [(o["node"], o["state"], o["fault"]) for o in st] == [(1, "FAULT", "e-stop"), (2, "FAULT", "e-stop")]
+    r = mehas("reset", "--bus", BUS, check=True)
+    assert r.stdout.splitlines() == ["node 1: IDLE", "node 2: IDLE"]
+    with Link(BUS) as link:
+        link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 3)
+        link.run_cmd("ARM", 91)
+        link.wait_nodes([1, 2], lambda v: v.state == 2, "ARMED", 3)
+        r = _while_beating(link, "estop", "--bus", BUS, "--within-ms", "100")
+    assert r.returncode == 0, r.stderr
+    second = _estop_ms(r.stdout)
+    assert len(second) == 2, r.stdout
+    print(f"\nmehas estop: FAULT(e-stop) confirmed {max(first + second):.1f} ms at worst after the burst "
+          f"(node -> supervisor round trip, {BUS}; command: mehas estop --bus {BUS})")
+    st = json.loads(mehas("status", "--bus", BUS, "--json", check=True).stdout)
+    assert all(o["state"] == "FAULT" and o["fault"] == "e-stop" for o in st), st
+    mehas("reset", "--bus", BUS, check=True)
+    # one node only
+    r = mehas("estop", "--bus", BUS, "--node", "2", check=True)
+    assert len(_estop_ms(r.stdout)) == 1 and r.stdout.startswith("node 2:"), r.stdout
+    st = {o["node"]: o["state"] for o in json.loads(mehas("status", "--bus", BUS, "--json", check=True).stdout)}
+    assert st == {1: "IDLE", 2: "FAULT"}, st
+    mehas("reset", "--bus", BUS, "--node", "2", check=True)
+
+
+def test_estop_names_a_node_that_does_not_stop(bench):
+    """`mehas estop --node 9` (no such node): non-zero, naming it."""
+    r = mehas("estop", "--bus", BUS, "--node", "9", "--listen-s", "0.2", timeout=60)
+    assert r.returncode == 1
+    assert "node 9 did not report FAULT (e-stop) and sent no heartbeat" in r.stderr, r.stderr
+    mehas("reset", "--bus", BUS, check=True)
+
+
+def test_run_ends_with_its_own_exit_code_on_a_fault(bench, tmp_path):
+    """`mehas run` while an e-stop comes from elsewhere: exit 3, naming the node and the fault."""
+    log = tmp_path / "estopped.lcmlog"
+    p = subprocess.Popen([*MEHAS, "run", str(bench["scenario"]), "--bus", BUS, "--log", str(log)], env=ENV,
+                         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end and (not log.exists() or log.stat().st_size < 200_000):
+        time.sleep(0.05)
+    mehas("estop", "--bus", BUS, timeout=60)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 3, err
+    assert re.search(r"mehas run: node [12] entered FAULT \(e-stop\); run aborted", err), err
+    mehas("reset", "--bus", BUS, check=True)
 
 
 def test_absent_node_is_a_clear_error_not_a_hang(bench):

@@ -158,6 +158,7 @@ static void pk_sup_hb(mehas_frame_t *f, uint8_t n, uint8_t c, const long long *v
     (void)n;
     w.run_id = (uint16_t)v[0];
     w.sup_state = (uint8_t)v[1];
+    w.session_id = (uint16_t)v[2];
     mehas_pack_sup_heartbeat(f, c, &w);
 }
 static void uk_sup_hb(const mehas_frame_t *f, long long *v)
@@ -166,6 +167,7 @@ static void uk_sup_hb(const mehas_frame_t *f, long long *v)
     mehas_unpack_sup_heartbeat(f, &w);
     v[0] = w.run_id;
     v[1] = w.sup_state;
+    v[2] = w.session_id;
 }
 static void pk_run_cmd(mehas_frame_t *f, uint8_t n, uint8_t c, const long long *v)
 {
@@ -242,7 +244,7 @@ static const kind_t KINDS[] = {
      {{"state", U8}, {"fault", U8}, {"numeric_fixed", U8}, {"n_active", U8}, {"n_stale", U8},
       {"crc_errors", U8}, {"counter_errors", U8}, {"other_drops", U8}, {"run_id_lsb", U8}},
      pk_status, uk_status},
-    {"sup_heartbeat", MEHAS_FN_STATUS, 1, {{"run_id", U16}, {"sup_state", U8}}, pk_sup_hb, uk_sup_hb},
+    {"sup_heartbeat", MEHAS_FN_STATUS, 1, {{"run_id", U16}, {"sup_state", U8}, {"session_id", U16}}, pk_sup_hb, uk_sup_hb},
     {"run_cmd", MEHAS_FN_RUN_CMD, 0, {{"cmd", U8}, {"run_id", U16}, {"t0_tick", U32}},
      pk_run_cmd, uk_run_cmd},
     {"estop", MEHAS_FN_ESTOP, 1, {{"reason", U8}}, pk_estop, uk_estop},

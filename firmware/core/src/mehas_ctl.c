@@ -96,6 +96,12 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     c.linearization = (uint8_t)int_param(p, MEHAS_PARAM_LINEARIZATION);
     c.observer = (uint8_t)int_param(p, MEHAS_PARAM_OBSERVER);
     c.timeout_ticks = (uint32_t)int_param(p, MEHAS_PARAM_NBR_TIMEOUT_US) / c.period_us;
+    /* The neighbour timeout bounds how far a neighbour's state is extrapolated; shorter than two
+     * exchange periods it would drop every neighbour between two broadcasts, and 0 (once "never")
+     * would extrapolate a silent neighbour without bound: both are configuration errors. */
+    if (c.timeout_ticks < 2u * (uint32_t)c.consensus_divider) {
+        return MEHAS_ERR_CONFIG;
+    }
 
     c.th1 = gain_param(p, MEHAS_PARAM_THETA1);
     c.th2 = gain_param(p, MEHAS_PARAM_THETA2);
@@ -247,7 +253,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         int32_t dt = (int32_t)(tick - n->msg.tick);
         uint32_t age = (dt > 0) ? (uint32_t)dt : 0u;
         mehas_num_t z1, z2, z3;
-        if (n->valid == 0u || (c->timeout_ticks > 0u && age > c->timeout_ticks)) {
+        if (n->valid == 0u || age > c->timeout_ticks) { /* extrapolated at most timeout_ticks */
             out->stale_mask |= (uint32_t)1u << k;
             continue;
         }

@@ -19,6 +19,7 @@ int mehas_port_write_valve(int32_t u_V_q24) { (void)u_V_q24; return MEHAS_OK; }
 void mehas_port_valve_safe(void) {}
 int mehas_port_can_send(uint8_t bus, const mehas_frame_t *frame) { (void)bus; (void)frame; return MEHAS_OK; }
 int mehas_port_can_recv(uint8_t bus, mehas_frame_t *frame) { (void)bus; (void)frame; return 0; }
+uint8_t mehas_port_can_state(uint8_t bus) { (void)bus; return MEHAS_BUS_STATE_ACTIVE; }
 int mehas_port_nv_write(const uint8_t *data, uint32_t len) { (void)data; (void)len; return MEHAS_OK; }
 int mehas_port_nv_read(uint8_t *data, uint32_t len) { (void)data; (void)len; return MEHAS_ERR_STATE; }
 

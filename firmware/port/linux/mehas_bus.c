@@ -23,6 +23,7 @@
 
 #include <linux/can.h>
 #include <linux/can/raw.h>
+#include <linux/can/error.h>
 
 #define UDP_DEFAULT_GROUP "239.74.163.2"
 #define UDP_DEFAULT_PORT 43113u
@@ -625,6 +626,28 @@ int mehas_udp_to_frame(const mehas_udp_msg_t *m, mehas_frame_t *f)
     return 1;
 }
 
+/* An error frame (SocketCAN's layout: error class in the id, details in data[1]) -> the
+ * controller state it reports, or -1 when it says nothing about the state. */
+int mehas_bus_error_state(uint32_t err_class, const uint8_t *data, size_t len)
+{
+    if (err_class & CAN_ERR_BUSOFF) return MEHAS_BUS_STATE_OFF;
+    if (err_class & CAN_ERR_RESTARTED) return MEHAS_BUS_STATE_ACTIVE;
+    if ((err_class & CAN_ERR_CRTL) && len > 1u) {
+        if (data[1] & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE)) return MEHAS_BUS_STATE_PASSIVE;
+#ifdef CAN_ERR_CRTL_ACTIVE
+        if (data[1] & CAN_ERR_CRTL_ACTIVE) return MEHAS_BUS_STATE_ACTIVE;
+#endif
+    }
+    return -1;
+}
+
+static void note_error_frame(mehas_bus_t *bus, uint32_t err_class, const uint8_t *data, size_t len)
+{
+    int st = mehas_bus_error_state(err_class, data, len);
+    bus->rx_error_frames++;
+    if (st >= 0) bus->can_state = (uint8_t)st;
+}
+
 /* ---- open / close ---------------------------------------------------------------------------- */
 
 static void bus_reset(mehas_bus_t *b)
@@ -682,6 +705,16 @@ static int open_socketcan(mehas_bus_t *bus, const mehas_bus_addr_t *addr, const 
 #ifdef SO_RXQ_OVFL
     (void)setsockopt(s, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one); /* best effort */
 #endif
+    {
+        /* error frames: bus-off, controller (error-passive / back to active), restarted */
+        can_err_mask_t em = CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED;
+        if (setsockopt(s, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &em, sizeof em) != 0) {
+            e = errno;
+            seterr(err, el, "%s: setsockopt(CAN_RAW_ERR_FILTER): %s", bus->label, strerror(e));
+            (void)close(s);
+            return -1;
+        }
+    }
     (void)one;
     memset(&sa, 0, sizeof sa);
     sa.can_family = AF_CAN;
@@ -736,7 +769,9 @@ static int open_udp(mehas_bus_t *bus, const mehas_bus_addr_t *addr, char *err, s
      * the host (e.g. an I/O bus on another group with the same port) */
     (void)setsockopt(rx, IPPROTO_IP, IP_MULTICAST_ALL, &zero, sizeof zero);
 #endif
-    set_rcvbuf(rx, 1 << 20);
+    /* 4 MB: about 5000 queued frames (each datagram costs ~800 bytes of buffer), half a second at
+     * the full rate of a 1 Mbit/s CAN bus, so a host scheduling stall drops nothing */
+    set_rcvbuf(rx, 4 << 20);
     /* bind to the group address (filters by destination), fall back to INADDR_ANY */
     what = "bind";
     if (bind(rx, (struct sockaddr *)&grp, sizeof grp) != 0) {
@@ -893,6 +928,10 @@ static int read_one(mehas_bus_t *bus, mehas_frame_t *f)
             }
 #endif
         }
+        if ((size_t)n == sizeof cf && (cf.can_id & CAN_ERR_FLAG) != 0) {
+            note_error_frame(bus, cf.can_id & CAN_ERR_MASK, cf.data, cf.len > 8u ? 8u : cf.len);
+            return 2;
+        }
         if ((size_t)n != sizeof cf || (cf.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != 0 ||
             cf.len > 8u) {
             bus->rx_extended++;
@@ -915,6 +954,12 @@ static int read_one(mehas_bus_t *bus, mehas_frame_t *f)
         if (src.sin_family == AF_INET && ntohs(src.sin_port) == bus->own_port) return 2; /* our own */
         if ((size_t)n > sizeof buf || mehas_udp_decode(buf, (size_t)n, &m) != 0) {
             bus->rx_malformed++;
+            return 2;
+        }
+        if (m.is_error_frame) {
+            /* python-can carries SocketCAN's error-frame layout; on the user-space bus an error
+             * frame stands for this controller's state change (fault injection in tests) */
+            note_error_frame(bus, m.arbitration_id & CAN_ERR_MASK, m.data, m.data_len);
             return 2;
         }
         if (!mehas_udp_to_frame(&m, f)) {

@@ -61,7 +61,9 @@ typedef struct {
     uint16_t own_port;      /* UDP: source port of our own transmissions, filtered on receive */
     uint32_t rx_overruns;   /* SocketCAN: dropped by the kernel (SO_RXQ_OVFL) if available */
     uint32_t rx_malformed;  /* UDP: datagrams that were not a valid python-can frame */
-    uint32_t rx_extended;   /* frames with 29-bit ids, remote or error frames: not ours */
+    uint32_t rx_extended;   /* frames with 29-bit ids or remote frames: not ours */
+    uint32_t rx_error_frames; /* error frames (SocketCAN: CAN_RAW_ERR_FILTER bus-off, controller, restarted) */
+    uint8_t can_state;      /* MEHAS_BUS_STATE_* from the latest error frame that says (ACTIVE at open) */
     char label[80];
     size_t n_filters;       /* UDP: user-space filters (0 = receive everything) */
     mehas_bus_filter_t filters[MEHAS_BUS_MAX_FILTERS];
@@ -84,6 +86,12 @@ int mehas_bus_send(mehas_bus_t *bus, const mehas_frame_t *f);
  * program's signal flag gets checked). Frames that are not classic 11-bit data frames are
  * counted and skipped. *rx_time_us (optional) gets the receive time, CLOCK_MONOTONIC. */
 int mehas_bus_recv(mehas_bus_t *bus, mehas_frame_t *f, int timeout_ms, uint64_t *rx_time_us);
+
+/* The controller state an error frame reports (SocketCAN layout: err_class = can_id &
+ * CAN_ERR_MASK, details in data): MEHAS_BUS_STATE_OFF for CAN_ERR_BUSOFF, _ACTIVE for
+ * CAN_ERR_RESTARTED or CAN_ERR_CRTL_ACTIVE, _PASSIVE for CAN_ERR_CRTL_RX/TX_PASSIVE; -1 when the
+ * frame says nothing about the state. Received error frames update bus->can_state. */
+int mehas_bus_error_state(uint32_t err_class, const uint8_t *data, size_t len);
 
 /* mehas_bus_send, retrying briefly while the transmit queue is full (-ENOBUFS). */
 int mehas_bus_send_wait(mehas_bus_t *bus, const mehas_frame_t *f);

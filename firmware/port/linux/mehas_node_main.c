@@ -38,7 +38,16 @@ typedef struct {
     const char *store_path;
     uint32_t tx_errors;
     uint32_t field_tx;      /* frames sent on the field bus (bus-load figures) */
+    int tx_failed;          /* a field-bus frame was refused since the last bus check */
+    uint32_t tx_blocked_periods;
+    uint32_t drain_capped;  /* drains that stopped at MEHAS_FIELD_DRAIN_MAX with frames left */
+    uint64_t field_rx;      /* field-bus frames read (mehas ones and not) */
 } ctx_t;
+
+/* At most this many field-bus frames are handled per drain, as in the target loop
+ * (firmware/app/mehas_node_loop.c): a babbling sender cannot starve the control period, whose
+ * sensor pair and valve command go first; what is left waits for the next drain. */
+#define MEHAS_FIELD_DRAIN_MAX 1024
 
 static void flush(ctx_t *c, mehas_node_out_t *out)
 {
@@ -48,6 +57,7 @@ static void flush(ctx_t *c, mehas_node_out_t *out)
         int rc = mehas_bus_send_wait(b, &out->f[i]);
         if (rc != 0) {
             c->tx_errors++;
+            if (b == &c->field) c->tx_failed = 1;
         } else if (b == &c->field) {
             c->field_tx++;
         }
@@ -88,8 +98,14 @@ static const char *state_name(uint8_t s)
 static const char *fault_name(uint8_t f)
 {
     static const char *const n[] = {"none", "supervisor heartbeat lost", "sensor timeout", "e-stop",
-                                    "core error", "configure rejected", "I/O timeout"};
-    return f < 7 ? n[f] : "?";
+                                    "core error", "configure rejected", "I/O timeout", "bus-off",
+                                    "transmit queue blocked", "no neighbour left"};
+    static char nb[32];
+    if ((f & MEHAS_FAULT_NBR_LOST_BASE) != 0u && (f & 0x7Fu) != 0u) {
+        snprintf(nb, sizeof nb, "neighbour %u lost", f & 0x7Fu);
+        return nb;
+    }
+    return f < 10 ? n[f] : "?";
 }
 
 static void report_state(ctx_t *c, uint8_t *last_state, uint8_t *last_fault)
@@ -111,13 +127,26 @@ static void drain_field(ctx_t *c, mehas_node_out_t *out, int timeout_ms)
 {
     mehas_frame_t f;
     int first = 1;
-    for (;;) {
+    uint32_t n;
+    for (n = 0; n < MEHAS_FIELD_DRAIN_MAX; n++) {
         int rc = mehas_bus_recv(&c->field, &f, first ? timeout_ms : 0, NULL);
         first = 0;
-        if (rc <= 0) break;
+        if (rc <= 0) return;
+        c->field_rx++;
         mehas_node_on_field_frame(&c->node, &f, mehas_mono_us(), out);
         if (out->n >= MEHAS_NODE_OUT_MAX - 2) flush(c, out);
     }
+    c->drain_capped++;
+}
+
+/* Once per control period (and while idle): the field bus's controller state (SocketCAN error
+ * frames; a UDP bus is always error-active) and refused transmissions, to the node. */
+static void bus_check(ctx_t *c, mehas_node_out_t *out)
+{
+    c->tx_blocked_periods = c->tx_failed ? c->tx_blocked_periods + 1u : 0u;
+    c->tx_failed = 0;
+    mehas_node_bus_state(&c->node, c->field.can_state, c->tx_blocked_periods, out);
+    flush(c, out);
 }
 
 /* Lockstep: wait for neighbour states due at run period k (broadcast at k - 1). */
@@ -221,6 +250,7 @@ static int run_lockstep(ctx_t *c)
                 }
                 (void)mehas_node_period(&c->node, k_next, &pair.s, mehas_mono_us(), pair.sample_ctr, &out);
                 flush(c, &out);
+                bus_check(c, &out);
                 if (prev == MEHAS_NODE_RUNNING) k_next++;
                 /* a fast lockstep keeps this loop busy: commands (STOP, ESTOP, parameter
                  * requests), heartbeats and the supervisor timeout must not wait for the I/O
@@ -230,17 +260,22 @@ static int run_lockstep(ctx_t *c)
                 flush(c, &out);
             }
         }
-        if (c->node.state != MEHAS_NODE_RUNNING) k_next = 0;
+        if (c->node.state != MEHAS_NODE_RUNNING) {
+            k_next = 0;
+            bus_check(c, &out); /* no periods to count by: every poll */
+        }
         mehas_node_poll(&c->node, mehas_mono_us(), &out);
         flush(c, &out);
         report_state(c, &last_state, &last_fault);
     }
     if (!c->quiet)
-        fprintf(stderr, "mehas-node %u: stopped after %u periods; field tx: %u frames; field rx: %u ok, %u crc, %u repeated, %u lost, %u other; io rx: %u ok, %u crc; %u sequence errors, %u tx errors\n",
-                c->node.node_id, c->node.periods_run, c->field_tx, c->node.rx_field.accepted, c->node.rx_field.crc_errors,
+        fprintf(stderr, "mehas-node %u: stopped after %u periods; field tx: %u frames; field rx: %llu frames, %u ok, %u crc, %u repeated, %u lost, %u other, %u drains capped at %u; io rx: %u ok, %u crc; %u sequence errors, %u tx errors\n",
+                c->node.node_id, c->node.periods_run, c->field_tx, (unsigned long long)c->field_rx,
+                c->node.rx_field.accepted, c->node.rx_field.crc_errors,
                 c->node.rx_field.repeated, c->node.rx_field.lost,
                 c->node.rx_field.bad_dlc + c->node.rx_field.unknown_id + c->node.rx_field.bad_counter,
-                c->node.rx_io.accepted, c->node.rx_io.crc_errors, seq_errors, c->tx_errors);
+                c->drain_capped, MEHAS_FIELD_DRAIN_MAX, c->node.rx_io.accepted, c->node.rx_io.crc_errors, seq_errors,
+                c->tx_errors);
     return 0;
 }
 
@@ -373,6 +408,7 @@ static int run_realtime(ctx_t *c)
         flush(c, &out);
         mehas_node_poll(&c->node, now, &out);
         flush(c, &out);
+        bus_check(c, &out);
         report_state(c, &last_state, &last_fault);
         boundary_us += period_us;
         now = mehas_mono_us();
@@ -446,6 +482,7 @@ int main(int argc, char **argv)
         if (scenario_load(scn_path, &scn, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
         if ((size_t)node_id > scn.n_nodes) { fprintf(stderr, "mehas-node: --node %d: the scenario has %zu nodes\n", node_id, scn.n_nodes); return 2; }
         if (sil_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
+        cfg.on_nbr_loss = scn.on_neighbour_loss == SCN_NBR_LOSS_CONTINUE ? MEHAS_NBR_LOSS_CONTINUE : MEHAS_NBR_LOSS_FAULT;
     } else if (params_path != NULL) {
         if (mehas_param_file_load(params_path, &params, &cfg, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
         if (c.store_path == NULL) c.store_path = params_path;
@@ -481,7 +518,7 @@ int main(int argc, char **argv)
         mehas_bus_format(&fa, fb, sizeof fb);
         mehas_bus_format(&ia, ib, sizeof ib);
         fprintf(stderr, "mehas-node %d: %s core, %s mode, field %s, I/O %s%s\n", node_id, core->name,
-                realtime ? "real-time" : "lockstep", fb, ib, cfg.sup_timeout_ms ? ", supervisor heartbeat required" : "");
+                realtime ? "real-time" : "lockstep", fb, ib, cfg.sup_timeout_ms ? ", supervisor heartbeat required in ARMED/RUNNING" : ", NO supervisor heartbeat required");
     }
     a = realtime ? run_realtime(&c) : run_lockstep(&c);
     mehas_bus_close(&c.field);

@@ -11,7 +11,7 @@
 #include <unistd.h>
 
 static const char *const node_names[] = {"heartbeat_period_ms", "sup_timeout_ms", "sensor_timeout_ms",
-                                         "lockstep_wait_ms"};
+                                         "lockstep_wait_ms", "on_neighbour_loss"};
 
 const char *mehas_param_name(uint32_t id)
 {
