@@ -117,7 +117,8 @@ FRAMES = [
         Sig("value", 32, 32, float32=True, comment="WRITE: the value"),
     ], "parameter request, supervisor -> node (field bus)"),
     ("STATUS", 0xE, True, [NODE], [SUPERVISOR], [
-        Sig("state", 12, 4, choices=NODE_STATE),
+        Sig("state", 12, 3, choices=NODE_STATE),
+        Sig("nv_fallback", 15, 1, comment="1: the parameter set in use is not a stored record (why: parameter nv_status)"),
         Sig("fault", 16, 8, choices=FAULT, comment="mehas_fault_t; 0x80 | id: neighbour id lost (docs/node.md)"),
         Sig("numeric", 24, 1, choices=NUMERIC),
         Sig("n_active", 25, 5, comment="neighbours in the consensus sum (saturates at 31)"),

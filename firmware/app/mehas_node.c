@@ -105,6 +105,7 @@ static void queue_status(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out
     s.other_drops = sat8(n->rx_field.bad_dlc + n->rx_field.unknown_id + n->rx_field.bad_counter + n->rx_io.bad_dlc +
                          n->rx_io.unknown_id + n->rx_io.bad_counter);
     s.run_id_lsb = (uint8_t)(n->run_id & 0x1Fu);
+    s.nv_fallback = (uint8_t)(n->nv_status != MEHAS_NV_STORED);
     mehas_pack_status(&f, n->node_id, mehas_counter_next(&n->ctr_status), &s);
     out_push(out, MEHAS_NODE_BUS_FIELD, &f);
     n->last_status_us = now_us;
@@ -154,15 +155,23 @@ int mehas_node_init(mehas_node_t *n, const mehas_core_vt_t *core, void *ctl_mem,
 
 int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_t v)
 {
-    int32_t iv;
     if (n->state != MEHAS_NODE_IDLE) {
         return MEHAS_ERR_STATE;
     }
+    return mehas_node_param_apply(&n->params, &n->cfg, id, index, v);
+}
+
+int mehas_node_param_apply(mehas_params_t *p, mehas_node_cfg_t *c, uint32_t id, uint32_t index, uint32_t v)
+{
+    int32_t iv;
     if (id < (uint32_t)MEHAS_PARAM_COUNT) {
         if (id == (uint32_t)MEHAS_PARAM_NODE_ID) {
             return MEHAS_ERR_RANGE; /* fixed by the port (--node) */
         }
-        return mehas_params_set(&n->params, (mehas_param_id_t)id, index, v);
+        return mehas_params_set(p, (mehas_param_id_t)id, index, v);
+    }
+    if (id == (uint32_t)MEHAS_NPARAM_NV_STATUS) {
+        return MEHAS_ERR_RANGE; /* read-only */
     }
     if (id < (uint32_t)MEHAS_NPARAM_HEARTBEAT_PERIOD_MS || id >= (uint32_t)MEHAS_NPARAM_END || index != 0u) {
         return MEHAS_ERR_PARAM_ID;
@@ -177,44 +186,53 @@ int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_
     switch (id) {
     case MEHAS_NPARAM_HEARTBEAT_PERIOD_MS:
         if (iv < 10 || iv > 10000) return MEHAS_ERR_RANGE;
-        n->cfg.heartbeat_period_ms = (uint32_t)iv;
+        c->heartbeat_period_ms = (uint32_t)iv;
         break;
     case MEHAS_NPARAM_SUP_TIMEOUT_MS:
         if (iv > 60000) return MEHAS_ERR_RANGE;
-        n->cfg.sup_timeout_ms = (uint32_t)iv;
+        c->sup_timeout_ms = (uint32_t)iv;
         break;
     case MEHAS_NPARAM_SENSOR_TIMEOUT_MS:
         if (iv < 1 || iv > 60000) return MEHAS_ERR_RANGE;
-        n->cfg.sensor_timeout_ms = (uint32_t)iv;
+        c->sensor_timeout_ms = (uint32_t)iv;
         break;
     case MEHAS_NPARAM_LOCKSTEP_WAIT_MS:
         if (iv > 60000) return MEHAS_ERR_RANGE;
-        n->cfg.lockstep_wait_ms = (uint32_t)iv;
+        c->lockstep_wait_ms = (uint32_t)iv;
         break;
     default: /* MEHAS_NPARAM_ON_NBR_LOSS */
         if (iv > 1) return MEHAS_ERR_RANGE;
-        n->cfg.on_nbr_loss = (uint32_t)iv;
+        c->on_nbr_loss = (uint32_t)iv;
         break;
     }
     return MEHAS_OK;
 }
 
-int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, uint32_t *v)
+int mehas_node_param_get(const mehas_params_t *p, const mehas_node_cfg_t *c, uint32_t id, uint32_t index, uint32_t *v)
 {
     if (id < (uint32_t)MEHAS_PARAM_COUNT) {
-        return mehas_params_get(&n->params, (mehas_param_id_t)id, index, v);
+        return mehas_params_get(p, (mehas_param_id_t)id, index, v);
     }
     if (index != 0u) {
         return MEHAS_ERR_PARAM_ID;
     }
     switch (id) {
-    case MEHAS_NPARAM_HEARTBEAT_PERIOD_MS: *v = u32_to_f32(n->cfg.heartbeat_period_ms); return MEHAS_OK;
-    case MEHAS_NPARAM_SUP_TIMEOUT_MS: *v = u32_to_f32(n->cfg.sup_timeout_ms); return MEHAS_OK;
-    case MEHAS_NPARAM_SENSOR_TIMEOUT_MS: *v = u32_to_f32(n->cfg.sensor_timeout_ms); return MEHAS_OK;
-    case MEHAS_NPARAM_LOCKSTEP_WAIT_MS: *v = u32_to_f32(n->cfg.lockstep_wait_ms); return MEHAS_OK;
-    case MEHAS_NPARAM_ON_NBR_LOSS: *v = u32_to_f32(n->cfg.on_nbr_loss); return MEHAS_OK;
+    case MEHAS_NPARAM_HEARTBEAT_PERIOD_MS: *v = u32_to_f32(c->heartbeat_period_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_SUP_TIMEOUT_MS: *v = u32_to_f32(c->sup_timeout_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_SENSOR_TIMEOUT_MS: *v = u32_to_f32(c->sensor_timeout_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_LOCKSTEP_WAIT_MS: *v = u32_to_f32(c->lockstep_wait_ms); return MEHAS_OK;
+    case MEHAS_NPARAM_ON_NBR_LOSS: *v = u32_to_f32(c->on_nbr_loss); return MEHAS_OK;
     default: return MEHAS_ERR_PARAM_ID;
     }
+}
+
+int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, uint32_t *v)
+{
+    if (id == (uint32_t)MEHAS_NPARAM_NV_STATUS && index == 0u) {
+        *v = u32_to_f32(n->nv_status);
+        return MEHAS_OK;
+    }
+    return mehas_node_param_get(&n->params, &n->cfg, id, index, v);
 }
 
 static void handle_param_req(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
@@ -238,7 +256,10 @@ static void handle_param_req(mehas_node_t *n, const mehas_frame_t *f, uint64_t n
         }
         break;
     case MEHAS_OP_SAVE:
-        rc = (n->storage.save == 0) ? MEHAS_ERR_STATE : n->storage.save(n->storage.user, &n->params, &n->cfg);
+        /* only in IDLE: a flash write does not belong inside a running control period */
+        rc = (n->storage.save == 0 || n->state != MEHAS_NODE_IDLE)
+                 ? MEHAS_ERR_STATE
+                 : n->storage.save(n->storage.user, &n->params, &n->cfg);
         break;
     case MEHAS_OP_RESTORE:
         if (n->state != MEHAS_NODE_IDLE) {

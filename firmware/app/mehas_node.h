@@ -38,8 +38,19 @@ typedef enum {
     MEHAS_NPARAM_SENSOR_TIMEOUT_MS = 66,   /* int 1..60000, default 50 (real-time mode) */
     MEHAS_NPARAM_LOCKSTEP_WAIT_MS = 67,    /* int 0..60000, default 500: wait for due neighbour states */
     MEHAS_NPARAM_ON_NBR_LOSS = 68,         /* int 0..1, default 0: MEHAS_NBR_LOSS_* */
-    MEHAS_NPARAM_END = 69
+    MEHAS_NPARAM_END = 69,
+    MEHAS_NPARAM_NV_STATUS = 96            /* read-only: MEHAS_NV_* (why the stored set is or is not in use) */
 } mehas_nparam_id_t;
+
+/* Where the parameter set in use came from (node parameter nv_status; STATUS nv_fallback is 1
+ * for every code but MEHAS_NV_STORED). */
+#define MEHAS_NV_STORED 0u      /* a stored record, validated like a parameter write */
+#define MEHAS_NV_EMPTY 1u       /* nothing stored (every slot erased): the built-in or given set */
+#define MEHAS_NV_CORRUPT 2u     /* no slot holds an intact record (magic, length or CRC-32 wrong) */
+#define MEHAS_NV_VERSION 3u     /* an intact record of another format version */
+#define MEHAS_NV_REJECTED 4u    /* an intact record with a value a parameter write refuses */
+#define MEHAS_NV_READ_FAILED 5u /* the storage could not be read */
+#define MEHAS_NV_NO_STORE 6u    /* no storage: the set the port started with (e.g. --scenario) */
 
 /* What a node does when a configured neighbour's data is older than nbr_timeout_us (the
  * scenario's [safety] on_neighbour_loss; docs/node.md explains what the theory covers). */
@@ -118,6 +129,7 @@ typedef struct {
     uint8_t nbr_fault_armed;        /* neighbour-loss checks active (after nbr_timeout from t0) */
     uint8_t bus_state;              /* MEHAS_BUS_STATE_*, as the port last reported it */
     uint32_t tx_blocked_periods;    /* as the port last reported it */
+    uint8_t nv_status;              /* MEHAS_NV_*, set by the port at boot */
     mehas_output_t last_out;
     uint32_t periods_run, state_frames_tx, state_frames_rx;
 } mehas_node_t;
@@ -167,6 +179,11 @@ uint32_t mehas_node_neighbours(const mehas_node_t *n, uint8_t ids[MEHAS_MAX_NEIG
 /* Parameter access used by PARAM_REQ and by ports: id < MEHAS_PARAM_COUNT is the core's set,
  * 64.. the node's. Write only in IDLE (MEHAS_ERR_STATE otherwise). */
 int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_t value_f32);
+/* The validation and store of a parameter write, on a set outside a node (the node id is refused
+ * like in a write): a stored record is loaded through this, value by value. */
+int mehas_node_param_apply(mehas_params_t *p, mehas_node_cfg_t *c, uint32_t id, uint32_t index, uint32_t value_f32);
+/* The read side of that (no nv_status: it is the node's, not the set's). */
+int mehas_node_param_get(const mehas_params_t *p, const mehas_node_cfg_t *c, uint32_t id, uint32_t index, uint32_t *value_f32);
 int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, uint32_t *value_f32);
 
 /* The control period T [us] (from the parameter set; integer code). */

@@ -3,50 +3,152 @@
 
 #include "port.h"
 
+/* ---- the parameter record in non-volatile storage: two slots (A/B) ----------------------------
+ *
+ * A record is little-endian 32-bit words:
+ *   magic "MEHS", format version, sequence number, payload length [bytes],
+ *   payload: every core parameter value (binary32 bits, id order, each index) and every node
+ *            parameter 64..MEHAS_NPARAM_END-1 (binary32 bits),
+ *   CRC-32 of everything before it.
+ * SAVE writes the slot that does not hold the newest intact record, with the next sequence
+ * number, so a power cut during SAVE leaves the other slot (the set before) intact: after a
+ * reboot the node holds the old set or the new one. At boot the newest record that is intact
+ * (magic, version, length, CRC-32) and whose every value passes the parameter-write validation
+ * (mehas_node_param_apply) is used; otherwise the given set, and nv_status says why. */
 #define NV_MAGIC 0x4D454853u /* "MEHS" */
+#define NV_VERSION 1u
+#define NV_HEADER_WORDS 4u
+#define NV_CORE_VALUES ((uint32_t)MEHAS_PARAM_COUNT - 2u + 2u * MEHAS_MAX_NEIGHBOURS) /* scalars + nbr_id[] + nbr_weight[] */
+#define NV_NODE_VALUES ((uint32_t)MEHAS_NPARAM_END - (uint32_t)MEHAS_NPARAM_HEARTBEAT_PERIOD_MS)
+#define NV_PAYLOAD_BYTES (4u * (NV_CORE_VALUES + NV_NODE_VALUES))
+#define NV_RECORD_BYTES (4u * NV_HEADER_WORDS + NV_PAYLOAD_BYTES + 4u)
 
-/* The non-volatile record: the parameter set and the node's settings, then a CRC-8 over both. */
-typedef struct {
-    uint32_t magic;
-    mehas_params_t params;
-    mehas_node_cfg_t cfg;
-} nv_record_t;
+typedef char nv_record_fits_a_slot[(NV_RECORD_BYTES <= MEHAS_PORT_NV_SLOT_BYTES) ? 1 : -1];
 
-static uint8_t nv_buf[sizeof(nv_record_t) + 1u];
+static uint8_t nv_buf[NV_RECORD_BYTES];
 
-static void bytes_copy(uint8_t *dst, const uint8_t *src, uint32_t n)
+static void put_u32(uint8_t *b, uint32_t v)
 {
-    uint32_t i;
-    for (i = 0; i < n; i++) dst[i] = src[i];
+    b[0] = (uint8_t)(v & 0xFFu);
+    b[1] = (uint8_t)((v >> 8) & 0xFFu);
+    b[2] = (uint8_t)((v >> 16) & 0xFFu);
+    b[3] = (uint8_t)((v >> 24) & 0xFFu);
+}
+
+static uint32_t get_u32(const uint8_t *b)
+{
+    return (uint32_t)b[0] | ((uint32_t)b[1] << 8) | ((uint32_t)b[2] << 16) | ((uint32_t)b[3] << 24);
+}
+
+/* The count of values parameter id has (1, or MEHAS_MAX_NEIGHBOURS). */
+static uint32_t param_count(uint32_t id)
+{
+    return (id == (uint32_t)MEHAS_PARAM_NBR_ID || id == (uint32_t)MEHAS_PARAM_NBR_WEIGHT) ? MEHAS_MAX_NEIGHBOURS : 1u;
+}
+
+/* Checks slot's record in nv_buf: MEHAS_NV_STORED with its sequence number and the set it
+ * holds (validated value by value through the parameter-write path), or the reason it is not
+ * usable. */
+static uint8_t nv_check(uint8_t slot, uint32_t *seq, mehas_params_t *p, mehas_node_cfg_t *c)
+{
+    uint32_t i, id, k, off;
+    int erased = 1;
+    if (mehas_port_nv_read(slot, nv_buf, NV_RECORD_BYTES) != MEHAS_OK) return MEHAS_NV_READ_FAILED;
+    for (i = 0; i < NV_RECORD_BYTES && erased; i++) erased = nv_buf[i] == 0xFFu;
+    if (erased) return MEHAS_NV_EMPTY;
+    if (get_u32(nv_buf) != NV_MAGIC || get_u32(nv_buf + 12) != NV_PAYLOAD_BYTES ||
+        mehas_crc32(nv_buf, NV_RECORD_BYTES - 4u) != get_u32(nv_buf + NV_RECORD_BYTES - 4u)) {
+        return MEHAS_NV_CORRUPT;
+    }
+    if (get_u32(nv_buf + 4) != NV_VERSION) return MEHAS_NV_VERSION;
+    *seq = get_u32(nv_buf + 8);
+    mehas_params_default(p);
+    mehas_node_cfg_default(c);
+    off = 4u * NV_HEADER_WORDS;
+    for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
+        for (k = 0; k < param_count(id); k++, off += 4u) {
+            if (id != (uint32_t)MEHAS_PARAM_NODE_ID &&
+                mehas_node_param_apply(p, c, id, k, get_u32(nv_buf + off)) != MEHAS_OK) {
+                return MEHAS_NV_REJECTED;
+            }
+        }
+    }
+    for (id = (uint32_t)MEHAS_NPARAM_HEARTBEAT_PERIOD_MS; id < (uint32_t)MEHAS_NPARAM_END; id++, off += 4u) {
+        if (mehas_node_param_apply(p, c, id, 0u, get_u32(nv_buf + off)) != MEHAS_OK) return MEHAS_NV_REJECTED;
+    }
+    return MEHAS_NV_STORED;
+}
+
+/* The newest usable record of the two slots into p, c (MEHAS_NV_STORED), else the reason (the
+ * worst one seen: rejected > version > corrupt > read failed > empty) and p, c unchanged.
+ * *newest_slot / *newest_seq: the slot holding the newest intact record (2 and 0 when none). */
+static uint8_t nv_best(mehas_params_t *p, mehas_node_cfg_t *c, uint8_t *newest_slot, uint32_t *newest_seq)
+{
+    static mehas_params_t sp;
+    static mehas_node_cfg_t sc;
+    uint8_t slot, why = MEHAS_NV_EMPTY, found = 0u;
+    uint32_t seq = 0u, best_seq = 0u;
+    *newest_slot = 2u;
+    *newest_seq = 0u;
+    for (slot = 0; slot < 2u; slot++) {
+        uint8_t r = nv_check(slot, &seq, &sp, &sc);
+        if (r == MEHAS_NV_STORED || r == MEHAS_NV_REJECTED) {
+            /* intact: its sequence number counts for the next SAVE, usable or not */
+            if (*newest_slot == 2u || seq - *newest_seq < 0x80000000u) {
+                *newest_slot = slot;
+                *newest_seq = seq;
+            }
+        }
+        if (r == MEHAS_NV_STORED) {
+            if (!found || seq - best_seq < 0x80000000u) { /* newer, modulo 2^32 */
+                *p = sp;
+                *c = sc;
+                best_seq = seq;
+            }
+            found = 1u;
+        } else if (r != MEHAS_NV_EMPTY && (why == MEHAS_NV_EMPTY || r > why)) {
+            why = r;
+        }
+    }
+    return found ? MEHAS_NV_STORED : why;
 }
 
 static int nv_save(void *user, const mehas_params_t *p, const mehas_node_cfg_t *c)
 {
-    nv_record_t r;
-    uint32_t i;
+    static mehas_params_t sp;
+    static mehas_node_cfg_t sc;
+    uint8_t newest_slot;
+    uint32_t newest_seq, id, k, off, v;
     (void)user;
-    for (i = 0; i < (uint32_t)sizeof r; i++) ((uint8_t *)&r)[i] = 0u; /* padding too: the CRC covers it */
-    r.magic = NV_MAGIC;
-    r.params = *p;
-    r.cfg = *c;
-    bytes_copy(nv_buf, (const uint8_t *)&r, (uint32_t)sizeof r);
-    nv_buf[sizeof r] = mehas_crc8_j1850(nv_buf, (uint32_t)sizeof r);
-    return mehas_port_nv_write(nv_buf, (uint32_t)sizeof nv_buf);
+    (void)nv_best(&sp, &sc, &newest_slot, &newest_seq);
+    put_u32(nv_buf, NV_MAGIC);
+    put_u32(nv_buf + 4, NV_VERSION);
+    put_u32(nv_buf + 8, newest_slot == 2u ? 1u : newest_seq + 1u);
+    put_u32(nv_buf + 12, NV_PAYLOAD_BYTES);
+    off = 4u * NV_HEADER_WORDS;
+    for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
+        for (k = 0; k < param_count(id); k++, off += 4u) {
+            v = 0u;
+            (void)mehas_node_param_get(p, c, id, k, &v);
+            put_u32(nv_buf + off, v);
+        }
+    }
+    for (id = (uint32_t)MEHAS_NPARAM_HEARTBEAT_PERIOD_MS; id < (uint32_t)MEHAS_NPARAM_END; id++, off += 4u) {
+        v = 0u;
+        (void)mehas_node_param_get(p, c, id, 0u, &v);
+        put_u32(nv_buf + off, v);
+    }
+    put_u32(nv_buf + off, mehas_crc32(nv_buf, off));
+    /* the other slot than the newest record's: that one stays intact whatever happens here */
+    return mehas_port_nv_write(newest_slot == 0u ? 1u : 0u, nv_buf, NV_RECORD_BYTES);
 }
 
 static int nv_load(void *user, mehas_params_t *p, mehas_node_cfg_t *c)
 {
-    nv_record_t r;
-    int rc;
+    uint8_t slot;
+    uint32_t seq;
     (void)user;
-    rc = mehas_port_nv_read(nv_buf, (uint32_t)sizeof nv_buf);
-    if (rc != MEHAS_OK) return rc;
-    if (mehas_crc8_j1850(nv_buf, (uint32_t)sizeof r) != nv_buf[sizeof r]) return MEHAS_ERR_STATE;
-    bytes_copy((uint8_t *)&r, nv_buf, (uint32_t)sizeof r);
-    if (r.magic != NV_MAGIC) return MEHAS_ERR_STATE;
-    *p = r.params;
-    *c = r.cfg;
-    return MEHAS_OK;
+    return nv_best(p, c, &slot, &seq) == MEHAS_NV_STORED ? MEHAS_OK : MEHAS_ERR_STATE;
 }
 
 static void send_queued(mehas_node_loop_t *L, mehas_node_out_t *out)
@@ -69,6 +171,7 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     mehas_params_t p;
     mehas_node_cfg_t c;
     uint64_t now_us, period_us;
+    uint8_t nv;
     int rc;
     if (L == 0) return MEHAS_ERR_ARG;
     rc = mehas_port_init();
@@ -76,10 +179,16 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     mehas_port_valve_safe(); /* the first thing once the port is up: valve at 0 V until a run */
     if (params != 0) p = *params; else mehas_params_default(&p);
     if (cfg != 0) c = *cfg; else mehas_node_cfg_default(&c);
-    (void)nv_load(0, &p, &c); /* a stored set wins; none (or a bad CRC): the given one */
+    {
+        /* a usable stored set wins; else the given one, and nv_status says why */
+        uint8_t slot;
+        uint32_t seq;
+        nv = nv_best(&p, &c, &slot, &seq);
+    }
     now_us = mehas_port_time_us();
     rc = mehas_node_init(&L->node, core, ctl_mem, node_id, &p, &c, now_us);
     if (rc != MEHAS_OK) return rc;
+    L->node.nv_status = nv;
     L->node.storage.save = nv_save;
     L->node.storage.load = nv_load;
     L->node.storage.user = 0;

@@ -51,9 +51,13 @@ int mehas_port_can_recv(uint8_t bus, mehas_frame_t *frame);
  * until a RESET_FAULT arrives after the port reports the bus back. */
 uint8_t mehas_port_can_state(uint8_t bus);
 
-/* Non-volatile storage of one record of len bytes (the parameter set; the loop adds a CRC).
- * read returns MEHAS_ERR_STATE when nothing was ever written. */
-int mehas_port_nv_write(const uint8_t *data, uint32_t len);
-int mehas_port_nv_read(uint8_t *data, uint32_t len);
+/* Non-volatile storage: two slots (0 = A, 1 = B) of at least MEHAS_PORT_NV_SLOT_BYTES each, for
+ * the parameter record (the loop writes the format: sequence number, version, length, CRC-32;
+ * docs/node.md). write erases the slot and programs len bytes from its start; a power cut may
+ * stop it anywhere (the slot then holds any mix of erased, old and new bytes), but it must never
+ * touch the other slot. read copies the slot's first len bytes (an erased slot reads 0xFF). */
+#define MEHAS_PORT_NV_SLOT_BYTES 512u
+int mehas_port_nv_write(uint8_t slot, const uint8_t *data, uint32_t len);
+int mehas_port_nv_read(uint8_t slot, uint8_t *data, uint32_t len);
 
 #endif

@@ -345,12 +345,13 @@ void mehas_valve_quantize(mehas_valve_wire_t *v)
     v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, DHAT_SHIFT, VDHAT_LEN);
 }
 
-/* STATUS: state 12|4, fault 16|8, numeric 24|1, n_active 25|5, n_stale 30|5, crc_errors 35|8,
+/* STATUS: state 12|3, nv_fallback 15|1, fault 16|8, numeric 24|1, n_active 25|5, n_stale 30|5, crc_errors 35|8,
  * counter_errors 43|8, other_drops 51|8, run_id_lsb 59|5 (low 5 bits: masked, by definition). */
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v)
 {
     frame_begin(f, MEHAS_FN_STATUS, node);
-    put_unsigned_sat(f->data, 12u, 4u, v->state);
+    put_unsigned_sat(f->data, 12u, 3u, v->state);
+    put_unsigned_sat(f->data, 15u, 1u, v->nv_fallback);
     put_bits(f->data, 16u, 8u, v->fault);
     put_unsigned_sat(f->data, 24u, 1u, v->numeric_fixed);
     put_unsigned_sat(f->data, 25u, 5u, v->n_active);
@@ -364,7 +365,8 @@ void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const me
 
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v)
 {
-    v->state = (uint8_t)get_bits(f->data, 12u, 4u);
+    v->state = (uint8_t)get_bits(f->data, 12u, 3u);
+    v->nv_fallback = (uint8_t)get_bits(f->data, 15u, 1u);
     v->fault = (uint8_t)get_bits(f->data, 16u, 8u);
     v->numeric_fixed = (uint8_t)get_bits(f->data, 24u, 1u);
     v->n_active = (uint8_t)get_bits(f->data, 25u, 5u);
@@ -458,4 +460,18 @@ void mehas_unpack_param_rsp(const mehas_frame_t *f, mehas_param_rsp_wire_t *v)
     v->status = (int8_t)get_signed(f->data, 16u, 8u);
     v->param_id = (uint8_t)get_bits(f->data, 24u, 8u);
     v->value_f32 = get_bits(f->data, 32u, 32u);
+}
+
+/* ---- CRC-32 for the non-volatile parameter record (not on the wire) ------------------------- */
+uint32_t mehas_crc32(const uint8_t *p, uint32_t n)
+{
+    uint32_t crc = 0xFFFFFFFFu;
+    uint32_t i, k;
+    for (i = 0u; i < n; i++) {
+        crc ^= (uint32_t)p[i];
+        for (k = 0u; k < 8u; k++) {
+            crc = (crc & 1u) ? ((crc >> 1) ^ 0xEDB88320u) : (crc >> 1);
+        }
+    }
+    return crc ^ 0xFFFFFFFFu;
 }

@@ -42,6 +42,11 @@ typedef struct {
  * Check value: "123456789" -> 0x4B. */
 uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n);
 
+/* CRC-32 (ISO-HDLC / zlib: reflected poly 0xEDB88320, init and xorout 0xFFFFFFFF) over n bytes
+ * at p, bitwise (no table). Check value: "123456789" -> 0xCBF43926. Used for the parameter
+ * record in non-volatile storage, not on the wire. */
+uint32_t mehas_crc32(const uint8_t *p, uint32_t n);
+
 /* CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over id low byte, id high byte, data[1..7]. */
 uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8]);
 
@@ -161,9 +166,12 @@ typedef struct {
     uint8_t state, fault, numeric_fixed, n_active, n_stale;
     uint8_t crc_errors, counter_errors, other_drops; /* saturating */
     uint8_t run_id_lsb;
+    uint8_t nv_fallback;  /* 1: the parameter set in use is not a stored record (why: node
+                           * parameter nv_status, docs/node.md) */
 } mehas_status_wire_t;
-/* pack: state, numeric_fixed, n_active, n_stale saturate at their field's range; run_id_lsb
- * is masked to its low 5 bits (the signal is defined as the low 5 bits of the run id). */
+/* pack: state (3 bits), numeric_fixed, nv_fallback, n_active, n_stale saturate at their field's
+ * range; run_id_lsb is masked to its low 5 bits (the signal is defined as the low 5 bits of the
+ * run id). */
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v);
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v);
 

@@ -68,6 +68,8 @@ typedef struct {
     uint16_t session_id;    /* its supervisor session (random per process, never 0) */
     uint8_t ctr_hb;
     uint64_t last_hb_us;
+    uint32_t hb_sent;
+    uint64_t hb_max_gap_us; /* the longest gap between two heartbeats (a stalled loop shows here) */
     double meas[MAXN][3];   /* the sensor samples sent this period (after the sensor model) */
 } emu_t;
 
@@ -214,6 +216,8 @@ static void heartbeat_due(emu_t *e)
         h.session_id = e->session_id;
         mehas_pack_sup_heartbeat(&f, mehas_counter_next(&e->ctr_hb), &h);
         send(e, &e->field, &f);
+        if (e->hb_sent > 0u && now - e->last_hb_us > e->hb_max_gap_us) e->hb_max_gap_us = now - e->last_hb_us;
+        e->hb_sent++;
         e->last_hb_us = now;
     }
 }
@@ -600,6 +604,9 @@ int main(int argc, char **argv)
                     done, wall, wall > 0 ? done / wall : 0.0, e.rx_io.accepted, e.rx_io.crc_errors, e.rx_io.repeated,
                     e.rx_io.lost, e.rx_io.bad_dlc + e.rx_io.unknown_id + e.rx_io.bad_counter, e.dropped_nodes,
                     (unsigned long long)o.published, e.tx_errors);
+            if (e.supervise)
+                fprintf(stderr, "mehas-emu: supervisor heartbeat: %u sent, longest gap %.1f ms\n", e.hb_sent,
+                        (double)e.hb_max_gap_us * 1e-3);
         }
         if (serve && !g_stop) {
             /* back to the initial state for the next run */

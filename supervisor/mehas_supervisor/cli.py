@@ -222,14 +222,17 @@ def _status(argv: list[str]) -> int:
                      "fault": protocol.fault_name(v.fault) if v.state == 4 else "none", "fault_code": int(v.fault),
                      "crc_errors": int(sg.get("crc_errors", 0)), "counter_errors": int(sg.get("counter_errors", 0)),
                      "other_drops": int(sg.get("other_drops", 0)), "n_active": int(sg.get("n_active", 0)),
-                     "n_stale": int(sg.get("n_stale", 0)), "numeric": "fixed" if sg.get("numeric") else "float"})
+                     "n_stale": int(sg.get("n_stale", 0)), "numeric": "fixed" if sg.get("numeric") else "float",
+                     "nv_fallback": bool(sg.get("nv_fallback", 0))})
     if a.json:
         print(json.dumps(rows, indent=1))
     else:
-        print(f"{'node':>4} {'state':<8} {'fault':<26} {'crc':>4} {'ctr':>4} {'drop':>4} {'nbrs':>5} {'stale':>5} numeric")
+        print(f"{'node':>4} {'state':<8} {'fault':<26} {'crc':>4} {'ctr':>4} {'drop':>4} {'nbrs':>5} {'stale':>5} "
+              f"numeric params")
         for r in rows:
             print(f"{r['node']:>4} {r['state']:<8} {r['fault']:<26} {r['crc_errors']:>4} {r['counter_errors']:>4} "
-                  f"{r['other_drops']:>4} {r['n_active']:>5} {r['n_stale']:>5} {r['numeric']}")
+                  f"{r['other_drops']:>4} {r['n_active']:>5} {r['n_stale']:>5} {r['numeric']:<7} "
+                  f"{'not stored (see nv_status)' if r['nv_fallback'] else 'stored'}")
     return 0
 
 

@@ -13,7 +13,7 @@ CORE = ["node_id", "period_us", "consensus_divider", "linearization", "observer"
         "nbr_id", "nbr_weight"]
 INDEXED = {"nbr_id", "nbr_weight"}
 NODE = {"heartbeat_period_ms": 64, "sup_timeout_ms": 65, "sensor_timeout_ms": 66, "lockstep_wait_ms": 67,
-        "on_neighbour_loss": 68}
+        "on_neighbour_loss": 68, "nv_status": 96}
 
 IDS = {name: i for i, name in enumerate(CORE)}
 IDS.update(NODE)

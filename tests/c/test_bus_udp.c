@@ -721,8 +721,26 @@ static void test_socketcan_open(void)
     CHECK(strstr(err, "no SocketCAN") != NULL || strstr(err, "no such interface") != NULL);
 }
 
+/* SocketCAN error frames -> controller state (linux/can/error.h layout). */
+static void test_error_state(void)
+{
+    uint8_t d[8] = {0};
+    CHECK(mehas_bus_error_state(0x040u, d, 8) == (int)MEHAS_BUS_STATE_OFF);      /* CAN_ERR_BUSOFF */
+    CHECK(mehas_bus_error_state(0x100u, d, 8) == (int)MEHAS_BUS_STATE_ACTIVE);   /* CAN_ERR_RESTARTED */
+    d[1] = 0x10u;                                                                /* CAN_ERR_CRTL_RX_PASSIVE */
+    CHECK(mehas_bus_error_state(0x004u, d, 8) == (int)MEHAS_BUS_STATE_PASSIVE);
+    d[1] = 0x20u;                                                                /* CAN_ERR_CRTL_TX_PASSIVE */
+    CHECK(mehas_bus_error_state(0x004u, d, 8) == (int)MEHAS_BUS_STATE_PASSIVE);
+    d[1] = 0x04u;                                                                /* RX warning only */
+    CHECK(mehas_bus_error_state(0x004u, d, 8) == -1);
+    CHECK(mehas_bus_error_state(0x004u, d, 1) == -1);                            /* no detail byte */
+    CHECK(mehas_bus_error_state(0x002u, d, 8) == -1);                            /* lost arbitration */
+    CHECK(mehas_bus_error_state(0x044u, d, 8) == (int)MEHAS_BUS_STATE_OFF);      /* bus-off wins */
+}
+
 int main(void)
 {
+    test_error_state();
     test_parse();
     test_filters();
     test_msgpack();

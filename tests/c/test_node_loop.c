@@ -32,8 +32,9 @@ typedef struct {
     uint32_t safe_calls;
     uint64_t first_safe_us; /* time of the first safe-state call since it was cleared (0: none) */
     int sensor_fail;
-    uint8_t nv[1024];
-    uint32_t nv_len;
+    uint8_t nv[2][MEHAS_PORT_NV_SLOT_BYTES]; /* two flash slots; 0xFF = erased */
+    int nv_cut;            /* >= 0: the power fails after this many byte operations of a write */
+    uint32_t nv_writes;
     uint8_t bus_state;     /* MEHAS_BUS_STATE_* the port reports */
     int tx_full;           /* the transmit mailbox refuses every frame */
 } fake_node_t;
@@ -95,18 +96,43 @@ int mehas_port_can_recv(uint8_t bus, mehas_frame_t *f)
     *f = p->q[p->tail++ % QCAP];
     return 1;
 }
-int mehas_port_nv_write(const uint8_t *d, uint32_t len)
+/* A flash that tears: a write erases the slot byte by byte (to 0xFF), then programs len bytes;
+ * with nv_cut >= 0 the power fails after nv_cut of those byte operations and the slot keeps what
+ * was done by then (erased prefix + old rest, or new prefix + erased rest). */
+int mehas_port_nv_write(uint8_t slot, const uint8_t *d, uint32_t len)
 {
-    if (len > sizeof fake[cur].nv) return MEHAS_ERR_ARG;
-    memcpy(fake[cur].nv, d, len);
-    fake[cur].nv_len = len;
+    fake_node_t *p = &fake[cur];
+    uint32_t i, ops = 0;
+    if (slot > 1u || len > MEHAS_PORT_NV_SLOT_BYTES) return MEHAS_ERR_ARG;
+    p->nv_writes++;
+    for (i = 0; i < MEHAS_PORT_NV_SLOT_BYTES; i++, ops++) {
+        if (p->nv_cut >= 0 && ops >= (uint32_t)p->nv_cut) return MEHAS_ERR_STATE; /* power cut */
+        p->nv[slot][i] = 0xFFu;
+    }
+    for (i = 0; i < len; i++, ops++) {
+        if (p->nv_cut >= 0 && ops >= (uint32_t)p->nv_cut) return MEHAS_ERR_STATE;
+        p->nv[slot][i] = d[i];
+    }
     return MEHAS_OK;
 }
-int mehas_port_nv_read(uint8_t *d, uint32_t len)
+int mehas_port_nv_read(uint8_t slot, uint8_t *d, uint32_t len)
 {
-    if (fake[cur].nv_len != len) return MEHAS_ERR_STATE;
-    memcpy(d, fake[cur].nv, len);
+    if (slot > 1u || len > MEHAS_PORT_NV_SLOT_BYTES) return MEHAS_ERR_ARG;
+    memcpy(d, fake[cur].nv[slot], len);
     return MEHAS_OK;
+}
+
+static void nv_erase_all(fake_node_t *p)
+{
+    memset(p->nv, 0xFF, sizeof p->nv);
+    p->nv_cut = -1;
+}
+
+static void fake_reset(void)
+{
+    size_t i;
+    memset(fake, 0, sizeof fake);
+    for (i = 0; i < MAXN; i++) nv_erase_all(&fake[i]);
 }
 
 /* ---- helpers ------------------------------------------------------------------------------ */
@@ -185,7 +211,7 @@ static size_t run_loops(const scenario_t *scn, const mehas_core_vt_t *core, size
     const double T = 1.0 / scn->rate_hz;
     const uint32_t t0 = 5u; /* START for period 5: the nodes boot at time 0 */
     char err[256];
-    memset(fake, 0, sizeof fake);
+    fake_reset();
     n_fake = scn->n_nodes;
     now_us = 0;
     frames_sent = 0;
@@ -271,7 +297,7 @@ static void test_storage_sensor_fault_estop(const mehas_core_vt_t *core)
 {
     uint32_t bits = 0;
     mehas_frame_t f;
-    memset(fake, 0, sizeof fake);
+    fake_reset();
     n_fake = 1;
     cur = 0;
     now_us = 0;
@@ -280,14 +306,45 @@ static void test_storage_sensor_fault_estop(const mehas_core_vt_t *core)
     param_write_then_save(4, MEHAS_PARAM_THETA1, 640.0f);
     mehas_node_loop_period(&loops[0]);
     CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == mtest_f32(640.0f));
-    CHECK(fake[0].nv_len > sizeof(mehas_params_t));
+    CHECK(fake[0].nv_writes == 1u);
     /* reboot: the stored set comes back */
     CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
     CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits == mtest_f32(640.0f));
-    /* a corrupted record is refused: defaults */
-    fake[0].nv[9] ^= 0x40u;
+    CHECK(loops[0].node.nv_status == MEHAS_NV_STORED);
+    /* a corrupted record is refused: defaults, and STATUS says so (nv_fallback, nv_status) */
+    fake[0].nv[0][40] ^= 0x40u;
     CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
     CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits != mtest_f32(640.0f));
+    CHECK(loops[0].node.nv_status == MEHAS_NV_CORRUPT);
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_NPARAM_NV_STATUS, 0, &bits) == MEHAS_OK &&
+          bits == mtest_f32((float)MEHAS_NV_CORRUPT));
+    {
+        mehas_node_out_t o = {0};
+        mehas_status_wire_t st;
+        mehas_node_fault(&loops[0].node, MEHAS_FAULT_CORE, &o); /* any STATUS */
+        CHECK(o.n == 1u);
+        mehas_unpack_status(&o.f[0], &st);
+        CHECK(st.nv_fallback == 1u);
+        run_cmd_all(MEHAS_CMD_RESET_FAULT, 0, 0);
+        mehas_node_loop_period(&loops[0]);
+    }
+    /* an intact record with a value a parameter write refuses (theta3 = -1; CRC recomputed) */
+    {
+        uint8_t *r = fake[0].nv[0];
+        uint32_t off = 16u + 4u * (uint32_t)MEHAS_PARAM_THETA3, v = mtest_f32(-1.0f), crc, len = 0;
+        fake[0].nv[0][40] ^= 0x40u; /* undo */
+        r[off] = (uint8_t)v; r[off + 1] = (uint8_t)(v >> 8); r[off + 2] = (uint8_t)(v >> 16); r[off + 3] = (uint8_t)(v >> 24);
+        len = 16u + ((uint32_t)r[12] | (uint32_t)r[13] << 8);
+        crc = mehas_crc32(r, len);
+        r[len] = (uint8_t)crc; r[len + 1] = (uint8_t)(crc >> 8); r[len + 2] = (uint8_t)(crc >> 16); r[len + 3] = (uint8_t)(crc >> 24);
+        CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+        CHECK(loops[0].node.nv_status == MEHAS_NV_REJECTED);
+        CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &bits) == MEHAS_OK && bits != mtest_f32(640.0f));
+    }
+    /* nothing stored */
+    nv_erase_all(&fake[0]);
+    CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+    CHECK(loops[0].node.nv_status == MEHAS_NV_EMPTY);
     /* a failed sensor read while running faults the node and the valve goes safe */
     while (fake[0].tail != fake[0].head) mehas_node_loop_period(&loops[0]);
     run_cmd_all(MEHAS_CMD_ARM, 5, 0);
@@ -335,7 +392,7 @@ static void test_estop_latency_and_bus_faults(const mehas_core_vt_t *core)
     uint64_t sum_us = 0u, P;
     uint32_t rng = 12345u;
     uint16_t run = 20u;
-    memset(fake, 0, sizeof fake);
+    fake_reset();
     n_fake = 1;
     cur = 0;
     now_us = 0;
@@ -421,6 +478,84 @@ static void test_estop_latency_and_bus_faults(const mehas_core_vt_t *core)
     hb_run = 0u;
 }
 
+/* SAVE under power cuts: a fake flash that tears each write at a random byte operation (erase
+ * or program), then a reboot. The node must come up with the set before the SAVE or the new one,
+ * never a mix or garbage; SAVE is refused outside IDLE. */
+static void test_power_cuts(const mehas_core_vt_t *core)
+{
+    const uint32_t cuts = 1000u;
+    uint32_t t, old_v, new_v, got, corrupt = 0u, came_old = 0u, came_new = 0u, rng = 777u;
+    uint32_t kp_old = 0u, kp_new;
+    fake_reset();
+    n_fake = 1;
+    cur = 0;
+    now_us = 0;
+    memset(&plant, 0, sizeof plant);
+    CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+    /* a first complete SAVE: theta1 = 600 */
+    param_write_then_save(4, MEHAS_PARAM_THETA1, 600.0f);
+    mehas_node_loop_period(&loops[0]);
+    old_v = mtest_f32(600.0f);
+    CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_KP2, 0, &kp_old) == MEHAS_OK);
+    for (t = 0; t < cuts; t++) {
+        const float v = 601.0f + (float)t;
+        int32_t cut;
+        rng = rng * 1103515245u + 12345u;
+        cut = (int32_t)((rng >> 8) % (MEHAS_PORT_NV_SLOT_BYTES + 300u)); /* erase 512 + record bytes */
+        new_v = mtest_f32(v);
+        /* the new set changes two parameters: a mix would show */
+        {
+            mehas_frame_t f;
+            mehas_param_req_wire_t q;
+            memset(&q, 0, sizeof q);
+            q.op = MEHAS_OP_WRITE;
+            q.param_id = MEHAS_PARAM_KP2;
+            q.value_f32 = mtest_f32(-29.0f - (float)(t % 7u) - 1.0f);
+            mehas_pack_param_req(&f, 4, mehas_counter_next(&ctr_req), &q);
+            to_all(&f);
+        }
+        kp_new = mtest_f32(-29.0f - (float)(t % 7u) - 1.0f);
+        fake[0].nv_cut = cut;
+        param_write_then_save(4, MEHAS_PARAM_THETA1, v);
+        mehas_node_loop_period(&loops[0]);
+        fake[0].nv_cut = -1;
+        /* power back: reboot */
+        CHECK(mehas_node_loop_init(&loops[0], core, mem[0], 4, NULL, NULL) == MEHAS_OK);
+        CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_THETA1, 0, &got) == MEHAS_OK);
+        {
+            uint32_t kp;
+            CHECK(mehas_node_param_read(&loops[0].node, MEHAS_PARAM_KP2, 0, &kp) == MEHAS_OK);
+            if (got == old_v && kp == kp_old && loops[0].node.nv_status == MEHAS_NV_STORED) {
+                came_old++;
+            } else if (got == new_v && kp == kp_new && loops[0].node.nv_status == MEHAS_NV_STORED) {
+                came_new++;
+                old_v = new_v;
+                kp_old = kp_new;
+            } else {
+                corrupt++;
+            }
+        }
+    }
+    CHECK_MSG(corrupt == 0u, "%u of %u power cuts left a mixed or garbage set", corrupt, cuts);
+    CHECK(came_old > 0u && came_new > 0u); /* cuts before and after the commit point both happened */
+    printf("test_node_loop: %u random power cuts during SAVE (%s core), reboot after each: %u old set, %u new set, "
+           "%u corruptions\n", cuts, core->name, came_old, came_new, corrupt);
+    /* SAVE outside IDLE: refused, nothing written */
+    {
+        uint32_t w0 = fake[0].nv_writes;
+        hb_run = 50u;
+        hb_last_us = 0u;
+        sup_heartbeat_due();
+        run_cmd_all(MEHAS_CMD_ARM, 50, 0);
+        one_period_all();
+        CHECK(loops[0].node.state == MEHAS_NODE_ARMED);
+        param_write_then_save(4, MEHAS_PARAM_THETA1, 999.0f);
+        one_period_all();
+        CHECK(fake[0].nv_writes == w0);
+        hb_run = 0u;
+    }
+}
+
 int main(void)
 {
     const mehas_core_vt_t *cores[2] = {&mehas_core_float, &mehas_core_fixed};
@@ -431,6 +566,7 @@ int main(void)
         test_loop_equals_sil(SCENARIO_DIR "/ring4_weighted.toml", cores[c], 15000);
         test_storage_sensor_fault_estop(cores[c]);
         test_estop_latency_and_bus_faults(cores[c]);
+        test_power_cuts(cores[c]);
     }
     return MTEST_SUMMARY("test_node_loop");
 }

@@ -141,6 +141,10 @@ static void test_crc(void)
     unsigned i, j;
     CHECK(mehas_crc8_j1850(check, 9u) == 0x4Bu);
     CHECK(mehas_crc8_j1850(check, 0u) == 0x00u); /* init ^ xorout */
+    /* CRC-32 (ISO-HDLC, zlib) check values */
+    CHECK(mehas_crc32(check, 9u) == 0xCBF43926u);
+    CHECK(mehas_crc32(check, 0u) == 0x00000000u);
+    CHECK(mehas_crc32((const uint8_t *)"The quick brown fox jumps over the lazy dog", 43u) == 0x414FA339u);
     for (i = 0; i < sizeof vec / sizeof vec[0]; i++) {
         uint8_t b[16];
         unsigned n = (unsigned)strlen(vec[i].hex) / 2u;
@@ -380,7 +384,7 @@ static void test_status(void)
         mehas_frame_t f;
         uint8_t node = (uint8_t)(1u + rnd() % 127u), c = (uint8_t)(rnd() % 15u);
         uint64_t w;
-        uint64_t used = span(12u, 4u) | span(16u, 8u) | span(24u, 1u) | span(25u, 5u) |
+        uint64_t used = span(12u, 3u) | span(15u, 1u) | span(16u, 8u) | span(24u, 1u) | span(25u, 5u) |
                         span(30u, 5u) | span(35u, 8u) | span(43u, 8u) | span(51u, 8u) | span(59u, 5u);
         v.state = (it < 256u) ? (uint8_t)it : rnd_u8();
         v.fault = rnd_u8();
@@ -391,10 +395,12 @@ static void test_status(void)
         v.counter_errors = rnd_u8();
         v.other_drops = rnd_u8();
         v.run_id_lsb = rnd_u8();
+        v.nv_fallback = (it % 3u == 1u) ? rnd_u8() : (uint8_t)(rnd() & 1u);
         mehas_pack_status(&f, node, c, &v);
         check_header(&f, MEHAS_FN_STATUS, node, c, used, "STATUS");
         w = frame_word(&f);
-        CHECK(field_u(w, 12u, 4u) == sat_u(v.state, 4u));
+        CHECK(field_u(w, 12u, 3u) == sat_u(v.state, 3u));
+        CHECK(field_u(w, 15u, 1u) == sat_u(v.nv_fallback, 1u));
         CHECK(field_u(w, 16u, 8u) == v.fault);
         CHECK(field_u(w, 24u, 1u) == sat_u(v.numeric_fixed, 1u));
         CHECK(field_u(w, 25u, 5u) == sat_u(v.n_active, 5u));
@@ -404,7 +410,8 @@ static void test_status(void)
         CHECK(field_u(w, 51u, 8u) == v.other_drops);
         CHECK(field_u(w, 59u, 5u) == (v.run_id_lsb & 0x1Fu)); /* low 5 bits, by definition */
         mehas_unpack_status(&f, &o);
-        CHECK(o.state == sat_u(v.state, 4u));
+        CHECK(o.state == sat_u(v.state, 3u));
+        CHECK(o.nv_fallback == sat_u(v.nv_fallback, 1u));
         CHECK(o.fault == v.fault);
         CHECK(o.numeric_fixed == sat_u(v.numeric_fixed, 1u));
         CHECK(o.n_active == sat_u(v.n_active, 5u));
@@ -522,7 +529,7 @@ static unsigned make_frames(mehas_frame_t *fr, uint8_t node, uint8_t c)
     mehas_state_wire_t sw;
     mehas_sensors_t s;
     mehas_valve_wire_t v;
-    mehas_status_wire_t st = {3u, 0u, 1u, 4u, 1u, 2u, 3u, 4u, 5u};
+    mehas_status_wire_t st = {3u, 0u, 1u, 4u, 1u, 2u, 3u, 4u, 5u, 1u};
     mehas_sup_hb_wire_t h = {0xBEEFu, 1u, 0x5A5Au};
     mehas_run_cmd_wire_t r = {MEHAS_CMD_START, 0x1234u, 0u};
     mehas_param_req_wire_t q = {MEHAS_OP_WRITE, 5u, 0u, 0u};

@@ -54,6 +54,11 @@ def run_bench(scn: Mapping[str, Any], workdir: Path, *, bus: str = "udp", numeri
     """Starts the nodes first, then the emulator (start order must not matter), waits for the
     emulator, then stops the nodes with SIGTERM. `during` runs in a thread once all started."""
     bins = require_bins("mehas-node", "mehas-emu")
+    if "--sup-timeout-ms" not in node_args:
+        # Supervision (500 ms by default) has its own tests; here the host is shared and was seen
+        # at a load of 13 on 2 cores, with gaps of 240 ms between the emulator's heartbeats, so
+        # the bench runs with a generous timeout unless a test sets one.
+        node_args = ["--sup-timeout-ms", os.environ.get("MEHAS_TEST_SUP_TIMEOUT_MS", "5000"), *node_args]
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     spath = write_scenario(workdir / "scenario.toml", scn)

@@ -96,7 +96,7 @@ KINDS = [
         Sig("dhat", 44, 16, True, 10, "dhat_m_s2_q16", I32, 6),
         Sig("limit_flags", 60, 4, mask=True))),
     Kind("status", "STATUS", 0xE, (
-        Sig("state", 12, 4), Sig("fault", 16, 8), Sig("numeric", 24, 1, key="numeric_fixed"),
+        Sig("state", 12, 3), Sig("nv_fallback", 15, 1), Sig("fault", 16, 8), Sig("numeric", 24, 1, key="numeric_fixed"),
         Sig("n_active", 25, 5), Sig("n_stale", 30, 5), Sig("crc_errors", 35, 8),
         Sig("counter_errors", 43, 8), Sig("other_drops", 51, 8),
         Sig("run_id_lsb", 59, 5, mask=True))),

@@ -197,7 +197,8 @@ def test_hung_supervisor_stops_every_node(tmp_path):
         stop_listen.set()
         lt.join(timeout=5)
 
-    res = hil.run_bench(scn, tmp_path, during=during)
+    # the node default (500 ms), given explicitly: hil.run_bench would otherwise relax it
+    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "500"], during=during)
     assert res.emu_rc in (0, 1), hil.describe(res)  # SIGTERM ends it early with 1
     for i in (1, 2):
         assert "FAULT: supervisor heartbeat lost; valve at 0 V" in res.node_logs[i], res.node_logs[i]

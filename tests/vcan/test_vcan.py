@@ -123,7 +123,7 @@ def test_injected_frames_are_counted_and_dropped(vm_run):
     res, _ = vm_run
     for i in range(1, N_NODES + 1):
         log = (res / f"node{i}.log").read_text()
-        m = re.search(r"field rx: (\d+) ok, (\d+) crc, (\d+) repeated, (\d+) lost, (\d+) other", log)
+        m = re.search(r"field rx: \d+ frames, (\d+) ok, (\d+) crc, (\d+) repeated, (\d+) lost, (\d+) other", log)
         assert m, log
         ok, crc, rep, lost, other = map(int, m.groups())
         print(f"[metric] vcan node {i}: {ok} ok, {crc} crc, {rep} repeated, {lost} lost, {other} other")

@@ -19,7 +19,7 @@
 
 #include "mehas_proto.h"
 
-#define MAX_FIELDS 9
+#define MAX_FIELDS 10
 
 typedef struct {
     const char *name;
@@ -136,6 +136,7 @@ static void pk_status(mehas_frame_t *f, uint8_t n, uint8_t c, const long long *v
     w.counter_errors = (uint8_t)v[6];
     w.other_drops = (uint8_t)v[7];
     w.run_id_lsb = (uint8_t)v[8];
+    w.nv_fallback = (uint8_t)v[9];
     mehas_pack_status(f, n, c, &w);
 }
 static void uk_status(const mehas_frame_t *f, long long *v)
@@ -151,6 +152,7 @@ static void uk_status(const mehas_frame_t *f, long long *v)
     v[6] = w.counter_errors;
     v[7] = w.other_drops;
     v[8] = w.run_id_lsb;
+    v[9] = w.nv_fallback;
 }
 static void pk_sup_hb(mehas_frame_t *f, uint8_t n, uint8_t c, const long long *v)
 {
@@ -242,7 +244,8 @@ static const kind_t KINDS[] = {
      {{"u_V_q24", I32}, {"dhat_m_s2_q16", I32}, {"limit_flags", U8}}, pk_valve, uk_valve},
     {"status", MEHAS_FN_STATUS, 0,
      {{"state", U8}, {"fault", U8}, {"numeric_fixed", U8}, {"n_active", U8}, {"n_stale", U8},
-      {"crc_errors", U8}, {"counter_errors", U8}, {"other_drops", U8}, {"run_id_lsb", U8}},
+      {"crc_errors", U8}, {"counter_errors", U8}, {"other_drops", U8}, {"run_id_lsb", U8},
+      {"nv_fallback", U8}},
      pk_status, uk_status},
     {"sup_heartbeat", MEHAS_FN_STATUS, 1, {{"run_id", U16}, {"sup_state", U8}, {"session_id", U16}}, pk_sup_hb, uk_sup_hb},
     {"run_cmd", MEHAS_FN_RUN_CMD, 0, {{"cmd", U8}, {"run_id", U16}, {"t0_tick", U32}},

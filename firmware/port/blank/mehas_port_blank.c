@@ -20,8 +20,18 @@ void mehas_port_valve_safe(void) {}
 int mehas_port_can_send(uint8_t bus, const mehas_frame_t *frame) { (void)bus; (void)frame; return MEHAS_OK; }
 int mehas_port_can_recv(uint8_t bus, mehas_frame_t *frame) { (void)bus; (void)frame; return 0; }
 uint8_t mehas_port_can_state(uint8_t bus) { (void)bus; return MEHAS_BUS_STATE_ACTIVE; }
-int mehas_port_nv_write(const uint8_t *data, uint32_t len) { (void)data; (void)len; return MEHAS_OK; }
-int mehas_port_nv_read(uint8_t *data, uint32_t len) { (void)data; (void)len; return MEHAS_ERR_STATE; }
+int mehas_port_nv_write(uint8_t slot, const uint8_t *data, uint32_t len)
+{
+    (void)slot; (void)data; (void)len;
+    return MEHAS_OK;
+}
+int mehas_port_nv_read(uint8_t slot, uint8_t *data, uint32_t len)
+{
+    uint32_t i;
+    (void)slot;
+    for (i = 0; i < len; i++) data[i] = 0xFFu; /* erased */
+    return MEHAS_OK;
+}
 
 /* The controller instance: static, sized for the build's core (no malloc). */
 static mehas_ctl_t ctl;

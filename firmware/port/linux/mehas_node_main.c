@@ -505,6 +505,8 @@ int main(int argc, char **argv)
         fprintf(stderr, "mehas-node: init failed\n");
         return 1;
     }
+    /* the parameter file is this port's storage: a set loaded from it is the stored one */
+    c.node.nv_status = (uint8_t)(params_path != NULL ? MEHAS_NV_STORED : MEHAS_NV_NO_STORE);
     c.node.storage.save = store_save;
     c.node.storage.load = store_load;
     c.node.storage.user = &c;
