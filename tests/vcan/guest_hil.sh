@@ -18,7 +18,9 @@ CD=$!
 sleep 0.3
 pids=()
 for i in $(seq 1 "$N"); do
-    $B/mehas-node --bus socketcan:vcan0 --node "$i" --numeric "$NUM" --scenario "$S" > "$R/node$i.log" 2>&1 &
+    # supervision has its own tests; under TCG (~20x slower) the emulator's heartbeat gaps grow
+    $B/mehas-node --bus socketcan:vcan0 --node "$i" --numeric "$NUM" --scenario "$S" --sup-timeout-ms 10000 \
+        > "$R/node$i.log" 2>&1 &
     pids+=($!)
 done
 $B/mehas-emu --bus socketcan:vcan0 --scenario "$S" --lockstep --csv "$R/hil.csv" --lcm none \

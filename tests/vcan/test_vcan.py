@@ -11,6 +11,9 @@ Checks:
   STATE frames are all there, in counter order, with valid CRCs;
 - the injected frames (bad CRC, repeated counter, unknown id, wrong length) were counted and
   dropped by every node;
+- a SocketCAN bus-off error frame (cansend, CAN_ERR_BUSOFF) faults every node through
+  CAN_RAW_ERR_FILTER; RESET_FAULT is refused until a "restarted" error frame (own VM run,
+  tests/vcan/guest_busoff.sh);
 - the supervisor's suite (tests/py/test_supervisor.py: gains round trip, refusal while running,
   absent and silent nodes, the run log read back with lcm's reader, a killed run, report
   metrics against the truth CSV) passes on socketcan:vcan0 inside the VM.
@@ -144,3 +147,53 @@ def test_supervisor_suite_on_socketcan(vm_run):
     print(f"[metric] vcan supervisor suite: {summary[-1] if summary else 'no summary'}")
     assert rc == "0", log[-6000:]
     assert summary and "failed" not in summary[-1] and "skipped" not in summary[-1], summary
+
+
+@pytest.fixture(scope="module")
+def vm_busoff():
+    res = REPO / "build" / "vm" / "vcan-busoff"
+    if res.exists():
+        for f in res.iterdir():
+            if f.is_file():
+                f.unlink()
+    res.mkdir(parents=True, exist_ok=True)
+    scn = paper_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=1.0,
+                         load_kind="none")
+    scn_path = write_scenario(res / "scenario.toml", scn)
+    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "900", str(res), "--",
+                         "bash", "tests/vcan/guest_busoff.sh", str(res), str(scn_path)],
+                        capture_output=True, text=True, cwd=REPO, timeout=1200)
+    out = cp.stdout + cp.stderr
+    (res / "vm-run.out").write_text(out)
+    if cp.returncode == 77:
+        reason = next((l for l in out.splitlines() if "SKIP" in l), "the VM could not start")
+        pytest.skip(f"vcan micro-VM unavailable: {reason}")
+    assert cp.returncode == 0, out[-4000:]
+    return res
+
+
+def test_bus_off_error_frame_faults_the_nodes_on_vcan(vm_busoff):
+    """A SocketCAN bus-off error frame (cansend 20000040#..., CAN_ERR_FLAG | CAN_ERR_BUSOFF) on
+    vcan0 while the bench runs: every node (CAN_RAW_ERR_FILTER) enters FAULT bus-off (7) with its
+    valve at 0 V; a RESET_FAULT is refused while the bus is off and accepted after a "restarted"
+    error frame (20000100#...)."""
+    res = vm_busoff
+    for i in (1, 2):
+        log = (res / f"node{i}.log").read_text()
+        assert "RUNNING -> FAULT: bus-off; valve at 0 V" in log, log
+        assert "FAULT -> IDLE" in log, log
+    # in the capture: node STATUS between the two RESET_FAULT frames says FAULT (7), after the
+    # second one IDLE
+    rst = protocol.can_id("RUN_CMD", 0)
+    phase, seen = 0, {0: set(), 1: set(), 2: set()}
+    for ts, fid, data in _candump_frames(res / "field.candump"):
+        if fid > 0x7FF:
+            continue  # the injected error frames
+        if fid == rst and len(data) == 8 and (data[1] >> 4) == 4:
+            phase += 1
+            continue
+        d = protocol.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        if d.ok and d.kind == "STATUS" and d.node in (1, 2) and phase in (1, 2):
+            seen[phase].add((d.node, int(d.signals["state"]), int(d.signals["fault"])))
+    assert {(1, 4, 7), (2, 4, 7)} <= seen[1] and not any(s == 1 for _, s, _ in seen[1]), seen[1]
+    assert {(1, 1, 0), (2, 1, 0)} <= seen[2], seen[2]
