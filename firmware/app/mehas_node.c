@@ -458,10 +458,10 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
     default: trk = 0; break;
     }
     if (trk == 0) {
-        if (fn != MEHAS_FN_STATUS && fn != MEHAS_FN_PARAM_REQ) {
+        if (fn != MEHAS_FN_STATUS && fn != MEHAS_FN_PARAM_REQ && fn != MEHAS_FN_ESTOP) {
             n->rx_field.unknown_id++;
         }
-        return; /* another node's STATUS / PARAM_REQ: legitimate, not ours */
+        return; /* another node's STATUS / PARAM_REQ / ESTOP: legitimate, not ours */
     }
     if (mehas_e2e_check(f, trk, &n->rx_field) != MEHAS_RX_OK) {
         return;

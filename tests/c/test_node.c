@@ -230,8 +230,11 @@ static void test_estop_and_sessions(const mehas_core_vt_t *core)
     f.data[3] ^= 1u;
     mehas_node_on_field_frame(&n, &f, 8000, &out);
     CHECK(n.state == MEHAS_NODE_IDLE);
-    estop(&n, 7, 4, 8000, &out);
-    CHECK(n.state == MEHAS_NODE_IDLE);
+    {
+        uint32_t unknown0 = n.rx_field.unknown_id;
+        estop(&n, 7, 4, 8000, &out);
+        CHECK(n.state == MEHAS_NODE_IDLE && n.rx_field.unknown_id == unknown0); /* another node's: not a drop */
+    }
     estop(&n, 2, 4, 8000, &out);
     CHECK(n.state == MEHAS_NODE_FAULT && n.fault == MEHAS_FAULT_ESTOP);
     /* supervision: only the arming session's heartbeat for the armed run keeps the node ARMED */
