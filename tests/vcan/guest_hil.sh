@@ -33,7 +33,8 @@ HB=$($B/mehas-canframe encode sup_heartbeat 0 7 run_id=1 sup_state=0)
 {
     for k in 1 2 3 4 5; do
         cansend vcan0 102#00112233445566FF        # STATE of node 2 with a bad CRC
-        cansend vcan0 "$HB"; cansend vcan0 "$HB"  # the same counter twice: the second is a repetition
+        # the same counter twice, back to back (one process): the second is a repetition
+        $B/mehas-canpipe send socketcan:vcan0 "$HB" "$HB"
         cansend vcan0 7F3#0102030405060708        # not a mehas id
         cansend vcan0 101#0011                    # node 1's STATE id, DLC 2
         sleep 0.05
