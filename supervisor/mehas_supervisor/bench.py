@@ -63,7 +63,7 @@ def down(state_dir: Path = DEFAULT_DIR, quiet: bool = False) -> int:
 
 
 def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAULT_DIR, lcm_url: str = DEFAULT_LCM,
-       lcm_every: int = 10, timeout_s: float = 15.0) -> int:
+       lcm_every: int = 10, timeout_s: float = 15.0, sup_timeout_ms: int | None = None) -> int:
     scenario = Path(scenario).resolve()
     state_dir = Path(state_dir)
     state_dir.mkdir(parents=True, exist_ok=True)
@@ -84,7 +84,8 @@ def up(scenario: Path, bus: str, numeric: str = "float", state_dir: Path = DEFAU
     for i in range(1, n + 1):
         lg = open(state_dir / f"node{i}.log", "w")
         p = subprocess.Popen([str(BIN / "mehas-node"), "--bus", bus, "--node", str(i), "--numeric", numeric,
-                              "--scenario", str(scenario)],
+                              "--scenario", str(scenario),
+                              *([] if sup_timeout_ms is None else ["--sup-timeout-ms", str(sup_timeout_ms)])],
                              stdout=lg, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         pids[f"node{i}"] = p.pid
         procs.append(p)

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -100,6 +101,8 @@ def _bench(argv: list[str]) -> int:
     ap.add_argument("--numeric", choices=["float", "fixed"], default="float")
     ap.add_argument("--dir", default=str(bench.DEFAULT_DIR), help="logs and state file (default out/bench)")
     ap.add_argument("--lcm", default=bench.DEFAULT_LCM)
+    ap.add_argument("--sup-timeout-ms", type=int, default=os.environ.get("MEHAS_SUP_TIMEOUT_MS"),
+                    help="the nodes' supervisor-heartbeat timeout (default: the node's, 500; or $MEHAS_SUP_TIMEOUT_MS)")
     a = ap.parse_args(argv)
     if a.action == "down":
         return bench.down(Path(a.dir))
@@ -110,7 +113,8 @@ def _bench(argv: list[str]) -> int:
     if err:
         print(f"mehas bench up: {err}", file=sys.stderr)
         return 2
-    return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm)
+    return bench.up(Path(a.scenario), a.bus, a.numeric, Path(a.dir), a.lcm,
+                    sup_timeout_ms=None if a.sup_timeout_ms is None else int(a.sup_timeout_ms))
 
 
 def _run(argv: list[str]) -> int:
@@ -121,7 +125,8 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--log", required=True, help="LCM log to write")
     ap.add_argument("--run-id", type=int)
     ap.add_argument("--lcm", default=runner.DEFAULT_LCM)
-    ap.add_argument("--sup-timeout-ms", type=int, default=500, help="nodes stop if the supervisor falls silent this long")
+    ap.add_argument("--sup-timeout-ms", type=int, default=int(os.environ.get("MEHAS_SUP_TIMEOUT_MS", "500")),
+                    help="nodes stop if the supervisor falls silent this long (default 500, or $MEHAS_SUP_TIMEOUT_MS)")
     ap.add_argument("--no-push", action="store_true", help="do not push the scenario's parameters first")
     a = ap.parse_args(argv)
     if not Path(a.scenario).is_file():

@@ -285,8 +285,8 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 prog.done()
                 raise LinkError(f"no truth from the emulator for {stall_s:g} s (last period {truth['last_tick']}); "
                                 f"is `mehas bench up` running with the same scenario and LCM URL?")
-            link.beat()
-            time.sleep(0.02)
+            link.beat()  # due every 50 ms; the nodes wait 500 ms
+            time.sleep(0.05)
         prog.done()
         # the emulator publishes every N-th period, and LCM and CAN are read by different threads:
         # wait for the last broadcasts while they keep coming in, before STOP

@@ -277,7 +277,8 @@ def test_run_killed_midway_leaves_a_readable_log(bench):
     assert chans[0] == "MEHAS_RUN_META" and "MEHAS_TRUTH" in chans and "MEHAS_RUN_STATS" not in chans
     # the nodes noticed the supervisor is gone (heartbeat) and stopped safely; reset them
     with Link(BUS) as link:
-        link.wait_nodes([1, 2], lambda v: v.state == 4, "FAULT", 5, fail_on_fault=False)
+        sup_s = float(os.environ.get("MEHAS_SUP_TIMEOUT_MS", "500")) / 1000.0
+        link.wait_nodes([1, 2], lambda v: v.state == 4, "FAULT", 5 + 2 * sup_s, fail_on_fault=False)
         assert all(link.nodes[i].fault == 1 for i in (1, 2))
         link.run_cmd("RESET_FAULT", 0)
         link.wait_nodes([1, 2], lambda v: v.state == 1, "IDLE", 5, fail_on_fault=False)

@@ -13,8 +13,10 @@ ip link set lo up; ip link set lo multicast on; ip route add 224.0.0.0/4 dev lo 
 sysctl -q -w net.core.rmem_max=16777216 net.core.rmem_default=4194304
 # Python under TCG with a busy lockstep bench on one vCPU answers slowly: allow 3 s per reply
 export MEHAS_TEST_BUS=socketcan:vcan0 MEHAS_IN_VM=1 MEHAS_REPLY_TIMEOUT_S=3
+# the supervisor heartbeat (500 ms by default, tested on the host) with slack for TCG (~20x slower)
+export MEHAS_SUP_TIMEOUT_MS=5000
 export PYTHONPATH="$PWD/supervisor:$PWD/build/gen/py"
-timeout 900 .venv/bin/python -m pytest -q -p no:cacheprovider tests/py/test_supervisor.py > "$R/supervisor_pytest.log" 2>&1
+timeout 1500 .venv/bin/python -m pytest -q -p no:cacheprovider tests/py/test_supervisor.py > "$R/supervisor_pytest.log" 2>&1
 echo "$?" > "$R/supervisor_pytest.rc"
 tail -3 "$R/supervisor_pytest.log"
 exit 0

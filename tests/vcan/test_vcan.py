@@ -55,9 +55,9 @@ def vm_run():
     scn_path = write_scenario(res / "scenario.toml", SCN)
     for b in ("mehas-node", "mehas-emu", "mehas-canframe", "mehas-sil"):
         assert (REPO / "build" / "bin" / b).exists(), f"build/bin/{b} missing: run make"
-    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "1500", str(res), "--",
+    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "2100", str(res), "--",
                          "bash", "tests/vcan/guest_all.sh", str(res), str(scn_path), NUMERIC, str(N_NODES)],
-                        capture_output=True, text=True, cwd=REPO, timeout=1800)
+                        capture_output=True, text=True, cwd=REPO, timeout=2400)
     out = cp.stdout + cp.stderr
     (res / "vm-run.out").write_text(out)
     if cp.returncode == 77:
