@@ -179,11 +179,18 @@ def test_run_ends_with_its_own_exit_code_on_a_fault(bench, tmp_path):
     t_end = time.monotonic() + 60
     while time.monotonic() < t_end and (not log.exists() or log.stat().st_size < 200_000):
         time.sleep(0.05)
-    mehas("estop", "--bus", BUS, timeout=60)
-    out, err = p.communicate(timeout=120)
-    assert p.returncode == 3, err
-    assert re.search(r"mehas run: node [12] entered FAULT \(e-stop\); run aborted", err), err
-    mehas("reset", "--bus", BUS, check=True)
+    try:
+        # from this process (a new `mehas estop` process can take seconds to start under emulation,
+        # longer than the run); a session of its own, counters from 0: it acts all the same
+        with Link(BUS) as link:
+            link.estop()
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 3, err
+        assert re.search(r"mehas run: node [12] entered FAULT \(e-stop\); run aborted", err), err
+    finally:
+        if p.poll() is None:
+            p.kill()
+        mehas("reset", "--bus", BUS)
 
 
 def test_absent_node_is_a_clear_error_not_a_hang(bench):
