@@ -42,6 +42,11 @@ typedef struct {
  * Check value: "123456789" -> 0x4B. */
 uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n);
 
+/* CRC-32 (ISO-HDLC / zlib: reflected poly 0xEDB88320, init and xorout 0xFFFFFFFF) over n bytes
+ * at p, bitwise (no table). Check value: "123456789" -> 0xCBF43926. Used for the parameter
+ * record in non-volatile storage, not on the wire. */
+uint32_t mehas_crc32(const uint8_t *p, uint32_t n);
+
 /* CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over id low byte, id high byte, data[1..7]. */
 uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8]);
 
@@ -142,22 +147,39 @@ typedef enum {
     MEHAS_FAULT_ESTOP = 3,
     MEHAS_FAULT_CORE = 4,
     MEHAS_FAULT_CONFIG = 5,
-    MEHAS_FAULT_IO_TIMEOUT = 6
+    MEHAS_FAULT_IO_TIMEOUT = 6,
+    MEHAS_FAULT_BUS_OFF = 7,        /* field-bus controller bus-off while ARMED/RUNNING */
+    MEHAS_FAULT_TX_BLOCKED = 8,     /* transmit queue full for MEHAS_TX_BLOCKED_PERIODS periods */
+    MEHAS_FAULT_NBR_ISOLATED = 9,   /* policy "continue": no configured neighbour left */
+    MEHAS_FAULT_NBR_LOST_BASE = 0x80 /* policy "fault": 0x80 | id of the neighbour lost */
 } mehas_fault_t;
+
+/* The fault code naming a lost neighbour (id 1..127). */
+#define MEHAS_FAULT_NBR_LOST(id) ((uint8_t)(0x80u | ((uint32_t)(id) & 0x7Fu)))
+
+/* Field-bus controller states (ISO 11898-1 fault confinement), as a port reports them. */
+#define MEHAS_BUS_STATE_ACTIVE 0u  /* error-active */
+#define MEHAS_BUS_STATE_PASSIVE 1u /* error-passive: still sends, a warning */
+#define MEHAS_BUS_STATE_OFF 2u     /* bus-off: the controller no longer takes part */
 
 typedef struct {
     uint8_t state, fault, numeric_fixed, n_active, n_stale;
     uint8_t crc_errors, counter_errors, other_drops; /* saturating */
     uint8_t run_id_lsb;
+    uint8_t nv_fallback;  /* 1: the parameter set in use is not a stored record (why: node
+                           * parameter nv_status, docs/node.md) */
 } mehas_status_wire_t;
-/* pack: state, numeric_fixed, n_active, n_stale saturate at their field's range; run_id_lsb
- * is masked to its low 5 bits (the signal is defined as the low 5 bits of the run id). */
+/* pack: state (3 bits), numeric_fixed, nv_fallback, n_active, n_stale saturate at their field's
+ * range; run_id_lsb is masked to its low 5 bits (the signal is defined as the low 5 bits of the
+ * run id). */
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v);
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v);
 
 typedef struct {
     uint16_t run_id;
     uint8_t sup_state;
+    uint16_t session_id; /* random per supervisor process, never 0: a new value restarts the
+                          * node's receive-counter tracking of supervisor frames */
 } mehas_sup_hb_wire_t;
 void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v);
 void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v);

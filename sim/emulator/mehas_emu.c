@@ -64,6 +64,14 @@ typedef struct {
     eha_sensors_t sens;
     uint32_t tx_errors, dropped_nodes;
     int follow_stop;        /* --wait-start: a STOP from the supervisor ends the run */
+    int supervise;          /* without --wait-start the emulator is the run's supervisor: heartbeats */
+    int serving;            /* --serve, waiting for the next START: a node's FAULT (e-stop, ...) is the
+                             * supervisor's business, and a reset node can start again */
+    uint16_t session_id;    /* its supervisor session (random per process, never 0) */
+    uint8_t ctr_hb;
+    uint64_t last_hb_us;
+    uint32_t hb_sent;
+    uint64_t hb_max_gap_us; /* the longest gap between two heartbeats (a stalled loop shows here) */
     double meas[MAXN][3];   /* the sensor samples sent this period (after the sensor model) */
 } emu_t;
 
@@ -131,6 +139,7 @@ static const char *state_name(uint8_t s)
 /* Waits until every node satisfies pred; resends `resend` every second. Returns 0, or -1 on
  * timeout/stop with the missing nodes listed. */
 static void send_run_cmd(emu_t *e, uint8_t cmd);
+static void heartbeat_due(emu_t *e);
 
 static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, double timeout_s, uint8_t resend_cmd)
 {
@@ -138,7 +147,7 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
     for (;;) {
         size_t i, missing = 0;
         for (i = 0; i < e->scn.n_nodes; i++) {
-            if (e->state[i] == MEHAS_NODE_FAULT && e->seen[i] && pred != NULL) {
+            if (e->state[i] == MEHAS_NODE_FAULT && e->seen[i] && pred != NULL && !e->serving) {
                 fprintf(stderr, "mehas-emu: node %zu is in FAULT (fault code %u) while waiting for %s\n", i + 1,
                         e->fault[i], what);
                 return -1;
@@ -159,6 +168,7 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
                 fprintf(stderr, "mehas-emu: timed out after %.0f s waiting for %s: node %s\n", timeout_s, what, list);
             return -1;
         }
+        heartbeat_due(e);
         if (resend_cmd != 0u && mehas_mono_us() > t_resend) {
             send_run_cmd(e, resend_cmd); /* idempotent: nodes already past it ignore it */
             t_resend = mehas_mono_us() + 1000000u;
@@ -170,6 +180,27 @@ static int wait_nodes(emu_t *e, int (*pred)(emu_t *, size_t), const char *what, 
 static int p_seen(emu_t *e, size_t i) { return e->seen[i]; }
 static int p_armed(emu_t *e, size_t i) { return e->state[i] == MEHAS_NODE_ARMED || e->state[i] == MEHAS_NODE_RUNNING; }
 static int p_running(emu_t *e, size_t i) { return e->state[i] == MEHAS_NODE_RUNNING; }
+
+/* Without --wait-start the emulator starts the run and is its supervisor: it sends the supervisor
+ * heartbeat (every 50 ms; nodes time out after 500 ms by default) from the loops that step the
+ * run, so an emulator that hangs stops the bench. */
+#define EMU_HEARTBEAT_US 50000u
+static void heartbeat_due(emu_t *e)
+{
+    uint64_t now = mehas_mono_us();
+    if (e->supervise && now - e->last_hb_us >= EMU_HEARTBEAT_US) {
+        mehas_frame_t f;
+        mehas_sup_hb_wire_t h;
+        h.run_id = e->run_id;
+        h.sup_state = 1u;
+        h.session_id = e->session_id;
+        mehas_pack_sup_heartbeat(&f, mehas_counter_next(&e->ctr_hb), &h);
+        send(e, &e->field, &f);
+        if (e->hb_sent > 0u && now - e->last_hb_us > e->hb_max_gap_us) e->hb_max_gap_us = now - e->last_hb_us;
+        e->hb_sent++;
+        e->last_hb_us = now;
+    }
+}
 
 static void send_run_cmd(emu_t *e, uint8_t cmd)
 {
@@ -400,7 +431,13 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
                 }
                 break;
             }
-            who = recv_valve(e, (int)((deadline - now) / 1000u) + 1, ctr, u, dh, st);
+            heartbeat_due(e);
+            {
+                /* wake at least every heartbeat period while waiting */
+                int wait_ms = (int)((deadline - now) / 1000u) + 1;
+                if (e->supervise && wait_ms > (int)(EMU_HEARTBEAT_US / 1000u)) wait_ms = (int)(EMU_HEARTBEAT_US / 1000u);
+                who = recv_valve(e, wait_ms, ctr, u, dh, st);
+            }
             if (who >= 0 && !got[who]) {
                 got[who] = 1;
                 if (e->dead[who]) {
@@ -469,6 +506,7 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
             }
         }
         late += n - answered;
+        heartbeat_due(e);
         emit_row(e, o, k, u, dh, st);
         for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, u[i]);
         eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
@@ -569,6 +607,12 @@ int main(int argc, char **argv)
 
     if (serve && !wait_start) { fprintf(stderr, "mehas-emu: --serve needs --wait-start\n"); return 2; }
     e.follow_stop = wait_start;
+    e.supervise = !wait_start;
+    {
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        e.session_id = (uint16_t)(((uint32_t)getpid() * 2654435761u ^ (uint32_t)ts.tv_nsec) % 65535u + 1u);
+    }
     if (!e.quiet) fprintf(stderr, "mehas-emu: %zu nodes, %s, waiting for their heartbeats\n", e.scn.n_nodes, mode ? "real time" : "lockstep");
     if (wait_nodes(&e, p_seen, "heartbeats", start_timeout_s, 0u) != 0) return 1;
     do {
@@ -584,8 +628,10 @@ int main(int argc, char **argv)
         } else {
             e.start_seen = 0;
             if (!e.quiet) fprintf(stderr, "mehas-emu: waiting for the supervisor to start the run\n");
+            e.serving = serve;
             if (wait_nodes(&e, p_running, "RUNNING (the supervisor's START)", serve ? 1e9 : start_timeout_s, 0u) != 0)
                 return g_stop ? 0 : 1;
+            e.serving = 0;
             if (mode == 1 && !e.start_seen) { fprintf(stderr, "mehas-emu: nodes are running but the START frame was not seen\n"); return 1; }
         }
         for (i = 0; i < e.scn.n_nodes; i++) {
@@ -626,6 +672,9 @@ int main(int argc, char **argv)
                     done, wall, wall > 0 ? done / wall : 0.0, e.rx_io.accepted, e.rx_io.crc_errors, e.rx_io.repeated,
                     e.rx_io.lost, e.rx_io.bad_dlc + e.rx_io.unknown_id + e.rx_io.bad_counter, e.dropped_nodes,
                     (unsigned long long)o.published, e.tx_errors);
+            if (e.supervise)
+                fprintf(stderr, "mehas-emu: supervisor heartbeat: %u sent, longest gap %.1f ms\n", e.hb_sent,
+                        (double)e.hb_max_gap_us * 1e-3);
         }
         if (serve && !g_stop) {
             /* back to the initial state for the next run */

@@ -14,6 +14,9 @@
 typedef enum { SCN_OBSERVER_PAPER = 0, SCN_OBSERVER_LOCAL = 1, SCN_OBSERVER_NONE = 2 } scn_observer_t;
 typedef enum { SCN_LIN_PREDICTIVE = 0, SCN_LIN_NAIVE = 1 } scn_linearization_t;
 
+/* [safety] on_neighbour_loss: the node's policy (MEHAS_NBR_LOSS_*, firmware/app/mehas_node.h). */
+typedef enum { SCN_NBR_LOSS_FAULT = 0, SCN_NBR_LOSS_CONTINUE = 1 } scn_nbr_loss_t;
+
 typedef struct {
     size_t n_nodes;                       /* from [initial] x (rows) == adjacency size */
 
@@ -65,6 +68,9 @@ typedef struct {
     int sensor_force_from_pressures;      /* force_from = "pressures": x3 = Ap (p1 - p2); default "direct" */
     double sensor_pressure_quantum_Pa;    /* each pressure transducer's step (0 = none) */
     double sensor_pressure_noise_Pa;      /* each pressure transducer's noise std dev (0 = none) */
+
+    /* [safety] */
+    scn_nbr_loss_t on_neighbour_loss;     /* default "fault" */
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to

@@ -63,7 +63,8 @@ def down(state_dir: Path = DEFAULT_DIR, quiet: bool = False) -> int:
 
 
 def up(scenario: Path, bus: str, numeric: str | None = None, state_dir: Path = DEFAULT_DIR, lcm_url: str = DEFAULT_LCM,
-       lcm_every: int = 10, timeout_s: float = 15.0, target: str = "linux") -> int:
+       lcm_every: int = 10, timeout_s: float = 15.0, target: str = "linux",
+       sup_timeout_ms: int | None = None) -> int:
     """target: linux (mehas-node processes) or qemu-m4f / qemu-m0 (the firmware images on QEMU,
     linked by mehas-slcan-link; they boot with default parameters: `mehas run` pushes the set)."""
     from . import pil
@@ -98,7 +99,8 @@ def up(scenario: Path, bus: str, numeric: str | None = None, state_dir: Path = D
     for i in range(1, n + 1 if target == "linux" else 1):
         lg = open(state_dir / f"node{i}.log", "w")
         p = subprocess.Popen([str(BIN / "mehas-node"), "--bus", bus, "--node", str(i), "--numeric", numeric,
-                              "--scenario", str(scenario)],
+                              "--scenario", str(scenario),
+                              *([] if sup_timeout_ms is None else ["--sup-timeout-ms", str(sup_timeout_ms)])],
                              stdout=lg, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         pids[f"node{i}"] = p.pid
         procs.append(p)

@@ -1,6 +1,10 @@
 """`mehas run`: check the bench, push the parameters, arm, start every node on the same period,
 run for the scenario's duration with a progress bar, stop, and log everything to one LCM log.
 
+Exit codes: 0 ok, 1 a bench or link failure, 2 bad input (scenario), 3 a node's FAULT ended the
+run (the message names the node and the fault), 130 interrupted. The supervisor heartbeat is sent
+by the loop below that watches the run (Link.beat), never by a thread of its own.
+
 The log (docs/supervisor.md) holds MEHAS_RUN_META (first, and again at the end), MEHAS_PARAMS,
 MEHAS_CAN_FIELD (every field-bus frame), MEHAS_NODE_STATE, MEHAS_STATUS, MEHAS_TRUTH and MEHAS_IO
 (the emulator's LCM output), MEHAS_FAULT and MEHAS_RUN_STATS (last). Every event is written as it
@@ -24,7 +28,7 @@ from . import __version__, protocol, truthlog
 from .lcmlog import LogWriter, now_us, read_log
 from .lcmtypes import (can_frame_t, fault_t, node_state_t, param_set_t, run_meta_t, run_stats_t, status_t,
                        truth_t)
-from .link import Link, LinkError
+from .link import Link, LinkError, NodeFault
 from .params import parse_key
 from .scenario import ScenarioError
 from .scenario import check as scenario_check
@@ -195,7 +199,7 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 faults_seen.add((d.node, s.fault))
                 f = fault_t()
                 f.utime, f.run_id, f.node, f.fault = fr.utime, run_id, d.node, s.fault
-                f.text = f"node {d.node} entered FAULT: {protocol.FAULT_NAMES.get(s.fault, '?')}"
+                f.text = f"node {d.node} entered FAULT: {protocol.fault_name(s.fault)}"
                 wlog("MEHAS_FAULT", f, fr.utime)
                 sys.stderr.write(f"\nmehas run: {f.text}\n")
 
@@ -259,7 +263,9 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 ps = param_set_t()
                 ps.utime, ps.run_id, ps.node = now_us(), run_id, i
                 names, values = [], []
-                for key, value in list(sets[i].items()) + [("sup_timeout_ms", float(sup_timeout_ms))]:
+                policy = 1.0 if scn.get("safety", {}).get("on_neighbour_loss", "fault") == "continue" else 0.0
+                node_keys = [("sup_timeout_ms", float(sup_timeout_ms)), ("on_neighbour_loss", policy)]
+                for key, value in list(sets[i].items()) + node_keys:
                     if key.startswith("node_id"):
                         continue
                     values.append(link.write(i, key, value))
@@ -267,7 +273,8 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 ps.n, ps.name, ps.value = len(names), names, values
                 wlog("MEHAS_PARAMS", ps)
             sys.stderr.write(f"mehas run: parameters pushed and read back on {n} nodes\n")
-        link.start_heartbeat(run_id)
+        link.supervise(run_id)
+        link.heartbeat()
         time.sleep(0.1)
         link.run_cmd("ARM", run_id)
         link.wait_nodes(nodes, lambda v: v.state == 2, "every node ARMED", 3.0)
@@ -303,12 +310,14 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             faulted = [i for i in nodes if link.nodes[i].state == 4]
             if faulted:
                 prog.done()
-                raise LinkError(f"node {faulted[0]} entered FAULT "
-                                f"({protocol.FAULT_NAMES.get(link.nodes[faulted[0]].fault, '?')}); run aborted")
+                i = faulted[0]
+                raise NodeFault(i, link.nodes[i].fault,
+                                f"node {i} entered FAULT ({protocol.fault_name(link.nodes[i].fault)}); run aborted")
             if time.monotonic() - truth["t_last"] > stall_s:
                 prog.done()
                 raise LinkError(f"no truth from the emulator for {stall_s:g} s (last period {truth['last_tick']}); "
                                 f"is `mehas bench up` running with the same scenario and LCM URL?")
+            link.beat()  # due every 50 ms; the nodes wait 500 ms
             time.sleep(0.05)
         prog.done()
         # the emulator publishes every N-th period, and LCM and CAN are read by different threads:
@@ -319,10 +328,17 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
             total = sum(st_frames.values())
             if total != last_total:
                 last_total, t_quiet = total, time.monotonic()
+            link.beat()
             time.sleep(0.02)
     except KeyboardInterrupt:
         sys.stderr.write(f"\nmehas run: interrupted; stopping the run, the log is kept\n")
         rc = 130
+    except NodeFault as exc:
+        sys.stderr.write(f"mehas run: {exc}\n")
+        f = fault_t()
+        f.utime, f.run_id, f.node, f.fault, f.text = now_us(), run_id, exc.node, exc.fault, str(exc)
+        wlog("MEHAS_FAULT", f)
+        rc = 3
     except LinkError as exc:
         sys.stderr.write(f"mehas run: {exc}\n")
         f = fault_t()
@@ -340,7 +356,6 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
                 rc = rc or 1
             running.clear()
             time.sleep(0.2)
-            link.stop_heartbeat()
             link.remove_tap(tap)
             link.close()
         lcm_stop.set()

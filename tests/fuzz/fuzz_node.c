@@ -90,7 +90,10 @@ static void check_out(const mehas_node_t *n, const mehas_node_out_t *out)
             } else {
                 FZ_ASSERT(s.n_active == 0u && s.n_stale == 0u);
             }
-            FZ_ASSERT(s.state >= MEHAS_NODE_IDLE && s.state <= MEHAS_NODE_FAULT && s.fault <= MEHAS_FAULT_IO_TIMEOUT);
+            /* a fault is one of the listed codes, or "neighbour id lost" (0x80 | id, id 1..127) */
+            FZ_ASSERT(s.state >= MEHAS_NODE_IDLE && s.state <= MEHAS_NODE_FAULT &&
+                      (s.fault <= MEHAS_FAULT_NBR_ISOLATED ||
+                       ((s.fault & MEHAS_FAULT_NBR_LOST_BASE) != 0u && (s.fault & 0x7Fu) != 0u)));
             FZ_ASSERT((s.state == MEHAS_NODE_FAULT) == (s.fault != MEHAS_FAULT_NONE));
             FZ_ASSERT(s.run_id_lsb == (n->run_id & 0x1Fu));
         }
@@ -102,7 +105,8 @@ static void check_node(const mehas_node_t *n, uint8_t id)
     uint32_t i;
     uint32_t bits = 0u;
     FZ_ASSERT(n->state >= MEHAS_NODE_IDLE && n->state <= MEHAS_NODE_FAULT);
-    FZ_ASSERT(n->fault <= MEHAS_FAULT_IO_TIMEOUT);
+    FZ_ASSERT(n->fault <= MEHAS_FAULT_NBR_ISOLATED ||
+              ((n->fault & MEHAS_FAULT_NBR_LOST_BASE) != 0u && (n->fault & 0x7Fu) != 0u));
     FZ_ASSERT((n->state == MEHAS_NODE_FAULT) == (n->fault != MEHAS_FAULT_NONE));
     FZ_ASSERT(n->node_id == id);
     FZ_ASSERT(mehas_params_get(&n->params, MEHAS_PARAM_NODE_ID, 0, &bits) == MEHAS_OK && bits == f32_bits((float)id));

@@ -266,9 +266,11 @@ static void check_encode(fz_in_t *in, uint8_t node, uint8_t counter)
         a.counter_errors = fz_u8(in);
         a.other_drops = fz_u8(in);
         a.run_id_lsb = fz_u8(in);
+        a.nv_fallback = fz_u8(in);
         mehas_pack_status(&g, node, counter, &a);
         mehas_unpack_status(&g, &b);
-        FZ_ASSERT(b.state == ref_sat(a.state, 4u) && b.fault == a.fault && b.numeric_fixed == ref_sat(a.numeric_fixed, 1u) &&
+        FZ_ASSERT(b.nv_fallback == ref_sat(a.nv_fallback, 1u));
+        FZ_ASSERT(b.state == ref_sat(a.state, 3u) && b.fault == a.fault && b.numeric_fixed == ref_sat(a.numeric_fixed, 1u) &&
                   b.n_active == ref_sat(a.n_active, 5u) && b.n_stale == ref_sat(a.n_stale, 5u) &&
                   b.crc_errors == a.crc_errors && b.counter_errors == a.counter_errors &&
                   b.other_drops == a.other_drops && b.run_id_lsb == (a.run_id_lsb & 0x1Fu));

@@ -21,10 +21,12 @@ sysctl -q -w net.core.rmem_max=16777216 net.core.rmem_default=4194304
 # The supervisor's per-reply timeout (0.5 s on the host), scaled to the guest's measured speed
 export MEHAS_TEST_BUS=socketcan:vcan0 MEHAS_IN_VM=1
 MEHAS_REPLY_TIMEOUT_S=$(awk -v s="$TS" 'BEGIN { v = 0.5 * s / 3; printf "%.2f", (v < 0.5 ? 0.5 : v) }')
-export MEHAS_REPLY_TIMEOUT_S
+# the supervisor heartbeat timeout (500 ms by default, tested on the host), scaled likewise
+MEHAS_SUP_TIMEOUT_MS=$(awk -v s="$TS" 'BEGIN { v = 500 * s; printf "%d", (v < 5000 ? 5000 : v) }')
+export MEHAS_REPLY_TIMEOUT_S MEHAS_SUP_TIMEOUT_MS
 export PYTHONPATH="$PWD/supervisor:$PWD/build/gen/py"
-# about 30 s on the reference host for these tests; allow ten times that, scaled
-timeout "$(scaled 300)" .venv/bin/python -m pytest -q -p no:cacheprovider --durations=5 -m transport tests/py/test_supervisor.py \
+# about 60 s on the reference host for these tests; allow ten times that, scaled
+timeout "$(scaled 600)" .venv/bin/python -m pytest -q -p no:cacheprovider --durations=5 -m transport tests/py/test_supervisor.py \
     > "$R/supervisor_pytest.log" 2>&1
 echo "$?" > "$R/supervisor_pytest.rc"
 tail -3 "$R/supervisor_pytest.log"

@@ -63,3 +63,13 @@ int mehas_port_can_recv(uint8_t bus, mehas_frame_t *frame)
     if (bus != MEHAS_PORT_BUS_FIELD) return MEHAS_ERR_ARG;
     return cm_line_recv(CM_BUS_FIELD, frame);
 }
+
+/* The field bus is an SLCAN line over a UART here: there is no CAN controller whose error
+ * counters could go passive or off, so the state is always error-active (port.h allows that for
+ * a port that cannot tell). A full transmit line is reported by cm_line_send as MEHAS_ERR_STATE,
+ * which the loop counts toward the blocked-transmit fault. */
+uint8_t mehas_port_can_state(uint8_t bus)
+{
+    (void)bus;
+    return MEHAS_BUS_STATE_ACTIVE;
+}
