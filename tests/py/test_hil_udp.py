@@ -207,6 +207,7 @@ def test_hung_supervisor_stops_every_node(tmp_path):
         marks["stop"] = time.monotonic()
         time.sleep(1.5)
         emu.send_signal(signal.SIGCONT)
+        time.sleep(0.5)                   # periods after the fault, for the truth check below
         emu.send_signal(signal.SIGTERM)   # enough seen; end the long run early
         emu.wait()
         stop_listen.set()
@@ -217,7 +218,6 @@ def test_hung_supervisor_stops_every_node(tmp_path):
     tdir.mkdir()
     res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "500"], during=during,
                         emu_args=["--truth-log", str(tdir)], csv=False)
-    hb.join(timeout=5)
     assert res.emu_rc in (0, 1), hil.describe(res)  # SIGTERM ends it early with 1
     truth = hil.read_truth_log(tdir / "run-1.lcmlog")
     for i in (1, 2):
