@@ -245,6 +245,10 @@ class Link:
         """From now on beat() sends heartbeats for run_id (sup_state running) every period_s."""
         self._hb_run_id, self._hb_state, self._hb_period_s = run_id & 0xFFFF, 1, period_s
 
+    def unsupervise(self) -> None:
+        """beat() sends nothing from now on (the run is over; or, in a test, a hung supervisor)."""
+        self._hb_state = 0
+
     def heartbeat(self) -> None:
         """One supervisor heartbeat now (session id, run id, state)."""
         self._announced = True

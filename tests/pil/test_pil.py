@@ -172,7 +172,8 @@ def test_estop_puts_the_image_valve_safe(target, tmp_path):
         link.wait_nodes(range(1, 3), lambda v: v.state == 3, "both nodes RUNNING", 60)
         time.sleep(0.3)
         link.estop(reason=7)
-        link.wait_nodes(range(1, 3), lambda v: v.state == 4 and v.fault == 3, "FAULT (e-stop) on both nodes", 30)
+        link.wait_nodes(range(1, 3), lambda v: v.state == 4 and v.fault == 3, "FAULT (e-stop) on both nodes", 30,
+                        fail_on_fault=False)
         th.join(timeout=300)
     assert result["cp"].returncode == 0, result["cp"].stderr[-600:]
     rows = (tmp_path / "pil.csv").read_text().splitlines()
@@ -189,13 +190,25 @@ def test_lost_supervisor_heartbeat_faults_the_image(target, tmp_path):
     with pil.PilNodes(target.name, 1, BUS, tmp_path / "logs") as nodes, Link(BUS) as link:
         bring_up(nodes, link, params=False)
         link.write(1, "sup_timeout_ms", 200)
-        link.start_heartbeat(run_id=9)
+        # this loop is the supervision loop: it beats (every 50 ms) while it watches the node
+        link.supervise(9)
+        link.heartbeat()
         link.run_cmd("ARM", 9, target=1)
-        link.wait_nodes([1], lambda v: v.state == 2, "node 1 ARMED", 20)
-        time.sleep(0.5)
+
+        def beat_until(pred, limit_s):
+            t_end = time.monotonic() + limit_s
+            while time.monotonic() < t_end and not pred():
+                link.beat()
+                time.sleep(0.01)
+
+        beat_until(lambda: link.nodes.get(1) is not None and link.nodes[1].state == 2, 20)
+        assert link.nodes[1].state == 2, "node 1 did not arm"
+        beat_until(lambda: False, 0.5)
         assert link.nodes[1].state == 2, "faulted while the heartbeat ran"
-        link.stop_heartbeat()
-        link.wait_nodes([1], lambda v: v.state == 4 and v.fault == 1, "FAULT (supervisor heartbeat lost)", 20)
+        # the loop stops beating (a hung supervisor): the image faults
+        link.unsupervise()
+        link.wait_nodes([1], lambda v: v.state == 4 and v.fault == 1, "FAULT (supervisor heartbeat lost)", 20,
+                        fail_on_fault=False)
 
 
 def _slcan_lines(sock: socket.socket, buf: bytearray):
