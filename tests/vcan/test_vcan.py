@@ -61,14 +61,20 @@ def _status(line: str) -> None:
     VM_STATUS.write_text(line + "\n")
 
 
-@pytest.fixture(scope="module")
-def vm_run():
-    res = REPO / "build" / "vm" / "vcan-hil"
+def _fresh_results(name: str) -> Path:
+    """build/vm/<name>, emptied: the shared folder of one VM run."""
+    res = REPO / "build" / "vm" / name
     if res.exists():
         for f in res.iterdir():
             if f.is_file():
                 f.unlink()
     res.mkdir(parents=True, exist_ok=True)
+    return res
+
+
+@pytest.fixture(scope="module")
+def vm_run():
+    res = _fresh_results("vcan-hil")
     _status("vcan suite: did not finish")
     scn_path = write_scenario(res / "scenario.toml", SCN)
     for b in ("mehas-node", "mehas-emu", "mehas-canframe", "mehas-sil"):
@@ -184,12 +190,7 @@ def test_supervisor_suite_on_socketcan(vm_run):
 
 @pytest.fixture(scope="module")
 def vm_busoff():
-    res = REPO / "build" / "vm" / "vcan-busoff"
-    if res.exists():
-        for f in res.iterdir():
-            if f.is_file():
-                f.unlink()
-    res.mkdir(parents=True, exist_ok=True)
+    res = _fresh_results("vcan-busoff")
     scn = paper_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=1.0,
                          load_kind="none")
     scn_path = write_scenario(res / "scenario.toml", scn)
