@@ -48,11 +48,8 @@ SCN = paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0
                      load_kind="sine", load_amplitude_N=[0.5, 0.3], load_omega_rad_s=1.5707963)
 
 
-# A VM that started on this machine once must start again: a skip there is a regression (a lost
-# package, a broken kernel cache), not an excuse. The marker lives outside the repository, so a
-# fresh clone on the same machine (CI) sees it; MEHAS_ALLOW_VM_SKIP=1 lets a skip through anyway.
-VM_MARKER = Path(os.environ.get("MEHAS_VM_MARKER") or
-                 Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "mehas" / "vm-started")
+from vmmarker import VM_MARKER, skip_or_fail  # noqa: E402
+
 VM_STATUS = REPO / "build" / "vm" / "status"   # one line for make test's summary
 
 
@@ -88,13 +85,10 @@ def vm_run():
     (res / "vm-run.out").write_text(out)
     if cp.returncode == 77:
         reason = next((l for l in out.splitlines() if "SKIP" in l), "the VM could not start")
-        if VM_MARKER.exists() and os.environ.get("MEHAS_ALLOW_VM_SKIP") != "1":
-            _status(f"vcan suite: FAILED: the micro-VM started on this machine before, now it cannot: {reason}")
-            pytest.fail(f"the micro-VM started on this machine before ({VM_MARKER}: "
-                        f"{VM_MARKER.read_text().strip()}), and now it cannot: {reason}. "
-                        f"Fix the VM, or set MEHAS_ALLOW_VM_SKIP=1 to accept the skip.")
-        _status(f"vcan suite: SKIPPED: {reason}")
-        pytest.skip(f"vcan micro-VM unavailable: {reason}")
+        failing = VM_MARKER.exists() and os.environ.get("MEHAS_ALLOW_VM_SKIP") != "1"
+        _status(f"vcan suite: {'FAILED: the micro-VM started here before, now it cannot' if failing else 'SKIPPED'}: "
+                f"{reason}")
+        skip_or_fail(reason)
     if (res / "guest.started").exists():
         VM_MARKER.parent.mkdir(parents=True, exist_ok=True)
         VM_MARKER.write_text(f"booted {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}; guest time scale "
@@ -201,10 +195,7 @@ def vm_busoff():
     out = cp.stdout + cp.stderr
     (res / "vm-run.out").write_text(out)
     if cp.returncode == 77:
-        reason = next((l for l in out.splitlines() if "SKIP" in l), "the VM could not start")
-        if VM_MARKER.exists() and os.environ.get("MEHAS_ALLOW_VM_SKIP") != "1":
-            pytest.fail(f"the micro-VM started on this machine before ({VM_MARKER}), and now it cannot: {reason}")
-        pytest.skip(f"vcan micro-VM unavailable: {reason}")
+        skip_or_fail(next((l for l in out.splitlines() if "SKIP" in l), "the VM could not start"))
     assert cp.returncode == 0, out[-4000:]
     return res
 

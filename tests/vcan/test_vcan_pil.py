@@ -8,6 +8,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from vmmarker import skip_or_fail
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -20,12 +21,12 @@ def test_qemu_node_on_vcan_via_slcan_link():
     for f in res.iterdir():
         if f.is_file():
             f.unlink()
-    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), "--timeout", "1200", str(res), "--",
-                         "bash", "tests/vcan/guest_pil.sh", str(res)], capture_output=True, text=True, cwd=REPO,
-                        timeout=1500)
+    # limits by progress: vm-run.sh's watchdog (scaled to this host's speed), not a wall-clock guess
+    cp = subprocess.run([str(REPO / "tools" / "vm" / "vm-run.sh"), str(res), "--",
+                         "bash", "tests/vcan/guest_pil.sh", str(res)], capture_output=True, text=True, cwd=REPO)
     out = cp.stdout + cp.stderr
     if cp.returncode == 77:
-        pytest.skip(out.strip().splitlines()[-1] if out.strip() else "the micro-VM cannot start")
+        skip_or_fail(out.strip().splitlines()[-1] if out.strip() else "the micro-VM cannot start")
     assert cp.returncode == 0, out[-2000:]
     result = (res / "result.txt").read_text()
     assert result.startswith("idle numeric=1 theta1="), result
