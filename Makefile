@@ -42,7 +42,7 @@ LCM_C     := $(patsubst lcmtypes/%.lcm,$(GEN)/c/mehas_%.c,$(LCM_TYPES))
 .PHONY: all setup venv debs bins cross test test-c test-py test-cross test-vcan bench demo help clean
 
 help: ## list the targets
-	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | sort | expand -t 14
+	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | sort | expand -t 20
 
 all: setup bins cross ## set up (venv, Debian packages), build everything into build/
 
