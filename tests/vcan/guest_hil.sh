@@ -34,8 +34,10 @@ HB=$($B/mehas-canframe encode sup_heartbeat 0 7 run_id=1 sup_state=0)
 {
     for k in 1 2 3 4 5; do
         cansend vcan0 102#00112233445566FF        # STATE of node 2 with a bad CRC
-        # the same counter twice, back to back (one process): the second is a repetition
-        $B/mehas-canpipe send socketcan:vcan0 "$HB" "$HB"
+        # the same counter three times, back to back (one process): a repetition at least once even
+        # when the emulator's own heartbeat (another session, which restarts counter tracking)
+        # lands between two of them
+        $B/mehas-canpipe send socketcan:vcan0 "$HB" "$HB" "$HB"
         cansend vcan0 7F3#0102030405060708        # not a mehas id
         cansend vcan0 101#0011                    # node 1's STATE id, DLC 2
         sleep 0.05

@@ -164,7 +164,7 @@ def test_injected_frames_are_counted_and_dropped(vm_run):
         # node 1 sees node 2's bad-CRC STATE; node 2 does not check its own id's frames
         if i == 1:
             assert crc >= 5
-        assert rep >= 5
+        assert rep >= 5  # at least one repetition in each of the 5 injected triples
         assert other >= 5  # unknown id (+ wrong length where it is a neighbour's id)
         if i == 2:
             assert other >= 10
