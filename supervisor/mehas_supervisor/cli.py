@@ -4,8 +4,8 @@
     mehas gains set  --bus BUS --node ID (--params FILE | NAME=VALUE ...)
     mehas gains get  --bus BUS --node ID [NAME ...]
     mehas gains save --bus BUS --node ID
-    mehas bench up SCENARIO --bus BUS [--numeric float|fixed] | mehas bench down
-    mehas run SCENARIO --bus BUS --log FILE.lcmlog
+    mehas bench up SCENARIO --bus BUS [--numeric float|fixed] [--target linux|qemu-m4f|qemu-m0] | mehas bench down
+    mehas run SCENARIO --bus BUS --log FILE.lcmlog [--bench-dir D] [--csv FILE]
     mehas estop --bus BUS [--node N] [--within-ms 100]
     mehas status --bus BUS [--json]
     mehas reset --bus BUS [--node N]

@@ -98,6 +98,8 @@ def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm
     except ScenarioError as exc:
         sys.stderr.write(f"mehas run: {exc}\n")
         return 2
+    from .canbus import parse as parse_bus
+    parse_bus(bus)  # a bad --bus is one line (BusSpecError, exit 2) before any log is created
     n = int(scn["n_nodes"])
     nodes = list(range(1, n + 1))
     rate = float(scn["rate_hz"])
