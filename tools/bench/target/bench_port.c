@@ -76,17 +76,25 @@ int mehas_port_can_recv(uint8_t bus, mehas_frame_t *frame)
     *frame = rxq[rx_tail++];
     return 1;
 }
-int mehas_port_nv_write(const uint8_t *data, uint32_t len)
+uint8_t mehas_port_can_state(uint8_t bus)
 {
+    (void)bus;
+    return MEHAS_BUS_STATE_ACTIVE;
+}
+/* no storage on the bench: every slot reads as erased flash, so the node starts from defaults */
+int mehas_port_nv_write(uint8_t slot, const uint8_t *data, uint32_t len)
+{
+    (void)slot;
     (void)data;
     (void)len;
     return MEHAS_OK;
 }
-int mehas_port_nv_read(uint8_t *data, uint32_t len)
+int mehas_port_nv_read(uint8_t slot, uint8_t *data, uint32_t len)
 {
-    (void)data;
-    (void)len;
-    return MEHAS_ERR_STATE;
+    uint32_t i;
+    (void)slot;
+    for (i = 0; i < len; i++) data[i] = 0xFFu;
+    return MEHAS_OK;
 }
 
 /* ---- entry points (called by the host; kept by -Wl,-u in mk/bench-target.mk) -------------- */
