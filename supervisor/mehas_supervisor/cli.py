@@ -144,13 +144,7 @@ def _run(argv: list[str]) -> int:
     ap.add_argument("--csv", help="also write the truth as CSV (SIL columns, one row per control period; every period "
                                   "comes from a local emulated bench's truth log, else from what was heard live)")
     a = ap.parse_args(argv)
-    if not Path(a.scenario).is_file():
-        print(f"mehas run: {a.scenario}: no such file", file=sys.stderr)
-        return 2
-    err = _scenario_error(a.scenario)
-    if err:
-        print(f"mehas run: {err}", file=sys.stderr)
-        return 2
+    # runner.run validates the scenario through the C loader (one line, exit 2)
     return runner.run(Path(a.scenario), a.bus, Path(a.log), a.run_id, a.lcm, a.sup_timeout_ms, push=not a.no_push,
                       bench_dir=Path(a.bench_dir) if a.bench_dir else None, csv_path=Path(a.csv) if a.csv else None)
 

@@ -91,13 +91,13 @@ class Progress:
 def run(scenario: Path, bus: str, log_path: Path, run_id: int | None = None, lcm_url: str = DEFAULT_LCM,
         sup_timeout_ms: int = 500, stall_s: float = 10.0, push: bool = True, design_json: str = "",
         bench_dir: Path | None = None, csv_path: Path | None = None) -> int:
-    scenario = Path(scenario).resolve()
-    text = scenario.read_text()
     try:
         scn = scenario_check(scenario)   # the C loader decides what is valid (scenario.py)
-    except ScenarioError as exc:
+    except ScenarioError as exc:         # (named as the caller gave it: one line, exit 2)
         sys.stderr.write(f"mehas run: {exc}\n")
         return 2
+    scenario = Path(scenario).resolve()
+    text = scenario.read_text()
     from .canbus import parse as parse_bus
     parse_bus(bus)  # a bad --bus is one line (BusSpecError, exit 2) before any log is created
     n = int(scn["n_nodes"])
