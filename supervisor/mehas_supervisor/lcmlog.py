@@ -25,6 +25,12 @@ def now_us() -> int:
     return int(time.time() * 1e6)
 
 
+def encode_event(eventnum: int, utime: int, channel: str, data: bytes) -> bytes:
+    """One event in the LCM log format: the header, the channel, the data."""
+    ch = channel.encode()
+    return struct.pack(">IqqII", SYNC, eventnum, utime, len(ch), len(data)) + ch + data
+
+
 class LogWriter:
     def __init__(self, path: str | Path, append_after: int | None = None):
         """A new log at path, or (append_after = the number of events already in it) more
@@ -37,11 +43,10 @@ class LogWriter:
         self.bytes = 0
 
     def write_raw(self, channel: str, data: bytes, utime: int | None = None) -> None:
-        ch = channel.encode()
-        ev = struct.pack(">IqqII", SYNC, self.events, now_us() if utime is None else int(utime), len(ch), len(data))
-        os.write(self.fd, ev + ch + data)
+        ev = encode_event(self.events, now_us() if utime is None else int(utime), channel, data)
+        os.write(self.fd, ev)
         self.events += 1
-        self.bytes += len(ev) + len(ch) + len(data)
+        self.bytes += len(ev)
 
     def write(self, channel: str, msg: Any, utime: int | None = None) -> None:
         self.write_raw(channel, msg.encode(), utime)

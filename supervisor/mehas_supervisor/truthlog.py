@@ -21,7 +21,7 @@ from pathlib import Path
 
 import lcm
 
-from .lcmlog import SYNC
+from .lcmlog import encode_event
 from .lcmtypes import truth_t
 
 TRUTH_CHANNELS = ("MEHAS_TRUTH", "MEHAS_IO")
@@ -88,8 +88,6 @@ def _events(path: Path):
 
 def merge(run_log: Path, emu_log: Path, run_id: int) -> MergeResult:
     """Rewrites run_log with the emulator's complete truth of run_id in place of the live one."""
-    import struct
-
     kept, replaced = [], 0
     for i, (ch, ts, data) in enumerate(_events(run_log)):
         if ch in TRUTH_CHANNELS:
@@ -111,8 +109,7 @@ def merge(run_log: Path, emu_log: Path, run_id: int) -> MergeResult:
     tmp = run_log.with_name(run_log.name + ".merge")
     with open(tmp, "wb") as fh:
         for n, (ts, _, ch, data) in enumerate(kept):
-            c = ch.encode()
-            fh.write(struct.pack(">IqqII", SYNC, n, int(ts), len(c), len(data)) + c + data)
+            fh.write(encode_event(n, int(ts), ch, data))
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, run_log)
