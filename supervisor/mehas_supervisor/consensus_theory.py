@@ -1,4 +1,4 @@
-"""Consensus over directed graphs and with communication delays: the design checks of docs/design.md §7.
+"""Consensus over directed graphs and with communication delays: the design checks of docs/design.md, "Directed graphs and delays".
 
 Conventions (the core's): ``adj[i][j] = a_ij >= 0`` is the weight with which node ``i`` *hears*
 node ``j``; information flows ``j -> i``. ``L = D - A`` with ``D = diag(sum_j a_ij)``. An
@@ -32,7 +32,7 @@ Three checks, each exact for this linear model:
    crosses the imaginary axis is found by a scan and bisection (:func:`delay_margin`).
 
 The bench samples: the consensus term is held for a whole exchange period ``T_ex``, which on
-average delays the neighbour data by ``T_ex / 2`` on top of the link delay; docs/design.md §7
+average delays the neighbour data by ``T_ex / 2`` on top of the link delay; docs/design.md
 states how measured and predicted margins compare.
 """
 from __future__ import annotations
@@ -255,3 +255,34 @@ def simulate_dde(M0: np.ndarray, M1: DelayedTerm, tau: float, x0: np.ndarray, t_
         if (k + 1) % steps_per_delay == 0:
             norms.append(float(np.linalg.norm(hist[i + 1])))
     return np.asarray(norms)
+
+
+def _table() -> None:
+    """The table of docs/design.md, "Directed graphs and delays", measured anew."""
+    p = np.array([[0.14, -0.33, -0.14], [-0.33, 1.03, -1.47], [-0.14, -1.47, 15.89]])   # P_sim
+    kp = [-600.0, -250.0, -29.0]                                                        # Kp1
+    kv = (-(BC.T @ np.linalg.inv(p))).ravel()
+    ring4 = [[0, 1, 0.8, 2], [1, 0, 0.5, 0], [0.8, 0.5, 0, 1], [2, 0, 1, 0]]
+    cases = [("pair (undirected)", [[0, 1], [1, 0]], 1.0),
+             ("ring4_weighted (undirected)", ring4, 1.0),
+             ("directed chain 0->1->2->3", [[0, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]], 1.0),
+             ("directed ring 3->0->1->2->3", [[0, 0, 0, 1], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]], 1.0),
+             ("ring4_weighted, 10 c", ring4, 10.0), ("ring4_weighted, 100 c", ring4, 100.0),
+             ("ring4_weighted, 1000 c", ring4, 1000.0)]
+    tau_max = 10.0
+    print(f"| graph | rightmost root, tau = 0 | margin, plain delay | margin, extrapolated |")
+    print("|---|---|---|---|")
+    for name, adj, scale in cases:
+        lam = np.linalg.eigvals(laplacian(adj))
+        c = scale / sorted(lam.real)[1]
+        ab = max(m.abscissa for m in directed_stability(adj, kp, kv, c))
+        cells = []
+        for ex in (False, True):
+            M0, M1 = delayed_loop(adj, kp, kv, c, extrapolate=ex)
+            m = delay_margin(M0, M1, tau_max)
+            cells.append(f"none up to {tau_max:g} s" if m is None else f"{m:.4g} s")
+        print(f"| {name} | {ab:.4f} | {cells[0]} | {cells[1]} |", flush=True)
+
+
+if __name__ == "__main__":
+    _table()
