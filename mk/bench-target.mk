@@ -43,3 +43,13 @@ bench-target: bench-target-images venv ## count the step and node-loop instructi
 test: test-bench-target
 test-bench-target: bench-target-images venv ## instruction counts of the step within 10 % of tools/bench/target_baseline.json
 	@$(PY) tools/bench/target_bench.py --out $(BENCH_TGT)/target-check.json --check tools/bench/target_baseline.json
+
+# the codec's bit-field helpers against their bitwise definition (every start and length)
+$(BIN)/test_proto_bits: tests/c/test_proto_bits.c $(PROTO_SRC) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_proto_bits.c -o $@
+
+.PHONY: test-proto-bits
+test-c: test-proto-bits
+test-proto-bits: $(BIN)/test_proto_bits ## the codec's bit-field helpers against their bitwise definition
+	$(BIN)/test_proto_bits

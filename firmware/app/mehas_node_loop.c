@@ -195,6 +195,8 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     L->node.storage.user = 0;
     period_us = mehas_node_period_us(&L->node);
     L->boundary_us = (now_us / period_us + 1u) * period_us;
+    L->tick = L->boundary_us / period_us;
+    L->tick_period_us = (uint32_t)period_us;
     L->overruns = 0u;
     L->tx_errors = 0u;
     L->tx_blocked_periods = 0u;
@@ -217,7 +219,14 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     period_us = mehas_node_period_us(n);
     (void)mehas_port_wait_until_us(L->boundary_us);
     now_us = mehas_port_time_us();
-    tick = L->boundary_us / period_us;
+    /* tick = boundary_us / period_us without a 64-bit division each period: the division only
+     * when the period changed (a new parameter set); else the count kept below, exact because
+     * floor((b + p) / p) = floor(b / p) + 1 for any b */
+    if ((uint64_t)L->tick_period_us != period_us) {
+        L->tick = L->boundary_us / period_us;
+        L->tick_period_us = (uint32_t)period_us;
+    }
+    tick = L->tick;
     /* every pending field frame, bounded by what one period can carry at 1 Mbit/s */
     for (i = 0; i < 1024u && mehas_port_can_recv(MEHAS_PORT_BUS_FIELD, &f) == 1; i++) {
         mehas_node_on_field_frame(n, &f, now_us, &out);
@@ -255,9 +264,11 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
+    L->tick++;
     now_us = mehas_port_time_us();
     if (now_us >= L->boundary_us + period_us) { /* late by a whole period: resume at the present one */
         L->overruns += (uint32_t)((now_us - L->boundary_us) / period_us);
-        L->boundary_us = (now_us / period_us) * period_us;
+        L->tick = now_us / period_us;
+        L->boundary_us = L->tick * period_us;
     }
 }

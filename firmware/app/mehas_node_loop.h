@@ -25,6 +25,8 @@ typedef struct {
     uint8_t tx_failed;      /* a frame was refused in this period */
     uint32_t sensor_errors; /* failed sensor reads (each faults the node) */
     int32_t last_u_V_q24;   /* the command written in the last period */
+    uint64_t tick;          /* boundary_us / tick_period_us, kept by counting (no division a period) */
+    uint32_t tick_period_us; /* the period tick counts in */
 } mehas_node_loop_t;
 
 /* Inits the port and the node. The parameter set comes from non-volatile storage when a valid

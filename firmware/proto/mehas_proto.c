@@ -12,44 +12,74 @@
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 /* ---- bit fields ----------------------------------------------------------------------------- */
-static void put_bits(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)
+/* A field of len bits (1..32) at start bit `start` (start + len <= 64) touches at most five
+ * bytes: bytes start/8 .. (start + len - 1)/8. Both helpers work on those bytes as one 32-bit
+ * window (the first four) plus a fifth byte for a field that overhangs it, with no loop: every
+ * call site passes constant start and len, so the tests below fold away and a field costs a few
+ * loads, shifts and masks (the bit-at-a-time loop they replace cost ~60 instructions a field on
+ * a Cortex-M4). Same result as that loop for every start and len (tests/c/test_proto.c). */
+#if defined(__GNUC__)
+#define BITS_INLINE static inline __attribute__((always_inline))
+#else
+#define BITS_INLINE static inline
+#endif
+
+BITS_INLINE uint32_t field_mask(uint32_t len)
 {
-    uint32_t i = 0u;
-    while (i < len) {
-        uint32_t pos = start + i;
-        uint32_t byte = pos >> 3;
-        uint32_t bit = pos & 7u;
-        uint32_t n = 8u - bit;
-        uint32_t mask;
-        if (n > len - i) {
-            n = len - i;
-        }
-        mask = ((1u << n) - 1u) << bit;
-        d[byte] = (uint8_t)(((uint32_t)d[byte] & ~mask) | (((v >> i) << bit) & mask));
-        i += n;
+    return (len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u);
+}
+
+/* byte i of the window: the bits bm of it become those of bv */
+BITS_INLINE void merge_byte(uint8_t *b, uint32_t bm, uint32_t bv)
+{
+    *b = (uint8_t)(((uint32_t)*b & ~bm) | (bv & bm));
+}
+
+BITS_INLINE void put_bits(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)
+{
+    const uint32_t byte = start >> 3, bit = start & 7u;
+    const uint32_t nbytes = (bit + len + 7u) >> 3; /* 1..5 */
+    const uint32_t m = field_mask(len);
+    const uint32_t wm = m << bit, wv = (v & m) << bit; /* the 32-bit window's bits */
+    /* written out, not a loop: -Os does not unroll one */
+    merge_byte(&d[byte], wm & 0xFFu, wv);
+    if (nbytes > 1u) {
+        merge_byte(&d[byte + 1u], (wm >> 8) & 0xFFu, wv >> 8);
+    }
+    if (nbytes > 2u) {
+        merge_byte(&d[byte + 2u], (wm >> 16) & 0xFFu, wv >> 16);
+    }
+    if (nbytes > 3u) {
+        merge_byte(&d[byte + 3u], wm >> 24, wv >> 24);
+    }
+    if (nbytes > 4u) { /* bit > 0: the field's top bit bits are in the fifth byte */
+        merge_byte(&d[byte + 4u], m >> (32u - bit), (v & m) >> (32u - bit));
     }
 }
 
-static uint32_t get_bits(const uint8_t d[8], uint32_t start, uint32_t len)
+BITS_INLINE uint32_t get_bits(const uint8_t d[8], uint32_t start, uint32_t len)
 {
-    uint32_t v = 0u;
-    uint32_t i = 0u;
-    while (i < len) {
-        uint32_t pos = start + i;
-        uint32_t byte = pos >> 3;
-        uint32_t bit = pos & 7u;
-        uint32_t n = 8u - bit;
-        if (n > len - i) {
-            n = len - i;
-        }
-        v |= (((uint32_t)d[byte] >> bit) & ((1u << n) - 1u)) << i;
-        i += n;
+    const uint32_t byte = start >> 3, bit = start & 7u;
+    const uint32_t nbytes = (bit + len + 7u) >> 3; /* 1..5 */
+    uint32_t w = d[byte];
+    if (nbytes > 1u) {
+        w |= (uint32_t)d[byte + 1u] << 8;
     }
-    return v;
+    if (nbytes > 2u) {
+        w |= (uint32_t)d[byte + 2u] << 16;
+    }
+    if (nbytes > 3u) {
+        w |= (uint32_t)d[byte + 3u] << 24;
+    }
+    w >>= bit;
+    if (nbytes > 4u) { /* bit > 0 */
+        w |= (uint32_t)d[byte + 4u] << (32u - bit);
+    }
+    return w & field_mask(len);
 }
 
 /* Two's complement field of len bits (1..32) -> int32, without implementation-defined casts. */
-static int32_t sign_extend(uint32_t raw, uint32_t len)
+BITS_INLINE int32_t sign_extend(uint32_t raw, uint32_t len)
 {
     if (len < 32u) {
         raw &= (1u << len) - 1u;
@@ -63,43 +93,43 @@ static int32_t sign_extend(uint32_t raw, uint32_t len)
     return (int32_t)raw;
 }
 
-static void put_signed(uint8_t d[8], uint32_t start, uint32_t len, int32_t v)
+BITS_INLINE void put_signed(uint8_t d[8], uint32_t start, uint32_t len, int32_t v)
 {
     put_bits(d, start, len, (uint32_t)v); /* conversion to unsigned is modulo 2^32 */
 }
 
-static int32_t get_signed(const uint8_t d[8], uint32_t start, uint32_t len)
+BITS_INLINE int32_t get_signed(const uint8_t d[8], uint32_t start, uint32_t len)
 {
     return sign_extend(get_bits(d, start, len), len);
 }
 
 /* Unsigned field: saturates at 2^len - 1. */
-static void put_unsigned_sat(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)
+BITS_INLINE void put_unsigned_sat(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v)
 {
     uint32_t max = (len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u);
     put_bits(d, start, len, (v > max) ? max : v);
 }
 
 /* ---- Q conversions -------------------------------------------------------------------------- */
-/* floor(x / 2^k) for any sign (>> of a negative value is implementation-defined in C99). */
-static int64_t floor_shr(int64_t x, uint32_t k)
-{
-    return (x >= 0) ? (x >> k) : ~((~x) >> k);
-}
-
 /* Core value v (Q_core) -> wire value (Q_core - k) in a signed field of len bits, k >= 0:
- * round to nearest, saturate at [-2^(len-1), 2^(len-1) - 1]. */
-static int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
+ * round to nearest, saturate at [-2^(len-1), 2^(len-1) - 1]. On 32-bit words (no int64 on the
+ * hot path): with v = q 2^k + r, 0 <= r < 2^k, floor((v + 2^(k-1)) / 2^k) = q + bit k-1 of v,
+ * which cannot overflow; q = floor(v / 2^k) without shifting a negative value. */
+BITS_INLINE int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
 {
-    int64_t hi = ((int64_t)1 << (len - 1u)) - 1;
-    int64_t lo = -hi - 1;
-    int64_t w = (k == 0u) ? (int64_t)v : floor_shr((int64_t)v + ((int64_t)1 << (k - 1u)), k);
+    const int32_t hi = (int32_t)((1u << (len - 1u)) - 1u), lo = -hi - 1;
+    int32_t w = v;
+    if (k > 0u) {
+        const uint32_t u = (uint32_t)v; /* modulo 2^32 */
+        const int32_t q = (v >= 0) ? (int32_t)(u >> k) : -(int32_t)((~u) >> k) - 1;
+        w = q + (int32_t)((u >> (k - 1u)) & 1u);
+    }
     if (w > hi) {
         w = hi;
     } else if (w < lo) {
         w = lo;
     }
-    return (int32_t)w;
+    return w;
 }
 
 /* Wire value -> core value (exact: every wire range times 2^k fits int32). */

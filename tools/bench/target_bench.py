@@ -442,7 +442,10 @@ def bench_loop(t: Target, params, periods, paper: bool, divider: int) -> dict:
         write_msgs(t, msgs)
         t.w32(OFF_SENS, x1, x2, x3)
         t.call("bench_loop_prepare")
+        before = dict(t.prof) if t.prof is not None else None
         n, c = t.call("bench_loop_period", measure="mehas_node_loop_period")
+        if before is not None and (not cyc or c > max(cyc)):
+            t.worst_prof = {f: v - before.get(f, 0) for f, v in t.prof.items() if v - before.get(f, 0)}
         if t.r32s(OFF_NODE_STATE)[0] != 3:  # MEHAS_NODE_RUNNING
             raise SystemExit(f"target_bench: the node left RUNNING (state {t.r32s(OFF_NODE_STATE)[0]})")
         if t.r32s(OFF_LOOP_U)[0] != u:
@@ -503,8 +506,15 @@ def main() -> int:
                     print(f"profile {key} {name}: " + ", ".join(f"{f} {100 * v / tot:.0f}%" for f, v in
                           sorted(t.prof.items(), key=lambda kv: -kv[1])[:12]))
                 if name == "nbr2_local":
-                    t2 = Target(elf, core)
+                    t2 = Target(elf, core, profile=args.profile)
                     lp = bench_loop(t2, params, periods, paper=False, divider=10)
+                    if t2.prof is not None:
+                        tot = sum(t2.prof.values())
+                        print(f"profile {key} node-loop period (mean {tot / len(lp['instructions']):.0f} "
+                              "instructions): " + ", ".join(f"{f} {v / len(lp['instructions']):.0f}" for f, v in
+                              sorted(t2.prof.items(), key=lambda kv: -kv[1])[:16]))
+                        print(f"profile {key} worst node-loop period: " + ", ".join(
+                              f"{f} {v}" for f, v in sorted(t2.worst_prof.items(), key=lambda kv: -kv[1])))
                     r["period"] = {"periods": lp["periods"], "mismatches_vs_sil": lp["mismatches_vs_sil"]}
                     r["period"].update(summary(lp["instructions"], lp["cycles"]))
             if args.only:
