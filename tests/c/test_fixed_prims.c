@@ -297,6 +297,83 @@ static void test_sqrt_div(void)
     printf("test_fixed_prims: division worst error %.3g LSB (bound 1 LSB + 2e-9 relative)\n", worst_div);
 }
 
+/* The inverse square root and the products the valve command is formed from
+ * (mh_rsqrt_gain, mh_umulhi, mh_gain_mul_rt, mh_valve_u, mh_umax_phi), against double:
+ * - mh_umulhi exact (the 64-bit product's high word), edges and random;
+ * - 1/sqrt(p) relative error < 2^-27 for every p < 2^20 and every 61st p up to 2^31 - 1, and the
+ *   gain stays normalized;
+ * - a run-time gain product within 2^-29 relative;
+ * - u = num / (g sqrt(dp)) within 1 LSB + 2^-25 relative (the same bound as the division it
+ *   replaced plus the inverse root's error), umax sqrt(dp) within 1 LSB + 2^-25 relative. */
+static void test_rsqrt_valve(void)
+{
+    uint32_t i;
+    double worst_r = 0, worst_u = 0, worst_f = 0;
+    int bad_norm = 0;
+    const uint32_t ue[] = {0u, 1u, 0xFFFFu, 0x10000u, 0x7FFFFFFFu, 0x80000000u, 0xFFFFFFFFu};
+    for (i = 0; i < 49u; i++) {
+        const uint32_t a = ue[i / 7u], b = ue[i % 7u];
+        CHECK(mh_umulhi(a, b) == (uint32_t)(((uint64_t)a * b) >> 32));
+    }
+    for (i = 0; i < 200000u; i++) {
+        const uint32_t a = (uint32_t)(rnd() >> 32), b = (uint32_t)rnd();
+        if (mh_umulhi(a, b) != (uint32_t)(((uint64_t)a * b) >> 32)) {
+            CHECK_MSG(0, "umulhi(%u, %u)", a, b);
+            break;
+        }
+    }
+    for (i = 1u; i != 0u && i <= 0x7FFFFFFFu; i = (i < (1u << 20)) ? i + 1u : i + 61u) {
+        const mehas_gain_t g = mh_rsqrt_gain((int32_t)i);
+        const double err = fabs(gval(g) * sqrt((double)i) - 1.0);
+        if (err > worst_r) worst_r = err;
+        if (g.m < (1 << 29) || g.m >= (1 << 30)) bad_norm++;
+        if (i > 0x7FFFFFFFu - 61u) break;
+    }
+    {
+        const mehas_gain_t g = mh_rsqrt_gain(INT32_MAX);
+        const double err = fabs(gval(g) * sqrt(2147483647.0) - 1.0);
+        if (err > worst_r) worst_r = err;
+    }
+    CHECK_MSG(worst_r < ldexp(1.0, -27), "1/sqrt relative error %.3g", worst_r);
+    CHECK(bad_norm == 0);
+    for (i = 0; i < 200000u; i++) {
+        mehas_gain_t a, b, p;
+        double ref;
+        CHECK(mh_gain_from_f32(mtest_f32((rnd() & 1 ? -1 : 1) * pow(10.0, -6 + 12 * urand())), &a) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(mtest_f32(pow(10.0, -6 + 12 * urand())), &b) == MEHAS_OK);
+        p = mh_gain_mul_rt(a, b);
+        ref = gval(a) * gval(b);
+        if (!(fabs(gval(p) - ref) <= ldexp(fabs(ref), -29)) || (p.m > -(1 << 29) && p.m < (1 << 29))) {
+            CHECK_MSG(0, "gain product %.17g * %.17g = %.17g", gval(a), gval(b), gval(p));
+            break;
+        }
+    }
+    for (i = 0; i < 300000u; i++) {
+        double gv = pow(10.0, -3 + 8 * urand()), ref, got, tol;
+        mehas_gain_t g, gi;
+        int32_t num = rnd32() >> (rnd() % 31);
+        int32_t dp = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u)) >> (rnd() % 31);
+        const int32_t umax = (int32_t)(rnd() % 0x7FFFFFFFu) >> (rnd() % 24);
+        CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
+        gi = mh_gain_inv(g);
+        if (dp < 1) dp = 1;
+        ref = sat(ldexp((double)num, Q_U - Q_V) / (gval(g) * sqrt((double)dp)));
+        got = (double)mh_valve_u(num, Q_V, g, gi, dp, Q_U);
+        tol = 1.0 + ldexp(fabs(ref), -25);
+        if (fabs(ref) < 2e9 && fabs(got - ref) / tol > worst_u) worst_u = fabs(got - ref) / tol;
+        CHECK_MSG(fabs(got - ref) <= tol, "u %d / (%.9g sqrt(%d)): %.17g vs %.17g", num, gval(g), dp, got, ref);
+        ref = sat(ldexp((double)umax, Q_FLOW - Q_U) * sqrt((double)dp) * ldexp(1.0, 0));
+        got = (double)mh_umax_phi(umax, Q_U, dp, Q_FLOW);
+        tol = 1.0 + ldexp(fabs(ref), -25);
+        if (fabs(ref) < 2e9 && fabs(got - ref) / tol > worst_f) worst_f = fabs(got - ref) / tol;
+        CHECK_MSG(fabs(got - ref) <= tol, "umax %d sqrt(%d): %.17g vs %.17g", umax, dp, got, ref);
+    }
+    CHECK((mh_valve_u(5, Q_V, mh_gain_from_int(0), mh_gain_from_int(1), 100, Q_U) == INT32_MAX));
+    CHECK((mh_valve_u(-5, Q_V, mh_gain_neg(mh_gain_from_int(1)), mh_gain_from_int(1), 100, Q_U) == INT32_MIN));
+    printf("test_fixed_prims: 1/sqrt worst relative error %.3g (bound 2^-27 = %.3g); valve u worst %.3g, "
+           "umax sqrt %.3g of the bound (1 LSB + 2^-25 relative)\n", worst_r, ldexp(1.0, -27), worst_u, worst_f);
+}
+
 int main(void)
 {
     test_gains();
@@ -305,5 +382,6 @@ int main(void)
     test_sqrt_div();
     test_word_helpers();
     test_sqrt_div_exact();
+    test_rsqrt_valve();
     return MTEST_SUMMARY("test_fixed_prims");
 }

@@ -407,7 +407,7 @@ CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_
  * gamma > 0. Returns u in Q_U, clamped to +-umax. */
 CTL_INLINE mehas_num_t lin_u(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t num, uint32_t *flags)
 {
-    mehas_num_t pl, dp, phi, u;
+    mehas_num_t pl, dp, u;
     if (mh_at_rail(num)) {
         *flags |= MEHAS_LIMIT_NUMERIC;
     }
@@ -417,8 +417,7 @@ CTL_INLINE mehas_num_t lin_u(const mehas_ctl_t *c, const node_point_t *pt, mehas
         dp = c->margin_pa;
         *flags |= MEHAS_LIMIT_SQRT;
     }
-    phi = mh_sqrt_pa(dp);
-    u = mh_div_gs(num, Q_V, c->th36, phi, Q_PHI, Q_U);
+    u = mh_valve_u(num, Q_V, c->th36, c->inv_th36, dp, Q_U); /* num / (th3 th6 sqrt(dp)) */
     if (mh_lt(c->umax, u)) {
         u = c->umax;
         *flags |= MEHAS_LIMIT_VALVE;
@@ -464,7 +463,7 @@ CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt
         dp = c->margin_pa;
     }
     f = mh_gmul(c->inv_th36, num, Q_V, Q_FLOW);
-    fmax = mh_smul(c->umax, Q_U, mh_sqrt_pa(dp), Q_PHI, Q_FLOW);
+    fmax = mh_umax_phi(c->umax, Q_U, dp, Q_FLOW); /* umax sqrt(dp) */
     if (mh_lt(fmax, f)) {
         f = fmax;
     } else if (mh_lt(f, mh_neg(fmax))) {

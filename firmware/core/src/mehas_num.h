@@ -487,6 +487,106 @@ MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
     }
 }
 
+/* (a b) >> 32 for uint32 a, b, exact: three partial sums of 16 x 16 products on ARMv6-M (no
+ * long multiply), one UMULL elsewhere. Q: Q(a) + Q(b) - 32; cannot overflow. */
+MH_INLINE uint32_t mh_umulhi(uint32_t a, uint32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    const uint32_t ah = a >> 16, al = a & 0xFFFFu, bh = b >> 16, bl = b & 0xFFFFu;
+    const uint32_t lh = al * bh, hl = ah * bl;
+    const uint32_t mid = ((al * bl) >> 16) + (lh & 0xFFFFu) + (hl & 0xFFFFu); /* < 3 2^16 */
+    return ah * bh + (lh >> 16) + (hl >> 16) + (mid >> 16);
+#else
+    return (uint32_t)(((uint64_t)a * (uint64_t)b) >> 32);
+#endif
+}
+
+extern const uint16_t mh_rsqrt_seed[192]; /* mehas_gain.c */
+
+/* 1/sqrt(p) for p [Pa] in Q_P, p >= 1 (the callers clamp p to the margin, >= 1 Pa), as a gain
+ * m 2^-e, m in [2^29, 2^30): p = t 2^(32 - 2k) with t in [1/4, 1), so 1/sqrt(p) =
+ * r 2^-(16 - k), r = 1/sqrt(t) in (1, 2]. r from a 192-entry seed (relative error <= 2^-8) and
+ * two Newton steps y' = y (3 - t y^2) / 2, the first on 16-bit halves, the second on 32-bit
+ * words (mh_umulhi): no division, no loop, no 64-bit arithmetic. Newton from a seed approaches
+ * r from below (y' = r (1 - 3/2 eps^2 - eps^3/2) for y = r (1 + eps)); the result has a
+ * relative error below 2^-27 (tests/c/test_fixed_prims.c: every p < 2^20, and a dense sweep to
+ * 2^31, against the double 1/sqrt). p <= 0 gives the gain of 1/sqrt(1) (never reached).
+ * Q: the gain's own exponent; cannot overflow or saturate. */
+MH_INLINE_BIG mehas_gain_t mh_rsqrt_gain(int32_t p_pa)
+{
+    mehas_gain_t g;
+    const uint32_t x = (p_pa > 0) ? (uint32_t)p_pa : 1u;
+    const int32_t k2 = mh_clz32(x) & ~1;   /* even: 2k, 0..30 */
+    const uint32_t mx = x << k2;           /* t in Q32: [2^30, 2^32) */
+    const uint32_t y0 = mh_rsqrt_seed[(mx >> 24) - 64u]; /* Q15, < 2^16 */
+    /* first step: y0^2 < 2^32 (Q30); t y0^2 ~ 1 (Q30); c = 3 - t y0^2 ~ 2 (Q30) */
+    uint32_t c = 0xC0000000u - mh_umulhi(mx, y0 * y0);
+    /* y1 = y0 c / 2 in Q30 (= y0 c 2^-16): y1 <= r <= 2, so y1 < 2^31 */
+    const uint32_t y1 = y0 * (c >> 16) + ((y0 * (c & 0xFFFFu)) >> 16);
+    /* second step on words: y1^2 in Q29 (<= 2^31), t y1^2 ~ 1 (Q29), c = 3 - t y1^2 (Q29, < 3 2^29) */
+    const uint32_t a = mh_umulhi(y1 << 1, y1);
+    uint32_t y2;
+    c = 0x60000000u - mh_umulhi(mx, a);
+    y2 = mh_umulhi(y1 << 1, c << 1); /* y1 c / 2 in Q30: (2^30, 2^31] */
+    g.m = (int32_t)(y2 >> 1);        /* r in Q29 */
+    g.e = 45 - (k2 >> 1);            /* 29 + 16 - k */
+    if (g.m >= 0x40000000) {         /* r = 2 exactly: keep the mantissa below 2^30 */
+        g.m = 0x20000000;
+        g.e--;
+    } else if (g.m < 0x20000000) {   /* cannot happen (y2 > 2^30); keeps the format whatever */
+        g.m = 0x20000000;
+    }
+    return g;
+}
+
+/* The product of two gains at run time (m in [2^29, 2^30) or 0), truncated to 30 bits: relative
+ * error below 2^-29. Q: a gain; cannot overflow (the exponents add). */
+MH_INLINE mehas_gain_t mh_gain_mul_rt(mehas_gain_t a, mehas_gain_t b)
+{
+    mehas_gain_t g;
+    const int neg = (a.m < 0) != (b.m < 0);
+    const uint32_t am = (a.m < 0) ? (uint32_t)0u - (uint32_t)a.m : (uint32_t)a.m;
+    const uint32_t bm = (b.m < 0) ? (uint32_t)0u - (uint32_t)b.m : (uint32_t)b.m;
+    uint32_t p = mh_umulhi(am << 2, bm << 2); /* a.m b.m 2^-28: [2^30, 2^32) */
+    if (am == 0u || bm == 0u) {
+        g.m = 0;
+        g.e = 0;
+        return g;
+    }
+    g.e = a.e + b.e - 28;
+    if (p >= 0x80000000u) {
+        p >>= 2;
+        g.e -= 2;
+    } else {
+        p >>= 1;
+        g.e -= 1;
+    }
+    g.m = neg ? -(int32_t)p : (int32_t)p;
+    return g;
+}
+
+/* The valve command of eq. 5-6, u = num / (g sqrt(dp)), num in Q qn, g = th3 th6 > 0 (its
+ * inverse g_inv from configure), dp >= 1 [Pa] in Q_P -> Q qr: num (g_inv / sqrt(dp)) with the
+ * inverse square root above and a run-time gain product, no division and no square root. Relative
+ * error below 2^-26 before the final rounding. Saturates to int32 (the caller clamps to +-umax);
+ * g <= 0 gives the rail of num's sign (as mh_div_gs). */
+MH_INLINE_BIG int32_t mh_valve_u(int32_t num, int32_t qn, mehas_gain_t g, mehas_gain_t g_inv, int32_t dp_pa,
+                                 int32_t qr)
+{
+    if (g.m <= 0) {
+        return (num >= 0) ? INT32_MAX : INT32_MIN;
+    }
+    return mh_gmul(mh_gain_mul_rt(g_inv, mh_rsqrt_gain(dp_pa)), num, qn, qr);
+}
+
+/* umax sqrt(dp): umax in Q qu, dp >= 1 [Pa] in Q_P -> Q qr, as umax (dp / sqrt(dp)), the inverse
+ * square root above. Rounds; saturates. */
+MH_INLINE_BIG int32_t mh_umax_phi(int32_t umax, int32_t qu, int32_t dp_pa, int32_t qr)
+{
+    const int32_t phi = mh_gmul(mh_rsqrt_gain(dp_pa), dp_pa, Q_P, Q_PHI);
+    return mh_smul(umax, qu, phi, Q_PHI, qr);
+}
+
 #else /* float32 build */
 
 #include <math.h>
@@ -570,6 +670,18 @@ MH_INLINE float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, i
 {
     (void)qn; (void)qd; (void)qr;
     return num / (g * d);
+}
+
+/* The same quantities as the fixed build's (u = num / (g sqrt(dp)), umax sqrt(dp)), computed
+ * as before: a square root and a division (VSQRT, VDIV on the M4F). */
+MH_INLINE float mh_valve_u(float num, int32_t qn, float g, float g_inv, float dp_pa, int32_t qr)
+{
+    (void)g_inv;
+    return mh_div_gs(num, qn, g, mh_sqrt_pa(dp_pa), Q_PHI, qr);
+}
+MH_INLINE float mh_umax_phi(float umax, int32_t qu, float dp_pa, int32_t qr)
+{
+    return mh_smul(umax, qu, mh_sqrt_pa(dp_pa), Q_PHI, qr);
 }
 
 #endif
