@@ -53,3 +53,13 @@ $(BIN)/test_proto_bits: tests/c/test_proto_bits.c $(PROTO_SRC) $(ALL_HDR) tests/
 test-c: test-proto-bits
 test-proto-bits: $(BIN)/test_proto_bits ## the codec's bit-field helpers against their bitwise definition
 	$(BIN)/test_proto_bits
+
+# the step's cost-saving paths in both real builds (broadcast phase, c Kv e = -c s)
+$(BIN)/test_ctl_perf: tests/c/test_ctl_perf.c $(HOST_SRC) $(CORES_UBSAN) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_ctl_perf.c $(HOST_SRC) $(CORES_UBSAN) -lm -o $@
+
+.PHONY: test-ctl-perf
+test-c: test-ctl-perf
+test-ctl-perf: $(BIN)/test_ctl_perf ## the step's cost-saving paths (broadcast phase, c Kv e = -c s), both builds
+	$(BIN)/test_ctl_perf

@@ -38,6 +38,22 @@ enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
 #define CTL_SHARE_TAU 0
 #endif
 
+/* Fixed build only, where each saves a multi-word product or a library call; on the M4F the
+ * three multiply-adds and the UDIV cost less than the tests:
+ * - CTL_VCONS_FROM_S: c Kv e = -c s from the guarded accumulator of s (one product, not three);
+ * - CTL_BC_PHASE: tick % consensus_divider counted from step to step;
+ * - CTL_ZC3_ONE: without the local observer (zc3 = z3) the second pass's two z3 terms in one
+ *   product. */
+#ifdef MEHAS_NUMERIC_FIXED
+#define CTL_VCONS_FROM_S 1
+#define CTL_BC_PHASE 1
+#define CTL_ZC3_ONE 1
+#else
+#define CTL_VCONS_FROM_S 0
+#define CTL_BC_PHASE 0
+#define CTL_ZC3_ONE 0
+#endif
+
 const char *mehas_numeric_name(void)
 {
 #ifdef MEHAS_NUMERIC_FIXED
@@ -217,6 +233,8 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     c.vmw_l = mh_gain_mul(c.vmw, c.lii);
     c.ckv2_l = mh_gain_mul(c.ckv[2], c.lii);
     c.ckv2_l_neg = mh_gain_neg(c.ckv2_l);
+    c.negc = mh_gain_neg(gain_param(p, MEHAS_PARAM_C));
+    c.zc3m = mh_gain_add(c.vmw_l, c.ckv2_l_neg);
     c.m1 = mh_gain_add(c.n1, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th1)));
     c.m2 = mh_gain_add(c.n2, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th2)));
     c.m3 = mh_gain_add(c.n3, mh_gain_mul(c.ckv2_l, c.th3));
@@ -344,15 +362,21 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     out->e2 = ev2;
     out->e3 = ev3;
     {
-        mh_acc_t s, vc;
-        s = mh_acc_gmul(c->kvneg[0], ev1, Q_X1, Q_V);
+        /* s = -Kv e, and c Kv e = -c s: one product on s at Q_V + Q_ACC_GUARD (the accumulator
+         * itself when it fits int32, fixed build) instead of three on e */
+        mh_acc_t s = mh_acc_gmul(c->kvneg[0], ev1, Q_X1, Q_V);
+        mehas_num_t sg;
         s = mh_acc_gmac(s, c->kvneg[1], ev2, Q_X2, Q_V);
         s = mh_acc_gmac(s, c->kvneg[2], ev3, Q_Z3, Q_V);
-        vc = mh_acc_gmul(c->ckv[0], ev1, Q_X1, Q_V);
-        vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
-        vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
         out->s = mh_acc_out(s, Q_V);
-        out->v_cons = mh_acc_out(vc, Q_V);
+        if (CTL_VCONS_FROM_S && mh_acc_guarded(s, &sg)) {
+            out->v_cons = mh_acc_out(mh_acc_gmul(c->negc, sg, Q_V + Q_ACC_GUARD, Q_V), Q_V);
+        } else { /* |s| beyond the guarded format: the three products */
+            mh_acc_t vc = mh_acc_gmul(c->ckv[0], ev1, Q_X1, Q_V);
+            vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
+            vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
+            out->v_cons = mh_acc_out(vc, Q_V);
+        }
     }
     out->qas = as;
 }
@@ -576,11 +600,15 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             mh_acc_t b = mh_acc_gmul(c->m1, mid.x1, Q_X1, Q_V);
             b = mh_acc_gmac(b, c->m2, mid.x2, Q_X2, Q_V);
             b = mh_acc_gmac(b, c->m3, mid.x3, Q_X3, Q_V);
-            b = mh_acc_gmac(b, c->ckv2_l_neg, z3, Q_Z3, Q_V);
+            if (!CTL_ZC3_ONE || c->observer == OBS_LOCAL) {
+                b = mh_acc_gmac(b, c->ckv2_l_neg, z3, Q_Z3, Q_V);
+                b = mh_acc_gmac(b, c->vmw_l, pt.zc3, Q_Z3, Q_V);
+            } else { /* zc3 = z3: (vmw lii - ckv2 lii) z3, one product */
+                b = mh_acc_gmac(b, c->zc3m, z3, Q_Z3, Q_V);
+            }
             b = mh_acc_gmac(b, c->ckv[0], cs.e1, Q_X1, Q_V);
             b = mh_acc_gmac(b, c->vm1, cs.e2, Q_X2, Q_V);
             b = mh_acc_gmac(b, c->vm2, cs.e3, Q_Z3, Q_V);
-            b = mh_acc_gmac(b, c->vmw_l, pt.zc3, Q_Z3, Q_V);
             b = mh_acc_add(b, dterm, Q_V, Q_V);
             num = mh_acc_out(b, Q_V);
             b = mh_acc_from(num, Q_V, Q_V);
@@ -607,7 +635,19 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     out->dhat_m_s2_q16 = mh_to_raw(dhat, Q_Z3);
     out->v_m_s3_q8 = mh_to_raw(v, Q_V);
     out->limit_flags = flags;
+    /* tick % consensus_divider, counted from the last step's when the ticks follow each other
+     * (no library division on a Cortex-M0+); any other tick sequence takes the division */
+#if CTL_BC_PHASE
+    if (c->started != 0u && tick == c->bc_tick + 1u) {
+        c->bc_phase = (uint16_t)((c->bc_phase + 1u == (uint32_t)c->consensus_divider) ? 0u : c->bc_phase + 1u);
+    } else {
+        c->bc_phase = (uint16_t)(tick % (uint32_t)c->consensus_divider);
+    }
+    c->bc_tick = tick;
+    out->broadcast_due = (uint8_t)(c->bc_phase == 0u);
+#else
     out->broadcast_due = (uint8_t)((tick % (uint32_t)c->consensus_divider) == 0u);
+#endif
 
     c->dhat = dhat;
     c->z3_prev = z3;

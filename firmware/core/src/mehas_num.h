@@ -309,6 +309,17 @@ MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
     (void)qr;
     return mh_sat32(mh_shift64(acc, Q_ACC_GUARD));
 }
+/* The accumulator as a signal in Q (qr + Q_ACC_GUARD), exact, when it fits int32 (returns 1);
+ * else 0 and *x untouched. Q: qr + Q_ACC_GUARD; no rounding, no saturation. */
+MH_INLINE int mh_acc_guarded(mh_acc_t acc, int32_t *x)
+{
+    const int32_t hi = (int32_t)(acc >> 32), lo = (int32_t)(uint32_t)acc; /* modulo 2^32 */
+    if (hi != (lo >> 31)) {
+        return 0;
+    }
+    *x = lo;
+    return 1;
+}
 
 /* Saturation test on a result: true when a value sits on the rail of its format. */
 MH_INLINE int mh_at_rail(int32_t a) { return (a == INT32_MAX) || (a == INT32_MIN); }
@@ -629,6 +640,7 @@ MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
 MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
 MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b) { return a + b; }
 MH_INLINE float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
+MH_INLINE int mh_acc_guarded(mh_acc_t acc, float *x) { *x = acc; return 1; }
 MH_INLINE int mh_at_rail(float a) { (void)a; return 0; }
 
 /* 2^-q and 2^q for q in [0, 126], exact, built from the binary32 exponent field (no loop, no
