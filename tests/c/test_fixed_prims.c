@@ -304,7 +304,8 @@ static void test_sqrt_div(void)
  *   gain stays normalized;
  * - a run-time gain product within 2^-29 relative;
  * - u = num / (g sqrt(dp)) within 1 LSB + 2^-25 relative (the same bound as the division it
- *   replaced plus the inverse root's error), umax sqrt(dp) within 1 LSB + 2^-25 relative. */
+ *   replaced plus the inverse root's error), umax sqrt(dp) within 1 LSB + 2^-25 relative
+ *   (umax over the valve limit's range). */
 static void test_rsqrt_valve(void)
 {
     uint32_t i;
@@ -353,7 +354,8 @@ static void test_rsqrt_valve(void)
         mehas_gain_t g, gi;
         int32_t num = rnd32() >> (rnd() % 31);
         int32_t dp = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u)) >> (rnd() % 31);
-        const int32_t umax = (int32_t)(rnd() % 0x7FFFFFFFu) >> (rnd() % 24);
+        mehas_gain_t ug;
+        const double uv = pow(10.0, -2 + 4 * urand()); /* the valve limit's range, 0.01..100 V */
         CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
         gi = mh_gain_inv(g);
         if (dp < 1) dp = 1;
@@ -362,11 +364,12 @@ static void test_rsqrt_valve(void)
         tol = 1.0 + ldexp(fabs(ref), -25);
         if (fabs(ref) < 2e9 && fabs(got - ref) / tol > worst_u) worst_u = fabs(got - ref) / tol;
         CHECK_MSG(fabs(got - ref) <= tol, "u %d / (%.9g sqrt(%d)): %.17g vs %.17g", num, gval(g), dp, got, ref);
-        ref = sat(ldexp((double)umax, Q_FLOW - Q_U) * sqrt((double)dp) * ldexp(1.0, 0));
-        got = (double)mh_umax_phi(umax, Q_U, dp, Q_FLOW);
+        CHECK(mh_gain_from_f32(mtest_f32(uv), &ug) == MEHAS_OK);
+        ref = sat(ldexp(gval(ug), Q_FLOW) * sqrt((double)dp));
+        got = (double)mh_umax_phi(mh_gain_to_sig(ug, Q_U), ug, Q_U, dp, Q_FLOW);
         tol = 1.0 + ldexp(fabs(ref), -25);
         if (fabs(ref) < 2e9 && fabs(got - ref) / tol > worst_f) worst_f = fabs(got - ref) / tol;
-        CHECK_MSG(fabs(got - ref) <= tol, "umax %d sqrt(%d): %.17g vs %.17g", umax, dp, got, ref);
+        CHECK_MSG(fabs(got - ref) <= tol, "umax %.9g sqrt(%d): %.17g vs %.17g", gval(ug), dp, got, ref);
     }
     CHECK((mh_valve_u(5, Q_V, mh_gain_from_int(0), mh_gain_from_int(1), 100, Q_U) == INT32_MAX));
     CHECK((mh_valve_u(-5, Q_V, mh_gain_neg(mh_gain_from_int(1)), mh_gain_from_int(1), 100, Q_U) == INT32_MIN));

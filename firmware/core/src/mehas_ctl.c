@@ -202,7 +202,8 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     }
     c.ps_pa = mh_gain_to_sig(ps, Q_P);
     c.margin_pa = mh_gain_to_sig(margin, Q_P);
-    c.umax = mh_gain_to_sig(gain_param(p, MEHAS_PARAM_VALVE_LIMIT_V), Q_U);
+    c.umax_g = gain_param(p, MEHAS_PARAM_VALVE_LIMIT_V);
+    c.umax = mh_gain_to_sig(c.umax_g, Q_U);
 
     c.lii = mh_gain_from_int(0);
     for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
@@ -487,7 +488,7 @@ CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt
         dp = c->margin_pa;
     }
     f = mh_gmul(c->inv_th36, num, Q_V, Q_FLOW);
-    fmax = mh_umax_phi(c->umax, Q_U, dp, Q_FLOW); /* umax sqrt(dp) */
+    fmax = mh_umax_phi(c->umax, c->umax_g, Q_U, dp, Q_FLOW); /* umax sqrt(dp) */
     if (mh_lt(fmax, f)) {
         f = fmax;
     } else if (mh_lt(f, mh_neg(fmax))) {
@@ -552,7 +553,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         }
         comp = mh_gmul(c->qd, dhat, Q_Z3, Q_V);
     } else if (c->observer == OBS_LOCAL) {
-        comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V); /* cancels the -th2 d entering z3' */
+        /* th2 dhat cancels the -th2 d entering z3'; the predictive step with every neighbour
+         * active does not use it (kdl dhat there), so it is formed where it is used */
+        comp = mh_zero();
     } else {
         dhat = mh_zero();
         comp = mh_zero();
@@ -573,6 +576,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
 
     /* ---- control ---- */
     if (!predictive) {
+        if (c->observer == OBS_LOCAL) {
+            comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
+        }
         v = v_of(c, &pt, cs.v_cons, comp);
         u = linearize(c, &pt, v, &flags);
     } else {
@@ -620,6 +626,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         } else { /* fewer neighbours in the sums: the unfolded form */
             z3m = z3_of(c, mid.x1, mid.x2, mid.x3);
             mid.zc3 = (c->observer == OBS_LOCAL) ? mh_add(z3m, dhat) : z3m;
+            if (c->observer == OBS_LOCAL) {
+                comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
+            }
             v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
             u = linearize(c, &mid, v, &flags);
         }

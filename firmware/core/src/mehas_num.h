@@ -527,16 +527,32 @@ MH_INLINE_BIG mehas_gain_t mh_rsqrt_gain(int32_t p_pa)
 {
     mehas_gain_t g;
     const uint32_t x = (p_pa > 0) ? (uint32_t)p_pa : 1u;
-    const int32_t k2 = mh_clz32(x) & ~1;   /* even: 2k, 0..30 */
-    const uint32_t mx = x << k2;           /* t in Q32: [2^30, 2^32) */
+    int32_t k2 = 0;                        /* the even part of clz(x): 2k, 0..30 */
+    uint32_t mx = x;                       /* becomes t in Q32: [2^30, 2^32) */
+    if (mx < 0x10000u) {                   /* inline: no __clzsi2 call on ARMv6-M */
+        mx <<= 16;
+        k2 += 16;
+    }
+    if (mx < 0x1000000u) {
+        mx <<= 8;
+        k2 += 8;
+    }
+    if (mx < 0x10000000u) {
+        mx <<= 4;
+        k2 += 4;
+    }
+    if (mx < 0x40000000u) {
+        mx <<= 2;
+        k2 += 2;
+    }
     const uint32_t y0 = mh_rsqrt_seed[(mx >> 24) - 64u]; /* Q15, < 2^16 */
+    uint32_t c, a, y1, y2;
     /* first step: y0^2 < 2^32 (Q30); t y0^2 ~ 1 (Q30); c = 3 - t y0^2 ~ 2 (Q30) */
-    uint32_t c = 0xC0000000u - mh_umulhi(mx, y0 * y0);
+    c = 0xC0000000u - mh_umulhi(mx, y0 * y0);
     /* y1 = y0 c / 2 in Q30 (= y0 c 2^-16): y1 <= r <= 2, so y1 < 2^31 */
-    const uint32_t y1 = y0 * (c >> 16) + ((y0 * (c & 0xFFFFu)) >> 16);
+    y1 = y0 * (c >> 16) + ((y0 * (c & 0xFFFFu)) >> 16);
     /* second step on words: y1^2 in Q29 (<= 2^31), t y1^2 ~ 1 (Q29), c = 3 - t y1^2 (Q29, < 3 2^29) */
-    const uint32_t a = mh_umulhi(y1 << 1, y1);
-    uint32_t y2;
+    a = mh_umulhi(y1 << 1, y1);
     c = 0x60000000u - mh_umulhi(mx, a);
     y2 = mh_umulhi(y1 << 1, c << 1); /* y1 c / 2 in Q30: (2^30, 2^31] */
     g.m = (int32_t)(y2 >> 1);        /* r in Q29 */
@@ -590,12 +606,15 @@ MH_INLINE_BIG int32_t mh_valve_u(int32_t num, int32_t qn, mehas_gain_t g, mehas_
     return mh_gmul(mh_gain_mul_rt(g_inv, mh_rsqrt_gain(dp_pa)), num, qn, qr);
 }
 
-/* umax sqrt(dp): umax in Q qu, dp >= 1 [Pa] in Q_P -> Q qr, as umax (dp / sqrt(dp)), the inverse
- * square root above. Rounds; saturates. */
-MH_INLINE_BIG int32_t mh_umax_phi(int32_t umax, int32_t qu, int32_t dp_pa, int32_t qr)
+/* umax sqrt(dp): umax [V] as a gain (umax_g; the signal umax in Q qu is the float build's),
+ * dp >= 1 [Pa] in Q_P -> Q qr, as (umax / sqrt(dp)) dp: the inverse square root above, one
+ * run-time gain product and one product with dp. Relative error below 2^-26 before the final
+ * rounding; rounds, saturates. */
+MH_INLINE_BIG int32_t mh_umax_phi(int32_t umax, mehas_gain_t umax_g, int32_t qu, int32_t dp_pa, int32_t qr)
 {
-    const int32_t phi = mh_gmul(mh_rsqrt_gain(dp_pa), dp_pa, Q_P, Q_PHI);
-    return mh_smul(umax, qu, phi, Q_PHI, qr);
+    (void)umax;
+    (void)qu;
+    return mh_gmul(mh_gain_mul_rt(umax_g, mh_rsqrt_gain(dp_pa)), dp_pa, Q_P, qr);
 }
 
 #else /* float32 build */
@@ -691,8 +710,9 @@ MH_INLINE float mh_valve_u(float num, int32_t qn, float g, float g_inv, float dp
     (void)g_inv;
     return mh_div_gs(num, qn, g, mh_sqrt_pa(dp_pa), Q_PHI, qr);
 }
-MH_INLINE float mh_umax_phi(float umax, int32_t qu, float dp_pa, int32_t qr)
+MH_INLINE float mh_umax_phi(float umax, float umax_g, int32_t qu, float dp_pa, int32_t qr)
 {
+    (void)umax_g;
     return mh_smul(umax, qu, mh_sqrt_pa(dp_pa), Q_PHI, qr);
 }
 

@@ -205,7 +205,7 @@ typedef struct {
     mehas_gain_t vmw_l, ckv2_l;          /* vmw lii, ckv2 lii: all neighbours active */
     mehas_gain_t ckv2_l_neg, m1, m2, m3; /* -ckv2 lii; n1 - ckv2 lii th1, n2 - ckv2 lii th2, n3 + ckv2 lii th3 */
     mehas_gain_t omdt, qtl_neg;          /* paper observer: 1 - Md T, -q T lii */
-    mehas_gain_t negc, zc3m;             /* -c (c Kv e = -c s); vmw lii - ckv2 lii (zc3 = z3: no local obs.) */
+    mehas_gain_t negc, zc3m, umax_g;     /* -c (c Kv e = -c s); vmw lii - ckv2 lii (zc3 = z3); umax [V] */
     uint32_t bc_tick; uint16_t bc_phase; /* the last step's tick and tick % consensus_divider */
     mehas_gain_t qtw[MEHAS_MAX_NEIGHBOURS]; /* q T a_ij, in the order of nbr[] */
     /* run-time state */
