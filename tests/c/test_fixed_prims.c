@@ -86,6 +86,18 @@ static void test_signal_ops(void)
     CHECK(mh_smul(INT32_MIN, 0, INT32_MAX, 0, 0) == INT32_MIN);
     CHECK(mh_conv(INT32_MIN, 0, 31) == INT32_MIN);
     CHECK(mh_half(-3) == -1); /* round half up: -1.5 -> -1 */
+    {
+        /* a / 2 rounded half up, against the int64 rounding shift: the rails and random values */
+        const int32_t hv[] = {INT32_MAX, INT32_MIN, INT32_MAX - 1, INT32_MIN + 1, 0, 1, -1, 2, -2, 3};
+        int j, bad = 0;
+        uint32_t h = 0x2545F491u; /* its own generator: the shared one's sequence stays as it was */
+        for (j = 0; j < 10; j++) bad += mh_half(hv[j]) != (int32_t)mh_shift64((int64_t)hv[j], 1);
+        for (j = 0; j < 1000000; j++) {
+            const int32_t a = (int32_t)(h = h * 1664525u + 1013904223u);
+            bad += mh_half(a) != (int32_t)mh_shift64((int64_t)a, 1);
+        }
+        CHECK_MSG(bad == 0, "mh_half differs from the rounding shift in %d cases", bad);
+    }
 }
 
 /* The earlier 64-bit implementations of the square root and the division, kept here as
@@ -261,7 +273,7 @@ static void test_gmul_acc(void)
         acc = mh_acc_add(acc, x >> 4, qx, qr);
         ref = sat(gval(g) * ldexp((double)x, qr - qx) + ldexp((double)(x >> 4), qr - qx));
         got = (double)mh_acc_out(acc, qr);
-        CHECK_MSG(fabs(got - ref) <= 0.51 + 1e-9 * fabs(ref), "acc: %.17g vs %.17g", got, ref);
+        CHECK_MSG(fabs(got - ref) <= 0.51 + 1e-9 * fabs(ref), "acc: %.17g vs %.17g (g %.9g m %d e %d, x %d, qx %d, qr %d)", got, ref, gval(g), g.m, g.e, x, qx, qr);
     }
 }
 
@@ -377,6 +389,46 @@ static void test_rsqrt_valve(void)
            "umax sqrt %.3g of the bound (1 LSB + 2^-25 relative)\n", worst_r, ldexp(1.0, -27), worst_u, worst_f);
 }
 
+/* The accumulator's word-level output and clamp test (mh_acc_out, mh_in_clamp) against the
+ * int64 expressions they replace: the clamp rails, the int32 rails after rounding, the rounding
+ * ties, and random accumulators of every magnitude. */
+static void test_acc_out_words(void)
+{
+    const int64_t lim = (int64_t)1 << 62;
+    const int64_t e[] = {0, 1, -1, 127, 128, -128, -129, lim, -lim, lim - 1, -lim + 1,
+                         ((int64_t)INT32_MAX << 8), ((int64_t)INT32_MAX << 8) + 127, ((int64_t)INT32_MAX << 8) + 128,
+                         (int64_t)INT32_MIN * 256, (int64_t)INT32_MIN * 256 - 128, (int64_t)INT32_MIN * 256 - 129,
+                         (int64_t)1 << 32, -((int64_t)1 << 32), ((int64_t)1 << 40) + 128};
+    uint32_t i, bad = 0u;
+    int32_t d;
+    for (i = 0; i < sizeof e / sizeof e[0]; i++) {
+        for (d = -2; d <= 2; d++) {
+            const int64_t a = e[i] + d;
+            if (a > lim || a < -lim) continue;
+            bad += (mh_acc_out(a, 0) != mh_sat32(mh_shift64(a, Q_ACC_GUARD))) ? 1u : 0u;
+        }
+    }
+    for (i = 0; i < 1000000u; i++) {
+        const int64_t a = mh_clamp62((int64_t)rnd() >> (rnd() % 63));
+        bad += (mh_acc_out(a, 0) != mh_sat32(mh_shift64(a, Q_ACC_GUARD))) ? 1u : 0u;
+    }
+    CHECK_MSG(bad == 0u, "mh_acc_out differs from the int64 expression in %u cases", bad);
+    bad = 0u;
+    for (i = 0; i < 4096u; i++) { /* around every boundary: 0, +-2^30, +-2^31 */
+        const int32_t c[] = {0, 0x40000000, -0x40000000, INT32_MAX, INT32_MIN};
+        uint32_t j;
+        for (j = 0; j < 5u; j++) {
+            const int32_t h = (int32_t)((uint32_t)c[j] + i - 2048u);
+            bad += (mh_in_clamp(h) != ((uint32_t)h + 0x40000000u < 0x80000000u)) ? 1u : 0u;
+        }
+    }
+    for (i = 0; i < 1000000u; i++) {
+        const int32_t h = rnd32();
+        bad += (mh_in_clamp(h) != ((uint32_t)h + 0x40000000u < 0x80000000u)) ? 1u : 0u;
+    }
+    CHECK_MSG(bad == 0u, "mh_in_clamp differs in %u cases", bad);
+}
+
 int main(void)
 {
     test_gains();
@@ -386,5 +438,6 @@ int main(void)
     test_word_helpers();
     test_sqrt_div_exact();
     test_rsqrt_valve();
+    test_acc_out_words();
     return MTEST_SUMMARY("test_fixed_prims");
 }

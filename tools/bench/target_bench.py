@@ -503,7 +503,8 @@ def main() -> int:
                 r["cases"][name] = c
                 if t.prof is not None:
                     tot = sum(t.prof.values())
-                    print(f"profile {key} {name}: " + ", ".join(f"{f} {100 * v / tot:.0f}%" for f, v in
+                    print(f"profile {key} {name} (instructions per step, mean): " + ", ".join(
+                          f"{f} {v / b['steps']:.0f} ({100 * v / tot:.0f}%)" for f, v in
                           sorted(t.prof.items(), key=lambda kv: -kv[1])[:12]))
                 if name == "nbr2_local":
                     t2 = Target(elf, core, profile=args.profile)

@@ -159,6 +159,13 @@ MH_INLINE int64_t mh_clamp62(int64_t v)
     return (v > lim) ? lim : ((v < -lim) ? -lim : v);
 }
 
+/* -2^30 <= hi < 2^30 (an int64 with high word hi is inside the +-2^62 clamp but for +2^62
+ * itself): bits 31 and 30 of hi are equal. Two instructions on ARMv6-M, no constants. */
+MH_INLINE int mh_in_clamp(int32_t hi)
+{
+    return ((((uint32_t)hi ^ ((uint32_t)hi << 1)) & 0x80000000u) == 0u);
+}
+
 /* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
  * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
  * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
@@ -175,7 +182,7 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         tlo = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
         alo = (uint32_t)acc + tlo;                      /* modulo 2^32 */
         ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((alo < tlo) ? 1 : 0); /* |.| <= 2^30 + 2^29 + 1 */
-        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) { /* -2^62 <= sum < 2^62: inside the clamp */
+        if (mh_in_clamp(ahi)) { /* -2^62 <= sum < 2^62: inside the clamp */
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
@@ -227,7 +234,7 @@ MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
 }
 MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
 /* a / 2 (same Q), rounded. */
-MH_INLINE int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
+MH_INLINE int32_t mh_half(int32_t a) { return (a >> 1) + (a & 1); } /* floor((a + 1) / 2): no overflow */
 
 /* Re-scale Q qa -> Q qr; saturates. */
 MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
@@ -277,7 +284,7 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
         /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
         const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
         const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
-        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) {
+        if (mh_in_clamp(ahi)) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
@@ -304,10 +311,21 @@ MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b)
     }
     return a + b;
 }
+/* round(acc 2^-Q_ACC_GUARD) saturated to int32: the same value as
+ * mh_sat32(mh_shift64(acc, Q_ACC_GUARD)) for |acc| <= 2^62, on 32-bit words (the rounded
+ * int64's high word is hi >> Q_ACC_GUARD; it fits int32 when that is the low word's sign).
+ * Q: qr (from qr + Q_ACC_GUARD); saturates. */
+typedef char mehas_acc_guard_check_[(Q_ACC_GUARD > 0 && Q_ACC_GUARD < 32) ? 1 : -1];
 MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
+    const uint32_t lo = (uint32_t)acc, l2 = lo + ((uint32_t)1u << (Q_ACC_GUARD - 1));
+    const int32_t hi = (int32_t)(acc >> 32) + ((l2 < lo) ? 1 : 0); /* |hi| <= 2^30 + 1 */
+    const uint32_t r = (l2 >> Q_ACC_GUARD) | ((uint32_t)hi << (32 - Q_ACC_GUARD));
     (void)qr;
-    return mh_sat32(mh_shift64(acc, Q_ACC_GUARD));
+    if ((hi >> Q_ACC_GUARD) == ((int32_t)r >> 31)) {
+        return (int32_t)r;
+    }
+    return (hi < 0) ? INT32_MIN : INT32_MAX;
 }
 /* The accumulator as a signal in Q (qr + Q_ACC_GUARD), exact, when it fits int32 (returns 1);
  * else 0 and *x untouched. Q: qr + Q_ACC_GUARD; no rounding, no saturation. */
