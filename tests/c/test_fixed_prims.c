@@ -429,6 +429,27 @@ static void test_acc_out_words(void)
     CHECK_MSG(bad == 0u, "mh_in_clamp differs in %u cases", bad);
 }
 
+/* The short-factor product (the extrapolation horizon's) equals mh_smul, the int64 product
+ * rounded and saturated: every short a (|a| < 2^15), each with random b and the rails of b, at
+ * the shifts the consensus uses and a few others. */
+static void test_smul16(void)
+{
+    const int32_t q[][3] = {{Q_TAU, Q_X2, Q_X1}, {Q_TAU, Q_Z3, Q_X1}, {Q_TAU, Q_Z3, Q_X2}, {0, 0, 0}, {31, 31, 31}, {5, 0, 1}};
+    const int32_t be[] = {INT32_MAX, INT32_MIN, 0, 1, -1, 65535, -65536};
+    int32_t a;
+    uint32_t j, bad = 0u, n = 0u;
+    for (a = -32767; a <= 32767; a++) {
+        CHECK(mh_fits16(a));
+        for (j = 0; j < 6u; j++) {
+            const int32_t b = (j == 0u) ? be[(uint32_t)(a + 32767) % 7u] : rnd32() >> (rnd() % 24);
+            bad += (mh_smul16(a, q[j][0], b, q[j][1], q[j][2]) != mh_smul(a, q[j][0], b, q[j][1], q[j][2])) ? 1u : 0u;
+            n++;
+        }
+    }
+    CHECK(!mh_fits16(32768) && !mh_fits16(-32768) && !mh_fits16(INT32_MIN));
+    CHECK_MSG(bad == 0u, "mh_smul16 differs from mh_smul in %u of %u cases", bad, n);
+}
+
 int main(void)
 {
     test_gains();
@@ -439,5 +460,6 @@ int main(void)
     test_sqrt_div_exact();
     test_rsqrt_valve();
     test_acc_out_words();
+    test_smul16();
     return MTEST_SUMMARY("test_fixed_prims");
 }

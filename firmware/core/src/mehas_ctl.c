@@ -336,8 +336,13 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
                 tau_age = age;
                 have_tau = 1;
             }
-            z1 = mh_add(z1, mh_add(mh_smul(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
-            z2 = mh_add(z2, mh_smul(tau, Q_TAU, z3, Q_Z3, Q_X2));
+            if (mh_fits16(tau) && mh_fits16(tau2h)) { /* a horizon below 2 ms (Q_TAU): short products */
+                z1 = mh_add(z1, mh_add(mh_smul16(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul16(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
+                z2 = mh_add(z2, mh_smul16(tau, Q_TAU, z3, Q_Z3, Q_X2));
+            } else {
+                z1 = mh_add(z1, mh_add(mh_smul(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
+                z2 = mh_add(z2, mh_smul(tau, Q_TAU, z3, Q_Z3, Q_X2));
+            }
         }
         e1 = mh_acc_gmac(e1, n->weight, mh_sub(pt->x1, z1), Q_X1, Q_X1);
         e2 = mh_acc_gmac(e2, n->weight, mh_sub(pt->x2, z2), Q_X2, Q_X2);

@@ -193,22 +193,61 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
 /* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
  * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
  * saturates. */
+/* round((hi 2^32 + lo) 2^-sh) saturated to int32, 0 < sh < 32, |hi| < 2^30 (a product of a
+ * gain mantissa or a 16-bit value with an int32, or two int32 below 2^31 in magnitude but for
+ * INT32_MIN^2, whose hi = 2^30 has lo = 0 and no carry). Q: any; saturates. */
+MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
+{
+    int32_t rh;
+    uint32_t rl;
+    const uint32_t l2 = lo + ((uint32_t)1u << (sh - 1));
+    hi += (l2 < lo) ? 1 : 0;
+    rl = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+    rh = hi >> sh;
+    if (rh == ((int32_t)rl >> 31)) { /* the result fits int32 */
+        return (int32_t)rl;
+    }
+    return (rh < 0) ? INT32_MIN : INT32_MAX;
+}
+
 MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
-        int32_t hi, rh;
-        uint32_t lo, l2, rl;
+        int32_t hi;
+        uint32_t lo;
         mh_mul_words(m, x, &hi, &lo);
-        l2 = lo + ((uint32_t)1u << (sh - 1));
-        hi += (l2 < lo) ? 1 : 0;
-        rl = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
-        rh = hi >> sh;
-        if (rh == ((int32_t)rl >> 31)) { /* the result fits int32 */
-            return (int32_t)rl;
-        }
-        return (rh < 0) ? INT32_MIN : INT32_MAX;
+        return mh_round_words(hi, lo, sh);
     }
     return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
+}
+
+/* a * b exactly as two words for |a| < 2^15 (a short factor, e.g. an extrapolation horizon):
+ * two 16 x 16 products instead of four (b's high half signed, its low half unsigned; every
+ * partial sum fits int32). Q: any; exact. */
+MH_INLINE void mh_mul_words16(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
+{
+    const int32_t bh = b >> 16, bl = (int32_t)((uint32_t)b & 0xFFFFu);
+    const int32_t t = a * bl;              /* |t| < 2^31 */
+    const int32_t u = a * bh + (t >> 16);  /* |u| <= 2^30 + 2^15 */
+    *hi = u >> 16;
+    *lo = ((uint32_t)u << 16) | ((uint32_t)t & 0xFFFFu);
+}
+
+/* 1 when a is a short factor for mh_smul16 (|a| < 2^15). */
+MH_INLINE int mh_fits16(int32_t a) { return (a >= -32767) && (a <= 32767); }
+
+/* Signal * signal as mh_smul (the same value: round, saturate) for a short first factor,
+ * mh_fits16(a). Q: qa + qb -> qr; saturates. */
+MH_INLINE int32_t mh_smul16(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
+{
+    const int32_t sh = qa + qb - qr;
+    if (sh > 0 && sh < 32) {
+        int32_t hi;
+        uint32_t lo;
+        mh_mul_words16(a, b, &hi, &lo);
+        return mh_round_words(hi, lo, sh);
+    }
+    return mh_sat32(mh_shift64(mh_mul64(a, b), sh));
 }
 
 /* a + b, a - b, -a: same Q in and out; saturate. */
@@ -657,6 +696,12 @@ MH_INLINE float mh_gmul(float g, float x, int32_t qx, int32_t qr)
     return g * x;
 }
 MH_INLINE float mh_imul(float x, int32_t n) { return x * (float)n; }
+MH_INLINE int mh_fits16(float a) { (void)a; return 1; }
+MH_INLINE float mh_smul16(float a, int32_t qa, float b, int32_t qb, int32_t qr)
+{
+    (void)qa; (void)qb; (void)qr;
+    return a * b;
+}
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0.0f; }
 MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
 {
