@@ -190,9 +190,6 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
     return mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh));
 }
 
-/* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
- * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
- * saturates. */
 /* round((hi 2^32 + lo) 2^-sh) saturated to int32, 0 < sh < 32, |hi| < 2^30 (a product of a
  * gain mantissa or a 16-bit value with an int32, or two int32 below 2^31 in magnitude but for
  * INT32_MIN^2, whose hi = 2^30 has lo = 0 and no carry). Q: any; saturates. */
@@ -210,6 +207,9 @@ MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
     return (rh < 0) ? INT32_MIN : INT32_MAX;
 }
 
+/* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
+ * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
+ * saturates. */
 MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
