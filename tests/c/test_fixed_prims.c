@@ -312,8 +312,8 @@ static void test_sqrt_div(void)
 /* The inverse square root and the products the valve command is formed from
  * (mh_rsqrt_gain, mh_umulhi, mh_gain_mul_rt, mh_valve_u, mh_umax_phi), against double:
  * - mh_umulhi exact (the 64-bit product's high word), edges and random;
- * - 1/sqrt(p) relative error < 2^-27 for every p < 2^20 and every 61st p up to 2^31 - 1, and the
- *   gain stays normalized;
+ * - 1/sqrt(p) relative error < 2^-27 for every p < 2^20, every 61st p up to 2^31 - 1 and
+ *   every power of two +-2, and the gain stays normalized;
  * - a run-time gain product within 2^-29 relative;
  * - u = num / (g sqrt(dp)) within 1 LSB + 2^-25 relative (the same bound as the division it
  *   replaced plus the inverse root's error), umax sqrt(dp) within 1 LSB + 2^-25 relative
@@ -341,6 +341,19 @@ static void test_rsqrt_valve(void)
         if (err > worst_r) worst_r = err;
         if (g.m < (1 << 29) || g.m >= (1 << 30)) bad_norm++;
         if (i > 0x7FFFFFFFu - 61u) break;
+    }
+    for (i = 0; i < 31u; i++) { /* every power of two and its neighbours: the seed table's ends */
+        int32_t d;
+        for (d = -2; d <= 2; d++) {
+            const int64_t pv = ((int64_t)1 << i) + d;
+            mehas_gain_t g;
+            double err;
+            if (pv < 1 || pv > INT32_MAX) continue;
+            g = mh_rsqrt_gain((int32_t)pv);
+            err = fabs(gval(g) * sqrt((double)pv) - 1.0);
+            if (err > worst_r) worst_r = err;
+            if (g.m < (1 << 29) || g.m >= (1 << 30)) bad_norm++;
+        }
     }
     {
         const mehas_gain_t g = mh_rsqrt_gain(INT32_MAX);

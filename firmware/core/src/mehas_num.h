@@ -603,15 +603,19 @@ MH_INLINE_BIG mehas_gain_t mh_rsqrt_gain(int32_t p_pa)
         k2 += 2;
     }
     const uint32_t y0 = mh_rsqrt_seed[(mx >> 24) - 64u]; /* Q15, < 2^16 */
-    uint32_t c, a, y1, y2;
-    /* first step: y0^2 < 2^32 (Q30); t y0^2 ~ 1 (Q30); c = 3 - t y0^2 ~ 2 (Q30) */
-    c = 0xC0000000u - mh_umulhi(mx, y0 * y0);
-    /* y1 = y0 c / 2 in Q30 (= y0 c 2^-16): y1 <= r <= 2, so y1 < 2^31 */
+    uint32_t c, y1, y2;
+    int32_t e;
+    /* first step on 16-bit halves: y0^2 < 2^32 (Q30), t y0^2 ~ 1 from t's and y0^2's top
+     * halves (Q30, relative error < 2^-15), c = 3 - t y0^2 ~ 2 (Q30) */
+    c = 0xC0000000u - (mx >> 16) * ((y0 * y0) >> 16);
+    /* y1 = y0 c / 2 in Q30 (= y0 c 2^-16): y1 <= r <= 2, so y1 < 2^31; relative error below
+     * 1.5 (2^-8)^2 + 2^-15 < 2^-14.3 */
     y1 = y0 * (c >> 16) + ((y0 * (c & 0xFFFFu)) >> 16);
-    /* second step on words: y1^2 in Q29 (<= 2^31), t y1^2 ~ 1 (Q29), c = 3 - t y1^2 (Q29, < 3 2^29) */
-    a = mh_umulhi(y1 << 1, y1);
-    c = 0x60000000u - mh_umulhi(mx, a);
-    y2 = mh_umulhi(y1 << 1, c << 1); /* y1 c / 2 in Q30: (2^30, 2^31] */
+    /* second step as a correction, y2 = y1 + y1 e / 2, e = 1 - t y1^2 (Q29 on 32-bit words):
+     * e ~ 2 eps1 is below 2^-13.3, so |e| < 2^15.7 in Q29 and y1 e needs only y1's top 15 bits
+     * (one 16 x 16 product, |(y1 >> 16) e| < 2^31) */
+    e = (int32_t)(0x20000000u - mh_umulhi(mx, mh_umulhi(y1 << 1, y1)));
+    y2 = y1 + (uint32_t)(((int32_t)(y1 >> 16) * e) >> 14); /* y1 e / 2 in Q30 = (y1 >> 16) e 2^16 / 2^30 */
     g.m = (int32_t)(y2 >> 1);        /* r in Q29 */
     g.e = 45 - (k2 >> 1);            /* 29 + 16 - k */
     if (g.m >= 0x40000000) {         /* r = 2 exactly: keep the mantissa below 2^30 */
