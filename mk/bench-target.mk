@@ -43,3 +43,23 @@ bench-target: bench-target-images venv ## count the step and node-loop instructi
 test: test-bench-target
 test-bench-target: bench-target-images venv ## instruction counts of the step within 10 % of tools/bench/target_baseline.json
 	@$(PY) tools/bench/target_bench.py --out $(BENCH_TGT)/target-check.json --check tools/bench/target_baseline.json
+
+# the codec's bit-field helpers against their bitwise definition (every start and length)
+$(BIN)/test_proto_bits: tests/c/test_proto_bits.c $(PROTO_SRC) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_proto_bits.c -o $@
+
+.PHONY: test-proto-bits
+test-c: test-proto-bits
+test-proto-bits: $(BIN)/test_proto_bits ## the codec's bit-field helpers against their bitwise definition
+	$(BIN)/test_proto_bits
+
+# the step's cost-saving paths in both real builds (broadcast phase, c Kv e = -c s)
+$(BIN)/test_ctl_perf: tests/c/test_ctl_perf.c $(HOST_SRC) $(CORES_UBSAN) $(ALL_HDR) tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_ctl_perf.c $(HOST_SRC) $(CORES_UBSAN) -lm -o $@
+
+.PHONY: test-ctl-perf
+test-c: test-ctl-perf
+test-ctl-perf: $(BIN)/test_ctl_perf ## the step's cost-saving paths (broadcast phase, c Kv e = -c s), both builds
+	$(BIN)/test_ctl_perf

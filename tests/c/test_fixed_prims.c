@@ -86,6 +86,18 @@ static void test_signal_ops(void)
     CHECK(mh_smul(INT32_MIN, 0, INT32_MAX, 0, 0) == INT32_MIN);
     CHECK(mh_conv(INT32_MIN, 0, 31) == INT32_MIN);
     CHECK(mh_half(-3) == -1); /* round half up: -1.5 -> -1 */
+    {
+        /* a / 2 rounded half up, against the int64 rounding shift: the rails and random values */
+        const int32_t hv[] = {INT32_MAX, INT32_MIN, INT32_MAX - 1, INT32_MIN + 1, 0, 1, -1, 2, -2, 3};
+        int j, bad = 0;
+        uint32_t h = 0x2545F491u; /* its own generator: the shared one's sequence stays as it was */
+        for (j = 0; j < 10; j++) bad += mh_half(hv[j]) != (int32_t)mh_shift64((int64_t)hv[j], 1);
+        for (j = 0; j < 1000000; j++) {
+            const int32_t a = (int32_t)(h = h * 1664525u + 1013904223u);
+            bad += mh_half(a) != (int32_t)mh_shift64((int64_t)a, 1);
+        }
+        CHECK_MSG(bad == 0, "mh_half differs from the rounding shift in %d cases", bad);
+    }
 }
 
 /* The earlier 64-bit implementations of the square root and the division, kept here as
@@ -261,7 +273,7 @@ static void test_gmul_acc(void)
         acc = mh_acc_add(acc, x >> 4, qx, qr);
         ref = sat(gval(g) * ldexp((double)x, qr - qx) + ldexp((double)(x >> 4), qr - qx));
         got = (double)mh_acc_out(acc, qr);
-        CHECK_MSG(fabs(got - ref) <= 0.51 + 1e-9 * fabs(ref), "acc: %.17g vs %.17g", got, ref);
+        CHECK_MSG(fabs(got - ref) <= 0.51 + 1e-9 * fabs(ref), "acc: %.17g vs %.17g (g %.9g m %d e %d, x %d, qx %d, qr %d)", got, ref, gval(g), g.m, g.e, x, qx, qr);
     }
 }
 
@@ -297,6 +309,160 @@ static void test_sqrt_div(void)
     printf("test_fixed_prims: division worst error %.3g LSB (bound 1 LSB + 2e-9 relative)\n", worst_div);
 }
 
+/* The inverse square root and the products the valve command is formed from
+ * (mh_rsqrt_gain, mh_umulhi, mh_gain_mul_rt, mh_valve_u, mh_umax_phi), against double:
+ * - mh_umulhi exact (the 64-bit product's high word), edges and random;
+ * - 1/sqrt(p) relative error < 2^-27 for every p < 2^20, every 61st p up to 2^31 - 1 and
+ *   every power of two +-2, and the gain stays normalized;
+ * - a run-time gain product within 2^-29 relative;
+ * - u = num / (g sqrt(dp)) within 1 LSB + 2^-25 relative (the same bound as the division it
+ *   replaced plus the inverse root's error), umax sqrt(dp) within 1 LSB + 2^-25 relative
+ *   (umax over the valve limit's range). */
+static void test_rsqrt_valve(void)
+{
+    uint32_t i;
+    double worst_r = 0, worst_u = 0, worst_f = 0;
+    int bad_norm = 0;
+    const uint32_t ue[] = {0u, 1u, 0xFFFFu, 0x10000u, 0x7FFFFFFFu, 0x80000000u, 0xFFFFFFFFu};
+    for (i = 0; i < 49u; i++) {
+        const uint32_t a = ue[i / 7u], b = ue[i % 7u];
+        CHECK(mh_umulhi(a, b) == (uint32_t)(((uint64_t)a * b) >> 32));
+    }
+    for (i = 0; i < 200000u; i++) {
+        const uint32_t a = (uint32_t)(rnd() >> 32), b = (uint32_t)rnd();
+        if (mh_umulhi(a, b) != (uint32_t)(((uint64_t)a * b) >> 32)) {
+            CHECK_MSG(0, "umulhi(%u, %u)", a, b);
+            break;
+        }
+    }
+    for (i = 1u; i != 0u && i <= 0x7FFFFFFFu; i = (i < (1u << 20)) ? i + 1u : i + 61u) {
+        const mehas_gain_t g = mh_rsqrt_gain((int32_t)i);
+        const double err = fabs(gval(g) * sqrt((double)i) - 1.0);
+        if (err > worst_r) worst_r = err;
+        if (g.m < (1 << 29) || g.m >= (1 << 30)) bad_norm++;
+        if (i > 0x7FFFFFFFu - 61u) break;
+    }
+    for (i = 0; i < 31u; i++) { /* every power of two and its neighbours: the seed table's ends */
+        int32_t d;
+        for (d = -2; d <= 2; d++) {
+            const int64_t pv = ((int64_t)1 << i) + d;
+            mehas_gain_t g;
+            double err;
+            if (pv < 1 || pv > INT32_MAX) continue;
+            g = mh_rsqrt_gain((int32_t)pv);
+            err = fabs(gval(g) * sqrt((double)pv) - 1.0);
+            if (err > worst_r) worst_r = err;
+            if (g.m < (1 << 29) || g.m >= (1 << 30)) bad_norm++;
+        }
+    }
+    {
+        const mehas_gain_t g = mh_rsqrt_gain(INT32_MAX);
+        const double err = fabs(gval(g) * sqrt(2147483647.0) - 1.0);
+        if (err > worst_r) worst_r = err;
+    }
+    CHECK_MSG(worst_r < ldexp(1.0, -27), "1/sqrt relative error %.3g", worst_r);
+    CHECK(bad_norm == 0);
+    for (i = 0; i < 200000u; i++) {
+        mehas_gain_t a, b, p;
+        double ref;
+        CHECK(mh_gain_from_f32(mtest_f32((rnd() & 1 ? -1 : 1) * pow(10.0, -6 + 12 * urand())), &a) == MEHAS_OK);
+        CHECK(mh_gain_from_f32(mtest_f32(pow(10.0, -6 + 12 * urand())), &b) == MEHAS_OK);
+        p = mh_gain_mul_rt(a, b);
+        ref = gval(a) * gval(b);
+        if (!(fabs(gval(p) - ref) <= ldexp(fabs(ref), -29)) || (p.m > -(1 << 29) && p.m < (1 << 29))) {
+            CHECK_MSG(0, "gain product %.17g * %.17g = %.17g", gval(a), gval(b), gval(p));
+            break;
+        }
+    }
+    for (i = 0; i < 300000u; i++) {
+        double gv = pow(10.0, -3 + 8 * urand()), ref, got, tol;
+        mehas_gain_t g, gi;
+        int32_t num = rnd32() >> (rnd() % 31);
+        int32_t dp = (int32_t)(1u + (uint32_t)(rnd() % 2147483646u)) >> (rnd() % 31);
+        mehas_gain_t ug;
+        const double uv = pow(10.0, -2 + 4 * urand()); /* the valve limit's range, 0.01..100 V */
+        CHECK(mh_gain_from_f32(mtest_f32(gv), &g) == MEHAS_OK);
+        gi = mh_gain_inv(g);
+        if (dp < 1) dp = 1;
+        ref = sat(ldexp((double)num, Q_U - Q_V) / (gval(g) * sqrt((double)dp)));
+        got = (double)mh_valve_u(num, Q_V, g, gi, dp, Q_U);
+        tol = 1.0 + ldexp(fabs(ref), -25);
+        if (fabs(ref) < 2e9 && fabs(got - ref) / tol > worst_u) worst_u = fabs(got - ref) / tol;
+        CHECK_MSG(fabs(got - ref) <= tol, "u %d / (%.9g sqrt(%d)): %.17g vs %.17g", num, gval(g), dp, got, ref);
+        CHECK(mh_gain_from_f32(mtest_f32(uv), &ug) == MEHAS_OK);
+        ref = sat(ldexp(gval(ug), Q_FLOW) * sqrt((double)dp));
+        got = (double)mh_umax_phi(mh_gain_to_sig(ug, Q_U), ug, Q_U, dp, Q_FLOW);
+        tol = 1.0 + ldexp(fabs(ref), -25);
+        if (fabs(ref) < 2e9 && fabs(got - ref) / tol > worst_f) worst_f = fabs(got - ref) / tol;
+        CHECK_MSG(fabs(got - ref) <= tol, "umax %.9g sqrt(%d): %.17g vs %.17g", gval(ug), dp, got, ref);
+    }
+    CHECK((mh_valve_u(5, Q_V, mh_gain_from_int(0), mh_gain_from_int(1), 100, Q_U) == INT32_MAX));
+    CHECK((mh_valve_u(-5, Q_V, mh_gain_neg(mh_gain_from_int(1)), mh_gain_from_int(1), 100, Q_U) == INT32_MIN));
+    printf("test_fixed_prims: 1/sqrt worst relative error %.3g (bound 2^-27 = %.3g); valve u worst %.3g, "
+           "umax sqrt %.3g of the bound (1 LSB + 2^-25 relative)\n", worst_r, ldexp(1.0, -27), worst_u, worst_f);
+}
+
+/* The accumulator's word-level output and clamp test (mh_acc_out, mh_in_clamp) against the
+ * int64 expressions they replace: the clamp rails, the int32 rails after rounding, the rounding
+ * ties, and random accumulators of every magnitude. */
+static void test_acc_out_words(void)
+{
+    const int64_t lim = (int64_t)1 << 62;
+    const int64_t e[] = {0, 1, -1, 127, 128, -128, -129, lim, -lim, lim - 1, -lim + 1,
+                         ((int64_t)INT32_MAX << 8), ((int64_t)INT32_MAX << 8) + 127, ((int64_t)INT32_MAX << 8) + 128,
+                         (int64_t)INT32_MIN * 256, (int64_t)INT32_MIN * 256 - 128, (int64_t)INT32_MIN * 256 - 129,
+                         (int64_t)1 << 32, -((int64_t)1 << 32), ((int64_t)1 << 40) + 128};
+    uint32_t i, bad = 0u;
+    int32_t d;
+    for (i = 0; i < sizeof e / sizeof e[0]; i++) {
+        for (d = -2; d <= 2; d++) {
+            const int64_t a = e[i] + d;
+            if (a > lim || a < -lim) continue;
+            bad += (mh_acc_out(a, 0) != mh_sat32(mh_shift64(a, Q_ACC_GUARD))) ? 1u : 0u;
+        }
+    }
+    for (i = 0; i < 1000000u; i++) {
+        const int64_t a = mh_clamp62((int64_t)rnd() >> (rnd() % 63));
+        bad += (mh_acc_out(a, 0) != mh_sat32(mh_shift64(a, Q_ACC_GUARD))) ? 1u : 0u;
+    }
+    CHECK_MSG(bad == 0u, "mh_acc_out differs from the int64 expression in %u cases", bad);
+    bad = 0u;
+    for (i = 0; i < 4096u; i++) { /* around every boundary: 0, +-2^30, +-2^31 */
+        const int32_t c[] = {0, 0x40000000, -0x40000000, INT32_MAX, INT32_MIN};
+        uint32_t j;
+        for (j = 0; j < 5u; j++) {
+            const int32_t h = (int32_t)((uint32_t)c[j] + i - 2048u);
+            bad += (mh_in_clamp(h) != ((uint32_t)h + 0x40000000u < 0x80000000u)) ? 1u : 0u;
+        }
+    }
+    for (i = 0; i < 1000000u; i++) {
+        const int32_t h = rnd32();
+        bad += (mh_in_clamp(h) != ((uint32_t)h + 0x40000000u < 0x80000000u)) ? 1u : 0u;
+    }
+    CHECK_MSG(bad == 0u, "mh_in_clamp differs in %u cases", bad);
+}
+
+/* The short-factor product (the extrapolation horizon's) equals mh_smul, the int64 product
+ * rounded and saturated: every short a (|a| < 2^15), each with random b and the rails of b, at
+ * the shifts the consensus uses and a few others. */
+static void test_smul16(void)
+{
+    const int32_t q[][3] = {{Q_TAU, Q_X2, Q_X1}, {Q_TAU, Q_Z3, Q_X1}, {Q_TAU, Q_Z3, Q_X2}, {0, 0, 0}, {31, 31, 31}, {5, 0, 1}};
+    const int32_t be[] = {INT32_MAX, INT32_MIN, 0, 1, -1, 65535, -65536};
+    int32_t a;
+    uint32_t j, bad = 0u, n = 0u;
+    for (a = -32767; a <= 32767; a++) {
+        CHECK(mh_fits16(a));
+        for (j = 0; j < 6u; j++) {
+            const int32_t b = (j == 0u) ? be[(uint32_t)(a + 32767) % 7u] : rnd32() >> (rnd() % 24);
+            bad += (mh_smul16(a, q[j][0], b, q[j][1], q[j][2]) != mh_smul(a, q[j][0], b, q[j][1], q[j][2])) ? 1u : 0u;
+            n++;
+        }
+    }
+    CHECK(!mh_fits16(32768) && !mh_fits16(-32768) && !mh_fits16(INT32_MIN));
+    CHECK_MSG(bad == 0u, "mh_smul16 differs from mh_smul in %u of %u cases", bad, n);
+}
+
 int main(void)
 {
     test_gains();
@@ -305,5 +471,8 @@ int main(void)
     test_sqrt_div();
     test_word_helpers();
     test_sqrt_div_exact();
+    test_rsqrt_valve();
+    test_acc_out_words();
+    test_smul16();
     return MTEST_SUMMARY("test_fixed_prims");
 }

@@ -159,6 +159,13 @@ MH_INLINE int64_t mh_clamp62(int64_t v)
     return (v > lim) ? lim : ((v < -lim) ? -lim : v);
 }
 
+/* -2^30 <= hi < 2^30 (an int64 with high word hi is inside the +-2^62 clamp but for +2^62
+ * itself): bits 31 and 30 of hi are equal. Two instructions on ARMv6-M, no constants. */
+MH_INLINE int mh_in_clamp(int32_t hi)
+{
+    return ((((uint32_t)hi ^ ((uint32_t)hi << 1)) & 0x80000000u) == 0u);
+}
+
 /* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
  * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
  * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
@@ -175,12 +182,29 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         tlo = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
         alo = (uint32_t)acc + tlo;                      /* modulo 2^32 */
         ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((alo < tlo) ? 1 : 0); /* |.| <= 2^30 + 2^29 + 1 */
-        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) { /* -2^62 <= sum < 2^62: inside the clamp */
+        if (mh_in_clamp(ahi)) { /* -2^62 <= sum < 2^62: inside the clamp */
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
     }
     return mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh));
+}
+
+/* round((hi 2^32 + lo) 2^-sh) saturated to int32, 0 < sh < 32, |hi| < 2^30 (a product of a
+ * gain mantissa or a 16-bit value with an int32, or two int32 below 2^31 in magnitude but for
+ * INT32_MIN^2, whose hi = 2^30 has lo = 0 and no carry). Q: any; saturates. */
+MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
+{
+    int32_t rh;
+    uint32_t rl;
+    const uint32_t l2 = lo + ((uint32_t)1u << (sh - 1));
+    hi += (l2 < lo) ? 1 : 0;
+    rl = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+    rh = hi >> sh;
+    if (rh == ((int32_t)rl >> 31)) { /* the result fits int32 */
+        return (int32_t)rl;
+    }
+    return (rh < 0) ? INT32_MIN : INT32_MAX;
 }
 
 /* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
@@ -189,19 +213,41 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
 MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
-        int32_t hi, rh;
-        uint32_t lo, l2, rl;
+        int32_t hi;
+        uint32_t lo;
         mh_mul_words(m, x, &hi, &lo);
-        l2 = lo + ((uint32_t)1u << (sh - 1));
-        hi += (l2 < lo) ? 1 : 0;
-        rl = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
-        rh = hi >> sh;
-        if (rh == ((int32_t)rl >> 31)) { /* the result fits int32 */
-            return (int32_t)rl;
-        }
-        return (rh < 0) ? INT32_MIN : INT32_MAX;
+        return mh_round_words(hi, lo, sh);
     }
     return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
+}
+
+/* a * b exactly as two words for |a| < 2^15 (a short factor, e.g. an extrapolation horizon):
+ * two 16 x 16 products instead of four (b's high half signed, its low half unsigned; every
+ * partial sum fits int32). Q: any; exact. */
+MH_INLINE void mh_mul_words16(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
+{
+    const int32_t bh = b >> 16, bl = (int32_t)((uint32_t)b & 0xFFFFu);
+    const int32_t t = a * bl;              /* |t| < 2^31 */
+    const int32_t u = a * bh + (t >> 16);  /* |u| <= 2^30 + 2^15 */
+    *hi = u >> 16;
+    *lo = ((uint32_t)u << 16) | ((uint32_t)t & 0xFFFFu);
+}
+
+/* 1 when a is a short factor for mh_smul16 (|a| < 2^15). */
+MH_INLINE int mh_fits16(int32_t a) { return (a >= -32767) && (a <= 32767); }
+
+/* Signal * signal as mh_smul (the same value: round, saturate) for a short first factor,
+ * mh_fits16(a). Q: qa + qb -> qr; saturates. */
+MH_INLINE int32_t mh_smul16(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t qr)
+{
+    const int32_t sh = qa + qb - qr;
+    if (sh > 0 && sh < 32) {
+        int32_t hi;
+        uint32_t lo;
+        mh_mul_words16(a, b, &hi, &lo);
+        return mh_round_words(hi, lo, sh);
+    }
+    return mh_sat32(mh_shift64(mh_mul64(a, b), sh));
 }
 
 /* a + b, a - b, -a: same Q in and out; saturate. */
@@ -227,7 +273,7 @@ MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
 }
 MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
 /* a / 2 (same Q), rounded. */
-MH_INLINE int32_t mh_half(int32_t a) { return (int32_t)mh_shift64((int64_t)a, 1); }
+MH_INLINE int32_t mh_half(int32_t a) { return (a >> 1) + (a & 1); } /* floor((a + 1) / 2): no overflow */
 
 /* Re-scale Q qa -> Q qr; saturates. */
 MH_INLINE int32_t mh_conv(int32_t a, int32_t qa, int32_t qr)
@@ -277,7 +323,7 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
         /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
         const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
         const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
-        if ((uint32_t)ahi + 0x40000000u < 0x80000000u) {
+        if (mh_in_clamp(ahi)) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
@@ -304,10 +350,32 @@ MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b)
     }
     return a + b;
 }
+/* round(acc 2^-Q_ACC_GUARD) saturated to int32: the same value as
+ * mh_sat32(mh_shift64(acc, Q_ACC_GUARD)) for |acc| <= 2^62, on 32-bit words (the rounded
+ * int64's high word is hi >> Q_ACC_GUARD; it fits int32 when that is the low word's sign).
+ * Q: qr (from qr + Q_ACC_GUARD); saturates. */
+typedef char mehas_acc_guard_check_[(Q_ACC_GUARD > 0 && Q_ACC_GUARD < 32) ? 1 : -1];
 MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
+    const uint32_t lo = (uint32_t)acc, l2 = lo + ((uint32_t)1u << (Q_ACC_GUARD - 1));
+    const int32_t hi = (int32_t)(acc >> 32) + ((l2 < lo) ? 1 : 0); /* |hi| <= 2^30 + 1 */
+    const uint32_t r = (l2 >> Q_ACC_GUARD) | ((uint32_t)hi << (32 - Q_ACC_GUARD));
     (void)qr;
-    return mh_sat32(mh_shift64(acc, Q_ACC_GUARD));
+    if ((hi >> Q_ACC_GUARD) == ((int32_t)r >> 31)) {
+        return (int32_t)r;
+    }
+    return (hi < 0) ? INT32_MIN : INT32_MAX;
+}
+/* The accumulator as a signal in Q (qr + Q_ACC_GUARD), exact, when it fits int32 (returns 1);
+ * else 0 and *x untouched. Q: qr + Q_ACC_GUARD; no rounding, no saturation. */
+MH_INLINE int mh_acc_guarded(mh_acc_t acc, int32_t *x)
+{
+    const int32_t hi = (int32_t)(acc >> 32), lo = (int32_t)(uint32_t)acc; /* modulo 2^32 */
+    if (hi != (lo >> 31)) {
+        return 0;
+    }
+    *x = lo;
+    return 1;
 }
 
 /* Saturation test on a result: true when a value sits on the rail of its format. */
@@ -487,6 +555,129 @@ MH_INLINE_BIG int32_t mh_div_gs(int32_t num, int32_t qn, mehas_gain_t g, int32_t
     }
 }
 
+/* (a b) >> 32 for uint32 a, b, exact: three partial sums of 16 x 16 products on ARMv6-M (no
+ * long multiply), one UMULL elsewhere. Q: Q(a) + Q(b) - 32; cannot overflow. */
+MH_INLINE uint32_t mh_umulhi(uint32_t a, uint32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    const uint32_t ah = a >> 16, al = a & 0xFFFFu, bh = b >> 16, bl = b & 0xFFFFu;
+    const uint32_t lh = al * bh, hl = ah * bl;
+    const uint32_t mid = ((al * bl) >> 16) + (lh & 0xFFFFu) + (hl & 0xFFFFu); /* < 3 2^16 */
+    return ah * bh + (lh >> 16) + (hl >> 16) + (mid >> 16);
+#else
+    return (uint32_t)(((uint64_t)a * (uint64_t)b) >> 32);
+#endif
+}
+
+extern const uint16_t mh_rsqrt_seed[192]; /* mehas_gain.c */
+
+/* 1/sqrt(p) for p [Pa] in Q_P, p >= 1 (the callers clamp p to the margin, >= 1 Pa), as a gain
+ * m 2^-e, m in [2^29, 2^30): p = t 2^(32 - 2k) with t in [1/4, 1), so 1/sqrt(p) =
+ * r 2^-(16 - k), r = 1/sqrt(t) in (1, 2]. r from a 192-entry seed (relative error <= 2^-8) and
+ * two Newton steps y' = y (3 - t y^2) / 2, the first on 16-bit halves, the second on 32-bit
+ * words (mh_umulhi): no division, no loop, no 64-bit arithmetic. Newton from a seed approaches
+ * r from below (y' = r (1 - 3/2 eps^2 - eps^3/2) for y = r (1 + eps)); the result has a
+ * relative error below 2^-27 (tests/c/test_fixed_prims.c: every p < 2^20, and a dense sweep to
+ * 2^31, against the double 1/sqrt). p <= 0 gives the gain of 1/sqrt(1) (never reached).
+ * Q: the gain's own exponent; cannot overflow or saturate. */
+MH_INLINE_BIG mehas_gain_t mh_rsqrt_gain(int32_t p_pa)
+{
+    mehas_gain_t g;
+    const uint32_t x = (p_pa > 0) ? (uint32_t)p_pa : 1u;
+    int32_t k2 = 0;                        /* the even part of clz(x): 2k, 0..30 */
+    uint32_t mx = x;                       /* becomes t in Q32: [2^30, 2^32) */
+    if (mx < 0x10000u) {                   /* inline: no __clzsi2 call on ARMv6-M */
+        mx <<= 16;
+        k2 += 16;
+    }
+    if (mx < 0x1000000u) {
+        mx <<= 8;
+        k2 += 8;
+    }
+    if (mx < 0x10000000u) {
+        mx <<= 4;
+        k2 += 4;
+    }
+    if (mx < 0x40000000u) {
+        mx <<= 2;
+        k2 += 2;
+    }
+    const uint32_t y0 = mh_rsqrt_seed[(mx >> 24) - 64u]; /* Q15, < 2^16 */
+    uint32_t c, y1, y2;
+    int32_t e;
+    /* first step on 16-bit halves: y0^2 < 2^32 (Q30), t y0^2 ~ 1 from t's and y0^2's top
+     * halves (Q30, relative error < 2^-15), c = 3 - t y0^2 ~ 2 (Q30) */
+    c = 0xC0000000u - (mx >> 16) * ((y0 * y0) >> 16);
+    /* y1 = y0 c / 2 in Q30 (= y0 c 2^-16): y1 <= r <= 2, so y1 < 2^31; relative error below
+     * 1.5 (2^-8)^2 + 2^-15 < 2^-14.3 */
+    y1 = y0 * (c >> 16) + ((y0 * (c & 0xFFFFu)) >> 16);
+    /* second step as a correction, y2 = y1 + y1 e / 2, e = 1 - t y1^2 (Q29 on 32-bit words):
+     * e ~ 2 eps1 is below 2^-13.3, so |e| < 2^15.7 in Q29 and y1 e needs only y1's top 15 bits
+     * (one 16 x 16 product, |(y1 >> 16) e| < 2^31) */
+    e = (int32_t)(0x20000000u - mh_umulhi(mx, mh_umulhi(y1 << 1, y1)));
+    y2 = y1 + (uint32_t)(((int32_t)(y1 >> 16) * e) >> 14); /* y1 e / 2 in Q30 = (y1 >> 16) e 2^16 / 2^30 */
+    g.m = (int32_t)(y2 >> 1);        /* r in Q29 */
+    g.e = 45 - (k2 >> 1);            /* 29 + 16 - k */
+    if (g.m >= 0x40000000) {         /* r = 2 exactly: keep the mantissa below 2^30 */
+        g.m = 0x20000000;
+        g.e--;
+    } else if (g.m < 0x20000000) {   /* cannot happen (y2 > 2^30); keeps the format whatever */
+        g.m = 0x20000000;
+    }
+    return g;
+}
+
+/* The product of two gains at run time (m in [2^29, 2^30) or 0), truncated to 30 bits: relative
+ * error below 2^-29. Q: a gain; cannot overflow (the exponents add). */
+MH_INLINE mehas_gain_t mh_gain_mul_rt(mehas_gain_t a, mehas_gain_t b)
+{
+    mehas_gain_t g;
+    const int neg = (a.m < 0) != (b.m < 0);
+    const uint32_t am = (a.m < 0) ? (uint32_t)0u - (uint32_t)a.m : (uint32_t)a.m;
+    const uint32_t bm = (b.m < 0) ? (uint32_t)0u - (uint32_t)b.m : (uint32_t)b.m;
+    uint32_t p = mh_umulhi(am << 2, bm << 2); /* a.m b.m 2^-28: [2^30, 2^32) */
+    if (am == 0u || bm == 0u) {
+        g.m = 0;
+        g.e = 0;
+        return g;
+    }
+    g.e = a.e + b.e - 28;
+    if (p >= 0x80000000u) {
+        p >>= 2;
+        g.e -= 2;
+    } else {
+        p >>= 1;
+        g.e -= 1;
+    }
+    g.m = neg ? -(int32_t)p : (int32_t)p;
+    return g;
+}
+
+/* The valve command of eq. 5-6, u = num / (g sqrt(dp)), num in Q qn, g = th3 th6 > 0 (its
+ * inverse g_inv from configure), dp >= 1 [Pa] in Q_P -> Q qr: num (g_inv / sqrt(dp)) with the
+ * inverse square root above and a run-time gain product, no division and no square root. Relative
+ * error below 2^-26 before the final rounding. Saturates to int32 (the caller clamps to +-umax);
+ * g <= 0 gives the rail of num's sign (as mh_div_gs). */
+MH_INLINE_BIG int32_t mh_valve_u(int32_t num, int32_t qn, mehas_gain_t g, mehas_gain_t g_inv, int32_t dp_pa,
+                                 int32_t qr)
+{
+    if (g.m <= 0) {
+        return (num >= 0) ? INT32_MAX : INT32_MIN;
+    }
+    return mh_gmul(mh_gain_mul_rt(g_inv, mh_rsqrt_gain(dp_pa)), num, qn, qr);
+}
+
+/* umax sqrt(dp): umax [V] as a gain (umax_g; the signal umax in Q qu is the float build's),
+ * dp >= 1 [Pa] in Q_P -> Q qr, as (umax / sqrt(dp)) dp: the inverse square root above, one
+ * run-time gain product and one product with dp. Relative error below 2^-26 before the final
+ * rounding; rounds, saturates. */
+MH_INLINE_BIG int32_t mh_umax_phi(int32_t umax, mehas_gain_t umax_g, int32_t qu, int32_t dp_pa, int32_t qr)
+{
+    (void)umax;
+    (void)qu;
+    return mh_gmul(mh_gain_mul_rt(umax_g, mh_rsqrt_gain(dp_pa)), dp_pa, Q_P, qr);
+}
+
 #else /* float32 build */
 
 #include <math.h>
@@ -509,6 +700,12 @@ MH_INLINE float mh_gmul(float g, float x, int32_t qx, int32_t qr)
     return g * x;
 }
 MH_INLINE float mh_imul(float x, int32_t n) { return x * (float)n; }
+MH_INLINE int mh_fits16(float a) { (void)a; return 1; }
+MH_INLINE float mh_smul16(float a, int32_t qa, float b, int32_t qb, int32_t qr)
+{
+    (void)qa; (void)qb; (void)qr;
+    return a * b;
+}
 MH_INLINE mh_acc_t mh_acc_zero(void) { return 0.0f; }
 MH_INLINE mh_acc_t mh_acc_gmac(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
 {
@@ -529,6 +726,7 @@ MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
 MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
 MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b) { return a + b; }
 MH_INLINE float mh_acc_out(mh_acc_t acc, int32_t qr) { (void)qr; return acc; }
+MH_INLINE int mh_acc_guarded(mh_acc_t acc, float *x) { *x = acc; return 1; }
 MH_INLINE int mh_at_rail(float a) { (void)a; return 0; }
 
 /* 2^-q and 2^q for q in [0, 126], exact, built from the binary32 exponent field (no loop, no
@@ -570,6 +768,19 @@ MH_INLINE float mh_div_gs(float num, int32_t qn, float g, float d, int32_t qd, i
 {
     (void)qn; (void)qd; (void)qr;
     return num / (g * d);
+}
+
+/* The same quantities as the fixed build's (u = num / (g sqrt(dp)), umax sqrt(dp)), computed
+ * as before: a square root and a division (VSQRT, VDIV on the M4F). */
+MH_INLINE float mh_valve_u(float num, int32_t qn, float g, float g_inv, float dp_pa, int32_t qr)
+{
+    (void)g_inv;
+    return mh_div_gs(num, qn, g, mh_sqrt_pa(dp_pa), Q_PHI, qr);
+}
+MH_INLINE float mh_umax_phi(float umax, float umax_g, int32_t qu, float dp_pa, int32_t qr)
+{
+    (void)umax_g;
+    return mh_smul(umax, qu, mh_sqrt_pa(dp_pa), Q_PHI, qr);
 }
 
 #endif
