@@ -108,24 +108,10 @@ static int32_t q_from_wire(int32_t w, uint32_t k)
     return w * (int32_t)(1u << k);
 }
 
-/* The wire formats of the scaled signals: shift from the core's Q and field length. */
-#define Z1_SHIFT 4u   /* Q24 -> Q20 */
-#define Z1_LEN 21u
-#define Z2_SHIFT 11u  /* Q24 -> Q13 */
-#define Z2_LEN 16u
-#define Z3_SHIFT 13u  /* Q16 -> Q3 */
-#define Z3_LEN 15u
-#define S_SHIFT 0u    /* Q8 as is, 28 bits: +-524288 m/s^3 */
-#define S_LEN 28u
-#define DHAT_SHIFT 6u /* Q16 -> Q10 */
-#define DHAT_LEN 20u
-#define X12_SHIFT 2u  /* Q24 -> Q22 */
-#define X12_LEN 26u
-#define VDHAT_LEN 16u /* IO_VALVE dhat: Q10 in 16 bits, +-32 m/s^2 (diagnostics) */
-
-static int32_t quant(int32_t v, uint32_t k, uint32_t len)
+/* A signal's C value -> wire -> C value: the rounding and saturation the wire applies. */
+static int32_t quant(int32_t v, const mehas_sig_layout_t *s)
 {
-    return q_from_wire(q_to_wire(v, k, len), k);
+    return q_from_wire(q_to_wire(v, s->shift, s->len), s->shift);
 }
 
 /* ---- end-to-end protection ------------------------------------------------------------------ */
@@ -240,8 +226,28 @@ int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_st
     return MEHAS_RX_OK;
 }
 
-/* ---- frames --------------------------------------------------------------------------------- */
-static void frame_begin(mehas_frame_t *f, uint32_t fn, uint32_t node)
+/* ---- frames ---------------------------------------------------------------------------------
+ * Every frame is packed and unpacked by its layout table (mehas_proto_layout.h, generated from
+ * firmware/proto/mehas_proto.toml): w[i] is the C value of signal i, indexed by the table's
+ * MEHAS_SIG_<FRAME>_<SIGNAL> names. int64_t holds every C field type (int8..int32, uint8..uint32)
+ * exactly. */
+static const mehas_sig_layout_t lay_estop[MEHAS_SIG_ESTOP_COUNT] = MEHAS_LAYOUT_ESTOP;
+static const mehas_sig_layout_t lay_run_cmd[MEHAS_SIG_RUN_CMD_COUNT] = MEHAS_LAYOUT_RUN_CMD;
+static const mehas_sig_layout_t lay_state[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
+static const mehas_sig_layout_t lay_state_s[MEHAS_SIG_STATE_S_COUNT] = MEHAS_LAYOUT_STATE_S;
+static const mehas_sig_layout_t lay_sens_a[MEHAS_SIG_IO_SENS_A_COUNT] = MEHAS_LAYOUT_IO_SENS_A;
+static const mehas_sig_layout_t lay_sens_b[MEHAS_SIG_IO_SENS_B_COUNT] = MEHAS_LAYOUT_IO_SENS_B;
+static const mehas_sig_layout_t lay_valve[MEHAS_SIG_IO_VALVE_COUNT] = MEHAS_LAYOUT_IO_VALVE;
+static const mehas_sig_layout_t lay_param_rsp[MEHAS_SIG_PARAM_RSP_COUNT] = MEHAS_LAYOUT_PARAM_RSP;
+static const mehas_sig_layout_t lay_param_req[MEHAS_SIG_PARAM_REQ_COUNT] = MEHAS_LAYOUT_PARAM_REQ;
+static const mehas_sig_layout_t lay_status[MEHAS_SIG_STATUS_COUNT] = MEHAS_LAYOUT_STATUS;
+static const mehas_sig_layout_t lay_sup_hb[MEHAS_SIG_SUP_HEARTBEAT_COUNT] = MEHAS_LAYOUT_SUP_HEARTBEAT;
+
+/* Fills id, dlc = 8 and the payload from w by the layout (n signals), then protects it.
+ * SIGNED: rounded by the shift, saturated at the field's range; UNSIGNED: saturated;
+ * MASK: the low len bits. */
+static void pack_frame(mehas_frame_t *f, uint32_t fn, uint32_t node, uint8_t counter,
+                       const mehas_sig_layout_t *lay, uint32_t n, const int64_t *w)
 {
     uint32_t i;
     f->id = MEHAS_CAN_ID(fn, node);
@@ -249,48 +255,75 @@ static void frame_begin(mehas_frame_t *f, uint32_t fn, uint32_t node)
     for (i = 0u; i < 8u; i++) {
         f->data[i] = 0u;
     }
+    for (i = 0u; i < n; i++) {
+        uint32_t start = lay[i].start, len = lay[i].len;
+        if (lay[i].kind == MEHAS_SIG_SIGNED) {
+            put_signed(f->data, start, len, q_to_wire((int32_t)w[i], lay[i].shift, len));
+        } else if (lay[i].kind == MEHAS_SIG_MASK) {
+            put_bits(f->data, start, len, (uint32_t)w[i] & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
+        } else {
+            put_unsigned_sat(f->data, start, len, (uint32_t)w[i]);
+        }
+    }
+    mehas_e2e_protect(f, counter);
 }
 
-/* STATE: z1 12|21 Q20, z2 33|16 Q13, z3 49|15 Q3 */
+/* Reads the payload into w by the layout: signed fields sign-extended and scaled back by the
+ * shift (exact), the others as unsigned integers. */
+static void unpack_frame(const mehas_frame_t *f, const mehas_sig_layout_t *lay, uint32_t n, int64_t *w)
+{
+    uint32_t i;
+    for (i = 0u; i < n; i++) {
+        if (lay[i].kind == MEHAS_SIG_SIGNED) {
+            w[i] = q_from_wire(get_signed(f->data, lay[i].start, lay[i].len), lay[i].shift);
+        } else {
+            w[i] = get_bits(f->data, lay[i].start, lay[i].len);
+        }
+    }
+}
+
 void mehas_pack_state(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_STATE, node);
-    put_signed(f->data, 12u, Z1_LEN, q_to_wire(v->z1_m_q24, Z1_SHIFT, Z1_LEN));
-    put_signed(f->data, 33u, Z2_LEN, q_to_wire(v->z2_m_s_q24, Z2_SHIFT, Z2_LEN));
-    put_signed(f->data, 49u, Z3_LEN, q_to_wire(v->z3_m_s2_q16, Z3_SHIFT, Z3_LEN));
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_STATE_COUNT];
+    w[MEHAS_SIG_STATE_Z1] = v->z1_m_q24;
+    w[MEHAS_SIG_STATE_Z2] = v->z2_m_s_q24;
+    w[MEHAS_SIG_STATE_Z3] = v->z3_m_s2_q16;
+    pack_frame(f, MEHAS_FN_STATE, node, counter, lay_state, MEHAS_SIG_STATE_COUNT, w);
 }
 
 void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-    v->z1_m_q24 = q_from_wire(get_signed(f->data, 12u, Z1_LEN), Z1_SHIFT);
-    v->z2_m_s_q24 = q_from_wire(get_signed(f->data, 33u, Z2_LEN), Z2_SHIFT);
-    v->z3_m_s2_q16 = q_from_wire(get_signed(f->data, 49u, Z3_LEN), Z3_SHIFT);
+    int64_t w[MEHAS_SIG_STATE_COUNT];
+    unpack_frame(f, lay_state, MEHAS_SIG_STATE_COUNT, w);
+    v->z1_m_q24 = (int32_t)w[MEHAS_SIG_STATE_Z1];
+    v->z2_m_s_q24 = (int32_t)w[MEHAS_SIG_STATE_Z2];
+    v->z3_m_s2_q16 = (int32_t)w[MEHAS_SIG_STATE_Z3];
 }
 
-/* STATE_S: s 12|28 Q8, dhat 40|20 Q10, limit_flags 60|4 */
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_STATE_S, node);
-    put_signed(f->data, 12u, S_LEN, q_to_wire(v->s_m_s3_q8, S_SHIFT, S_LEN));
-    put_signed(f->data, 40u, DHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, DHAT_LEN));
-    put_bits(f->data, 60u, 4u, (uint32_t)v->limit_flags & 0x0Fu);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_STATE_S_COUNT];
+    w[MEHAS_SIG_STATE_S_S] = v->s_m_s3_q8;
+    w[MEHAS_SIG_STATE_S_DHAT] = v->dhat_m_s2_q16;
+    w[MEHAS_SIG_STATE_S_LIMIT_FLAGS] = v->limit_flags;
+    pack_frame(f, MEHAS_FN_STATE_S, node, counter, lay_state_s, MEHAS_SIG_STATE_S_COUNT, w);
 }
 
 void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-    v->s_m_s3_q8 = q_from_wire(get_signed(f->data, 12u, S_LEN), S_SHIFT);
-    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 40u, DHAT_LEN), DHAT_SHIFT);
-    v->limit_flags = (uint8_t)get_bits(f->data, 60u, 4u);
+    int64_t w[MEHAS_SIG_STATE_S_COUNT];
+    unpack_frame(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, w);
+    v->s_m_s3_q8 = (int32_t)w[MEHAS_SIG_STATE_S_S];
+    v->dhat_m_s2_q16 = (int32_t)w[MEHAS_SIG_STATE_S_DHAT];
+    v->limit_flags = (uint8_t)w[MEHAS_SIG_STATE_S_LIMIT_FLAGS];
 }
 
 void mehas_state_msg_quantize(mehas_state_msg_t *msg)
 {
-    msg->z1_m_q24 = quant(msg->z1_m_q24, Z1_SHIFT, Z1_LEN);
-    msg->z2_m_s_q24 = quant(msg->z2_m_s_q24, Z2_SHIFT, Z2_LEN);
-    msg->z3_m_s2_q16 = quant(msg->z3_m_s2_q16, Z3_SHIFT, Z3_LEN);
-    msg->s_m_s3_q8 = quant(msg->s_m_s3_q8, S_SHIFT, S_LEN);
+    msg->z1_m_q24 = quant(msg->z1_m_q24, &lay_state[MEHAS_SIG_STATE_Z1]);
+    msg->z2_m_s_q24 = quant(msg->z2_m_s_q24, &lay_state[MEHAS_SIG_STATE_Z2]);
+    msg->z3_m_s2_q16 = quant(msg->z3_m_s2_q16, &lay_state[MEHAS_SIG_STATE_Z3]);
+    msg->s_m_s3_q8 = quant(msg->s_m_s3_q8, &lay_state_s[MEHAS_SIG_STATE_S_S]);
 }
 
 uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus_divider)
@@ -305,178 +338,190 @@ uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus
     return (b_now - age) * div;
 }
 
-/* IO_SENS_A: x1 12|26 Q22, x2 38|26 Q22. IO_SENS_B: x3 12|32 Q11. */
 void mehas_pack_sens_a(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
 {
-    frame_begin(f, MEHAS_FN_IO_SENS_A, node);
-    put_signed(f->data, 12u, X12_LEN, q_to_wire(s->x1_m_q24, X12_SHIFT, X12_LEN));
-    put_signed(f->data, 38u, X12_LEN, q_to_wire(s->x2_m_s_q24, X12_SHIFT, X12_LEN));
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_IO_SENS_A_COUNT];
+    w[MEHAS_SIG_IO_SENS_A_X1] = s->x1_m_q24;
+    w[MEHAS_SIG_IO_SENS_A_X2] = s->x2_m_s_q24;
+    pack_frame(f, MEHAS_FN_IO_SENS_A, node, counter, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, w);
 }
 
 void mehas_pack_sens_b(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
 {
-    frame_begin(f, MEHAS_FN_IO_SENS_B, node);
-    put_signed(f->data, 12u, 32u, s->x3_N_q11);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_IO_SENS_B_COUNT];
+    w[MEHAS_SIG_IO_SENS_B_X3] = s->x3_N_q11;
+    pack_frame(f, MEHAS_FN_IO_SENS_B, node, counter, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, w);
 }
 
 void mehas_unpack_sens_a(const mehas_frame_t *f, mehas_sensors_t *s)
 {
-    s->x1_m_q24 = q_from_wire(get_signed(f->data, 12u, X12_LEN), X12_SHIFT);
-    s->x2_m_s_q24 = q_from_wire(get_signed(f->data, 38u, X12_LEN), X12_SHIFT);
+    int64_t w[MEHAS_SIG_IO_SENS_A_COUNT];
+    unpack_frame(f, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, w);
+    s->x1_m_q24 = (int32_t)w[MEHAS_SIG_IO_SENS_A_X1];
+    s->x2_m_s_q24 = (int32_t)w[MEHAS_SIG_IO_SENS_A_X2];
 }
 
 void mehas_unpack_sens_b(const mehas_frame_t *f, mehas_sensors_t *s)
 {
-    s->x3_N_q11 = get_signed(f->data, 12u, 32u);
+    int64_t w[MEHAS_SIG_IO_SENS_B_COUNT];
+    unpack_frame(f, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, w);
+    s->x3_N_q11 = (int32_t)w[MEHAS_SIG_IO_SENS_B_X3];
 }
 
 void mehas_sensors_quantize(mehas_sensors_t *s)
 {
-    s->x1_m_q24 = quant(s->x1_m_q24, X12_SHIFT, X12_LEN);
-    s->x2_m_s_q24 = quant(s->x2_m_s_q24, X12_SHIFT, X12_LEN);
-    /* x3 crosses as int32 Q11 as is */
+    s->x1_m_q24 = quant(s->x1_m_q24, &lay_sens_a[MEHAS_SIG_IO_SENS_A_X1]);
+    s->x2_m_s_q24 = quant(s->x2_m_s_q24, &lay_sens_a[MEHAS_SIG_IO_SENS_A_X2]);
+    s->x3_N_q11 = quant(s->x3_N_q11, &lay_sens_b[MEHAS_SIG_IO_SENS_B_X3]);
 }
 
-/* IO_VALVE: u 12|32 Q24 (as is: the actuator gain makes every microvolt count), dhat 44|16 Q10,
- * limit_flags 60|4 */
 void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_IO_VALVE, node);
-    put_signed(f->data, 12u, 32u, v->u_V_q24);
-    put_signed(f->data, 44u, VDHAT_LEN, q_to_wire(v->dhat_m_s2_q16, DHAT_SHIFT, VDHAT_LEN));
-    put_bits(f->data, 60u, 4u, (uint32_t)v->limit_flags & 0x0Fu);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_IO_VALVE_COUNT];
+    w[MEHAS_SIG_IO_VALVE_U] = v->u_V_q24;
+    w[MEHAS_SIG_IO_VALVE_DHAT] = v->dhat_m_s2_q16;
+    w[MEHAS_SIG_IO_VALVE_LIMIT_FLAGS] = v->limit_flags;
+    pack_frame(f, MEHAS_FN_IO_VALVE, node, counter, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, w);
 }
 
 void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v)
 {
-    v->u_V_q24 = get_signed(f->data, 12u, 32u);
-    v->dhat_m_s2_q16 = q_from_wire(get_signed(f->data, 44u, VDHAT_LEN), DHAT_SHIFT);
-    v->limit_flags = (uint8_t)get_bits(f->data, 60u, 4u);
+    int64_t w[MEHAS_SIG_IO_VALVE_COUNT];
+    unpack_frame(f, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, w);
+    v->u_V_q24 = (int32_t)w[MEHAS_SIG_IO_VALVE_U];
+    v->dhat_m_s2_q16 = (int32_t)w[MEHAS_SIG_IO_VALVE_DHAT];
+    v->limit_flags = (uint8_t)w[MEHAS_SIG_IO_VALVE_LIMIT_FLAGS];
 }
 
 void mehas_valve_quantize(mehas_valve_wire_t *v)
 {
-    v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, DHAT_SHIFT, VDHAT_LEN);
+    v->u_V_q24 = quant(v->u_V_q24, &lay_valve[MEHAS_SIG_IO_VALVE_U]);
+    v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, &lay_valve[MEHAS_SIG_IO_VALVE_DHAT]);
 }
 
-/* STATUS: state 12|3, nv_fallback 15|1, fault 16|8, numeric 24|1, n_active 25|5, n_stale 30|5, crc_errors 35|8,
- * counter_errors 43|8, other_drops 51|8, run_id_lsb 59|5 (low 5 bits: masked, by definition). */
+/* STATUS: run_id_lsb is a MASK signal (the low bits of the run id, by definition); the other
+ * fields saturate. */
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_STATUS, node);
-    put_unsigned_sat(f->data, 12u, 3u, v->state);
-    put_unsigned_sat(f->data, 15u, 1u, v->nv_fallback);
-    put_bits(f->data, 16u, 8u, v->fault);
-    put_unsigned_sat(f->data, 24u, 1u, v->numeric_fixed);
-    put_unsigned_sat(f->data, 25u, 5u, v->n_active);
-    put_unsigned_sat(f->data, 30u, 5u, v->n_stale);
-    put_bits(f->data, 35u, 8u, v->crc_errors);
-    put_bits(f->data, 43u, 8u, v->counter_errors);
-    put_bits(f->data, 51u, 8u, v->other_drops);
-    put_bits(f->data, 59u, 5u, v->run_id_lsb & 0x1Fu);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_STATUS_COUNT];
+    w[MEHAS_SIG_STATUS_STATE] = v->state;
+    w[MEHAS_SIG_STATUS_NV_FALLBACK] = v->nv_fallback;
+    w[MEHAS_SIG_STATUS_FAULT] = v->fault;
+    w[MEHAS_SIG_STATUS_NUMERIC] = v->numeric_fixed;
+    w[MEHAS_SIG_STATUS_N_ACTIVE] = v->n_active;
+    w[MEHAS_SIG_STATUS_N_STALE] = v->n_stale;
+    w[MEHAS_SIG_STATUS_CRC_ERRORS] = v->crc_errors;
+    w[MEHAS_SIG_STATUS_COUNTER_ERRORS] = v->counter_errors;
+    w[MEHAS_SIG_STATUS_OTHER_DROPS] = v->other_drops;
+    w[MEHAS_SIG_STATUS_RUN_ID_LSB] = v->run_id_lsb;
+    pack_frame(f, MEHAS_FN_STATUS, node, counter, lay_status, MEHAS_SIG_STATUS_COUNT, w);
 }
 
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v)
 {
-    v->state = (uint8_t)get_bits(f->data, 12u, 3u);
-    v->nv_fallback = (uint8_t)get_bits(f->data, 15u, 1u);
-    v->fault = (uint8_t)get_bits(f->data, 16u, 8u);
-    v->numeric_fixed = (uint8_t)get_bits(f->data, 24u, 1u);
-    v->n_active = (uint8_t)get_bits(f->data, 25u, 5u);
-    v->n_stale = (uint8_t)get_bits(f->data, 30u, 5u);
-    v->crc_errors = (uint8_t)get_bits(f->data, 35u, 8u);
-    v->counter_errors = (uint8_t)get_bits(f->data, 43u, 8u);
-    v->other_drops = (uint8_t)get_bits(f->data, 51u, 8u);
-    v->run_id_lsb = (uint8_t)get_bits(f->data, 59u, 5u);
+    int64_t w[MEHAS_SIG_STATUS_COUNT];
+    unpack_frame(f, lay_status, MEHAS_SIG_STATUS_COUNT, w);
+    v->state = (uint8_t)w[MEHAS_SIG_STATUS_STATE];
+    v->nv_fallback = (uint8_t)w[MEHAS_SIG_STATUS_NV_FALLBACK];
+    v->fault = (uint8_t)w[MEHAS_SIG_STATUS_FAULT];
+    v->numeric_fixed = (uint8_t)w[MEHAS_SIG_STATUS_NUMERIC];
+    v->n_active = (uint8_t)w[MEHAS_SIG_STATUS_N_ACTIVE];
+    v->n_stale = (uint8_t)w[MEHAS_SIG_STATUS_N_STALE];
+    v->crc_errors = (uint8_t)w[MEHAS_SIG_STATUS_CRC_ERRORS];
+    v->counter_errors = (uint8_t)w[MEHAS_SIG_STATUS_COUNTER_ERRORS];
+    v->other_drops = (uint8_t)w[MEHAS_SIG_STATUS_OTHER_DROPS];
+    v->run_id_lsb = (uint8_t)w[MEHAS_SIG_STATUS_RUN_ID_LSB];
 }
 
-/* SUP_HEARTBEAT: run_id 12|16, sup_state 28|4, session_id 32|16 */
 void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_STATUS, 0u);
-    put_bits(f->data, 12u, 16u, v->run_id);
-    put_unsigned_sat(f->data, 28u, 4u, v->sup_state);
-    put_bits(f->data, 32u, 16u, v->session_id);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_SUP_HEARTBEAT_COUNT];
+    w[MEHAS_SIG_SUP_HEARTBEAT_RUN_ID] = v->run_id;
+    w[MEHAS_SIG_SUP_HEARTBEAT_SUP_STATE] = v->sup_state;
+    w[MEHAS_SIG_SUP_HEARTBEAT_SESSION_ID] = v->session_id;
+    pack_frame(f, MEHAS_FN_SUP_HEARTBEAT, MEHAS_CAN_NODE(MEHAS_ID_SUP_HEARTBEAT), counter, lay_sup_hb,
+               MEHAS_SIG_SUP_HEARTBEAT_COUNT, w);
 }
 
 void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v)
 {
-    v->run_id = (uint16_t)get_bits(f->data, 12u, 16u);
-    v->sup_state = (uint8_t)get_bits(f->data, 28u, 4u);
-    v->session_id = (uint16_t)get_bits(f->data, 32u, 16u);
+    int64_t w[MEHAS_SIG_SUP_HEARTBEAT_COUNT];
+    unpack_frame(f, lay_sup_hb, MEHAS_SIG_SUP_HEARTBEAT_COUNT, w);
+    v->run_id = (uint16_t)w[MEHAS_SIG_SUP_HEARTBEAT_RUN_ID];
+    v->sup_state = (uint8_t)w[MEHAS_SIG_SUP_HEARTBEAT_SUP_STATE];
+    v->session_id = (uint16_t)w[MEHAS_SIG_SUP_HEARTBEAT_SESSION_ID];
 }
 
-/* RUN_CMD: cmd 12|4, run_id 16|16, t0_tick 32|32 */
 void mehas_pack_run_cmd(mehas_frame_t *f, uint8_t target, uint8_t counter, const mehas_run_cmd_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_RUN_CMD, target);
-    put_unsigned_sat(f->data, 12u, 4u, v->cmd);
-    put_bits(f->data, 16u, 16u, v->run_id);
-    put_bits(f->data, 32u, 32u, v->t0_tick);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_RUN_CMD_COUNT];
+    w[MEHAS_SIG_RUN_CMD_CMD] = v->cmd;
+    w[MEHAS_SIG_RUN_CMD_RUN_ID] = v->run_id;
+    w[MEHAS_SIG_RUN_CMD_T0_TICK] = v->t0_tick;
+    pack_frame(f, MEHAS_FN_RUN_CMD, target, counter, lay_run_cmd, MEHAS_SIG_RUN_CMD_COUNT, w);
 }
 
 void mehas_unpack_run_cmd(const mehas_frame_t *f, mehas_run_cmd_wire_t *v)
 {
-    v->cmd = (uint8_t)get_bits(f->data, 12u, 4u);
-    v->run_id = (uint16_t)get_bits(f->data, 16u, 16u);
-    v->t0_tick = get_bits(f->data, 32u, 32u);
+    int64_t w[MEHAS_SIG_RUN_CMD_COUNT];
+    unpack_frame(f, lay_run_cmd, MEHAS_SIG_RUN_CMD_COUNT, w);
+    v->cmd = (uint8_t)w[MEHAS_SIG_RUN_CMD_CMD];
+    v->run_id = (uint16_t)w[MEHAS_SIG_RUN_CMD_RUN_ID];
+    v->t0_tick = (uint32_t)w[MEHAS_SIG_RUN_CMD_T0_TICK];
 }
 
-/* ESTOP: reason 12|8 */
 void mehas_pack_estop(mehas_frame_t *f, uint8_t counter, uint8_t reason)
 {
-    frame_begin(f, MEHAS_FN_ESTOP, 0u);
-    put_bits(f->data, 12u, 8u, reason);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_ESTOP_COUNT];
+    w[MEHAS_SIG_ESTOP_REASON] = reason;
+    pack_frame(f, MEHAS_FN_ESTOP, MEHAS_CAN_NODE(MEHAS_ID_ESTOP), counter, lay_estop, MEHAS_SIG_ESTOP_COUNT, w);
 }
 
 uint8_t mehas_unpack_estop(const mehas_frame_t *f)
 {
-    return (uint8_t)get_bits(f->data, 12u, 8u);
+    int64_t w[MEHAS_SIG_ESTOP_COUNT];
+    unpack_frame(f, lay_estop, MEHAS_SIG_ESTOP_COUNT, w);
+    return (uint8_t)w[MEHAS_SIG_ESTOP_REASON];
 }
 
-/* PARAM_REQ: op 12|4, param_id 16|8, param_index 24|8, value 32|32 (binary32 bits) */
 void mehas_pack_param_req(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_req_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_PARAM_REQ, node);
-    put_unsigned_sat(f->data, 12u, 4u, v->op);
-    put_bits(f->data, 16u, 8u, v->param_id);
-    put_bits(f->data, 24u, 8u, v->param_index);
-    put_bits(f->data, 32u, 32u, v->value_f32);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_PARAM_REQ_COUNT];
+    w[MEHAS_SIG_PARAM_REQ_OP] = v->op;
+    w[MEHAS_SIG_PARAM_REQ_PARAM_ID] = v->param_id;
+    w[MEHAS_SIG_PARAM_REQ_PARAM_INDEX] = v->param_index;
+    w[MEHAS_SIG_PARAM_REQ_VALUE] = v->value_f32;
+    pack_frame(f, MEHAS_FN_PARAM_REQ, node, counter, lay_param_req, MEHAS_SIG_PARAM_REQ_COUNT, w);
 }
 
 void mehas_unpack_param_req(const mehas_frame_t *f, mehas_param_req_wire_t *v)
 {
-    v->op = (uint8_t)get_bits(f->data, 12u, 4u);
-    v->param_id = (uint8_t)get_bits(f->data, 16u, 8u);
-    v->param_index = (uint8_t)get_bits(f->data, 24u, 8u);
-    v->value_f32 = get_bits(f->data, 32u, 32u);
+    int64_t w[MEHAS_SIG_PARAM_REQ_COUNT];
+    unpack_frame(f, lay_param_req, MEHAS_SIG_PARAM_REQ_COUNT, w);
+    v->op = (uint8_t)w[MEHAS_SIG_PARAM_REQ_OP];
+    v->param_id = (uint8_t)w[MEHAS_SIG_PARAM_REQ_PARAM_ID];
+    v->param_index = (uint8_t)w[MEHAS_SIG_PARAM_REQ_PARAM_INDEX];
+    v->value_f32 = (uint32_t)w[MEHAS_SIG_PARAM_REQ_VALUE];
 }
 
-/* PARAM_RSP: op 12|4, status 16|8 signed, param_id 24|8, value 32|32 (binary32 bits) */
 void mehas_pack_param_rsp(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_rsp_wire_t *v)
 {
-    frame_begin(f, MEHAS_FN_PARAM_RSP, node);
-    put_unsigned_sat(f->data, 12u, 4u, v->op);
-    put_signed(f->data, 16u, 8u, v->status);
-    put_bits(f->data, 24u, 8u, v->param_id);
-    put_bits(f->data, 32u, 32u, v->value_f32);
-    mehas_e2e_protect(f, counter);
+    int64_t w[MEHAS_SIG_PARAM_RSP_COUNT];
+    w[MEHAS_SIG_PARAM_RSP_OP] = v->op;
+    w[MEHAS_SIG_PARAM_RSP_STATUS] = v->status;
+    w[MEHAS_SIG_PARAM_RSP_PARAM_ID] = v->param_id;
+    w[MEHAS_SIG_PARAM_RSP_VALUE] = v->value_f32;
+    pack_frame(f, MEHAS_FN_PARAM_RSP, node, counter, lay_param_rsp, MEHAS_SIG_PARAM_RSP_COUNT, w);
 }
 
 void mehas_unpack_param_rsp(const mehas_frame_t *f, mehas_param_rsp_wire_t *v)
 {
-    v->op = (uint8_t)get_bits(f->data, 12u, 4u);
-    v->status = (int8_t)get_signed(f->data, 16u, 8u);
-    v->param_id = (uint8_t)get_bits(f->data, 24u, 8u);
-    v->value_f32 = get_bits(f->data, 32u, 32u);
+    int64_t w[MEHAS_SIG_PARAM_RSP_COUNT];
+    unpack_frame(f, lay_param_rsp, MEHAS_SIG_PARAM_RSP_COUNT, w);
+    v->op = (uint8_t)w[MEHAS_SIG_PARAM_RSP_OP];
+    v->status = (int8_t)w[MEHAS_SIG_PARAM_RSP_STATUS];
+    v->param_id = (uint8_t)w[MEHAS_SIG_PARAM_RSP_PARAM_ID];
+    v->value_f32 = (uint32_t)w[MEHAS_SIG_PARAM_RSP_VALUE];
 }
 
 /* ---- CRC-32 for the non-volatile parameter record (not on the wire) ------------------------- */

@@ -11,25 +11,9 @@
 #include <stdint.h>
 #include "mehas/mehas.h"
 
-/* ---- identifiers: ID = function << 7 | node ---------------------------------------------- */
-#define MEHAS_FN_ESTOP 0x0u
-#define MEHAS_FN_RUN_CMD 0x1u
-#define MEHAS_FN_STATE 0x2u
-#define MEHAS_FN_STATE_S 0x3u
-#define MEHAS_FN_IO_SENS_A 0x4u
-#define MEHAS_FN_IO_SENS_B 0x5u
-#define MEHAS_FN_IO_VALVE 0x6u
-#define MEHAS_FN_PARAM_RSP 0xBu
-#define MEHAS_FN_PARAM_REQ 0xCu
-#define MEHAS_FN_STATUS 0xEu /* node 0: SUP_HEARTBEAT */
-
-#define MEHAS_CAN_ID(fn, node) ((uint32_t)(((uint32_t)(fn) << 7) | ((uint32_t)(node) & 0x7Fu)))
-#define MEHAS_CAN_FN(id) (((uint32_t)(id) >> 7) & 0xFu)
-#define MEHAS_CAN_NODE(id) ((uint32_t)(id) & 0x7Fu)
-#define MEHAS_ID_ESTOP MEHAS_CAN_ID(MEHAS_FN_ESTOP, 0u)
-#define MEHAS_ID_SUP_HEARTBEAT MEHAS_CAN_ID(MEHAS_FN_STATUS, 0u)
-
-#define MEHAS_COUNTER_MOD 15u /* alive counter 0..14 */
+/* Identifiers (ID = function << 7 | node), value codes and the signal layout of every frame:
+ * generated from firmware/proto/mehas_proto.toml (tools/gen_proto.py, docs/protocol.md). */
+#include "mehas_proto_layout.h"
 
 typedef struct {
     uint32_t id;      /* 11-bit */
@@ -132,30 +116,9 @@ void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v);
 /* The valve-frame quantization (dhat; u crosses exactly) as a function (for SIL). */
 void mehas_valve_quantize(mehas_valve_wire_t *v);
 
-typedef enum {
-    MEHAS_NODE_BOOT = 0,
-    MEHAS_NODE_IDLE = 1,
-    MEHAS_NODE_ARMED = 2,
-    MEHAS_NODE_RUNNING = 3,
-    MEHAS_NODE_FAULT = 4
-} mehas_node_state_t;
-
-typedef enum {
-    MEHAS_FAULT_NONE = 0,
-    MEHAS_FAULT_SUP_HEARTBEAT = 1,
-    MEHAS_FAULT_SENSOR_TIMEOUT = 2,
-    MEHAS_FAULT_ESTOP = 3,
-    MEHAS_FAULT_CORE = 4,
-    MEHAS_FAULT_CONFIG = 5,
-    MEHAS_FAULT_IO_TIMEOUT = 6,
-    MEHAS_FAULT_BUS_OFF = 7,        /* field-bus controller bus-off while ARMED/RUNNING */
-    MEHAS_FAULT_TX_BLOCKED = 8,     /* transmit queue full for MEHAS_TX_BLOCKED_PERIODS periods */
-    MEHAS_FAULT_NBR_ISOLATED = 9,   /* policy "continue": no configured neighbour left */
-    MEHAS_FAULT_NBR_LOST_BASE = 0x80 /* policy "fault": 0x80 | id of the neighbour lost */
-} mehas_fault_t;
-
+/* mehas_node_state_t, mehas_fault_t (STATUS state and fault codes): mehas_proto_layout.h */
 /* The fault code naming a lost neighbour (id 1..127). */
-#define MEHAS_FAULT_NBR_LOST(id) ((uint8_t)(0x80u | ((uint32_t)(id) & 0x7Fu)))
+#define MEHAS_FAULT_NBR_LOST(id) ((uint8_t)((uint32_t)MEHAS_FAULT_NBR_LOST_BASE | ((uint32_t)(id) & 0x7Fu)))
 
 /* Field-bus controller states (ISO 11898-1 fault confinement), as a port reports them. */
 #define MEHAS_BUS_STATE_ACTIVE 0u  /* error-active */
@@ -184,10 +147,7 @@ typedef struct {
 void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v);
 void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v);
 
-#define MEHAS_CMD_ARM 1u
-#define MEHAS_CMD_START 2u
-#define MEHAS_CMD_STOP 3u
-#define MEHAS_CMD_RESET_FAULT 4u
+/* cmd: MEHAS_CMD_ARM, _START, _STOP, _RESET_FAULT (mehas_proto_layout.h) */
 typedef struct {
     uint8_t cmd;
     uint16_t run_id;
@@ -199,11 +159,7 @@ void mehas_unpack_run_cmd(const mehas_frame_t *f, mehas_run_cmd_wire_t *v);
 void mehas_pack_estop(mehas_frame_t *f, uint8_t counter, uint8_t reason);
 uint8_t mehas_unpack_estop(const mehas_frame_t *f);
 
-#define MEHAS_OP_READ 1u
-#define MEHAS_OP_WRITE 2u
-#define MEHAS_OP_SAVE 3u
-#define MEHAS_OP_RESTORE 4u
-#define MEHAS_OP_DEFAULTS 5u
+/* op: MEHAS_OP_READ, _WRITE, _SAVE, _RESTORE, _DEFAULTS (mehas_proto_layout.h) */
 typedef struct {
     uint8_t op;
     uint8_t param_id;

@@ -3,10 +3,14 @@
 IDs carry the node id (ID = function << 7 | node). The DBC defines node-specific frames for the
 template nodes 1..8; this module encodes and decodes any node 1..127 with the node-1 template,
 so it works for every bench size. Physical values are SI (the DBC's scalings).
+
+Function codes and value tables come from firmware/proto/mehas_proto.toml, the protocol's one
+description (docs/protocol.md, "One source"); the DBC is generated from the same table.
 """
 from __future__ import annotations
 
 import struct
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,32 +20,51 @@ import cantools
 
 REPO = Path(__file__).resolve().parents[2]
 DBC_PATH = REPO / "firmware" / "proto" / "mehas.dbc"
+SPEC_PATH = REPO / "firmware" / "proto" / "mehas_proto.toml"
+SPEC = tomllib.loads(SPEC_PATH.read_text(encoding="utf-8"))
 
-FN = {
-    "ESTOP": 0x0, "RUN_CMD": 0x1, "STATE": 0x2, "STATE_S": 0x3, "IO_SENS_A": 0x4,
-    "IO_SENS_B": 0x5, "IO_VALVE": 0x6, "PARAM_RSP": 0xB, "PARAM_REQ": 0xC, "STATUS": 0xE,
-}
-FN_NAME = {v: k for k, v in FN.items()}
-COUNTER_MOD = 15
 
-STATE_NAMES = {0: "BOOT", 1: "IDLE", 2: "ARMED", 3: "RUNNING", 4: "FAULT"}
-FAULT_NAMES = {0: "none", 1: "supervisor heartbeat lost", 2: "sensor timeout", 3: "e-stop",
-               4: "core error", 5: "configure rejected", 6: "I/O timeout", 7: "bus-off",
-               8: "transmit queue blocked", 9: "no neighbour left"}
-FAULT_ESTOP = 3
-FAULT_NBR_LOST_BASE = 0x80  # 0x80 | id: neighbour id lost (policy "fault")
-FAULT_CODES = sorted(FAULT_NAMES) + [FAULT_NBR_LOST_BASE | i for i in range(1, 128)]
+def _codes(table: str) -> dict[int, str]:
+    return {c["v"]: c["text"] for c in SPEC["values"][table]["codes"]}
+
+
+def _code(table: str, c_name: str) -> int:
+    return next(c["v"] for c in SPEC["values"][table]["codes"] if c["c"] == c_name)
+
+
+FN_SHIFT = SPEC["protocol"]["function_shift"]
+NODE_MASK = SPEC["protocol"]["node_mask"]
+COUNTER_MOD = SPEC["protocol"]["counter_mod"]
+FN = {f["name"]: f["fn"] for f in SPEC["frame"]}
+# a received ID's frame: the fixed-ID frames (ESTOP at 0x000, SUP_HEARTBEAT at 0x700), else the
+# per-node frame of that function (STATUS for 0x700 + n), else the function's frame (ESTOP + n)
+_FIXED = {(f["fn"], f["node"]): f["name"] for f in SPEC["frame"] if not f["per_node"]}
+FN_NAME = {f["fn"]: f["name"] for f in SPEC["frame"] if not f["per_node"]}
+FN_NAME.update({f["fn"]: f["name"] for f in SPEC["frame"] if f["per_node"]})
+_PER_NODE = {f["name"] for f in SPEC["frame"] if f["per_node"]}
+_ALL_NAME = {f["name"]: f["all_name"] for f in SPEC["frame"] if "all_name" in f}
+if [(s["start"], s["len"]) for s in SPEC["e2e"]["signal"]] != [(0, 8), (8, 4)]:
+    raise ImportError(f"{SPEC_PATH}: this module expects crc at 0|8 and counter at 8|4")
+
+STATE_NAMES = _codes("node_state")
+FAULT_NAMES = _codes("fault")
+FAULT_ESTOP = _code("fault", "ESTOP")
+_NBR_LOST = SPEC["values"]["fault"]["range"]
+FAULT_NBR_LOST_BASE = _NBR_LOST["base"]  # base | id: neighbour id lost (policy "fault")
+FAULT_CODES = sorted(FAULT_NAMES) + [FAULT_NBR_LOST_BASE | i for i in range(_NBR_LOST["first"], _NBR_LOST["last"] + 1)]
 
 
 def fault_name(code: int) -> str:
-    """The fault's text (docs/node.md, fault table); 0x80 | id names the lost neighbour."""
+    """The fault's text (docs/node.md, fault table); base | id names the lost neighbour."""
     code = int(code)
-    if code & FAULT_NBR_LOST_BASE and code & 0x7F:
-        return f"neighbour {code & 0x7F} lost"
+    if code & FAULT_NBR_LOST_BASE and code & NODE_MASK:
+        return _NBR_LOST["text"].format(id=code & NODE_MASK)
     return FAULT_NAMES.get(code, f"fault code {code}")
 
-CMD = {"ARM": 1, "START": 2, "STOP": 3, "RESET_FAULT": 4}
-OP = {"READ": 1, "WRITE": 2, "SAVE": 3, "RESTORE": 4, "DEFAULTS": 5}
+
+CMD = {c["c"]: c["v"] for c in SPEC["values"]["cmd"]["codes"]}
+OP = {c["c"]: c["v"] for c in SPEC["values"]["op"]["codes"]}
+# mehas_err_t (firmware/core/include/mehas/mehas.h): the PARAM_RSP status of a nack
 ERR_NAMES = {0: "ok", -1: "bad argument", -2: "unknown parameter", -3: "value out of range",
              -4: "value not finite", -5: "value must be an integer", -6: "not allowed in this state",
              -7: "parameter set inconsistent", -8: "unknown node"}
@@ -57,12 +80,13 @@ def crc8_j1850(data: bytes) -> int:
 
 
 def e2e_crc(frame_id: int, data: bytes) -> int:
+    """The frame's CRC (byte 0): over the ID (low byte, high byte) and bytes 1..7."""
     return crc8_j1850(bytes([frame_id & 0xFF, (frame_id >> 8) & 0xFF]) + bytes(data[1:8]))
 
 
 def can_id(fn: str | int, node: int) -> int:
     f = FN[fn] if isinstance(fn, str) else fn
-    return (f << 7) | (node & 0x7F)
+    return (f << FN_SHIFT) | (node & NODE_MASK)
 
 
 _DB: cantools.database.Database | None = None
@@ -76,14 +100,17 @@ def database() -> cantools.database.Database:
 
 
 def _template(kind: str, node: int):
+    """The DBC message that describes frame kind sent to node: the fixed-ID frame of that
+    function for node 0 (STATUS to node 0 is SUP_HEARTBEAT), the all-nodes form, else node 1's."""
     db = database()
-    if kind == "ESTOP":
-        return db.get_message_by_name("ESTOP")
-    if kind == "RUN_CMD" and node == 0:
-        return db.get_message_by_name("RUN_CMD_ALL")
-    if kind == "STATUS" and node == 0:
-        return db.get_message_by_name("SUP_HEARTBEAT")
-    return db.get_message_by_name(f"{kind}_1")
+    fixed = _FIXED.get((FN[kind], node))
+    if fixed is not None:
+        return db.get_message_by_name(fixed)
+    if node == 0 and kind in _ALL_NAME:
+        return db.get_message_by_name(_ALL_NAME[kind])
+    if kind in _PER_NODE:
+        return db.get_message_by_name(f"{kind}_1")
+    return db.get_message_by_name(kind)  # a fixed-ID frame addressed to one node (ESTOP + n)
 
 
 def encode(kind: str, node: int, counter: int, **signals: Any) -> can.Message:
@@ -111,21 +138,18 @@ class Decoded:
 
 def decode(m: can.Message) -> Decoded:
     fid = m.arbitration_id
-    fn, node = (fid >> 7) & 0xF, fid & 0x7F
-    kind = FN_NAME.get(fn)
+    fn, node = (fid & 0x7FF) >> FN_SHIFT, fid & NODE_MASK
+    kind = _FIXED.get((fn, node)) or FN_NAME.get(fn)
     if m.is_extended_id or kind is None:
         return Decoded("UNKNOWN", node, 0, False, "unknown", {})
-    if kind == "STATUS" and node == 0:
-        kind = "SUP_HEARTBEAT"
     if len(m.data) != 8:
         return Decoded(kind, node, 0, False, "dlc", {})
     data = bytes(m.data)
     counter = data[1] & 0x0F
-    tmpl = _template("STATUS" if kind == "SUP_HEARTBEAT" else kind, 0 if kind in ("SUP_HEARTBEAT",) else node)
-    sig = tmpl.decode(data, decode_choices=False, scaling=True)
+    sig = _template(kind, node).decode(data, decode_choices=False, scaling=True)
     if data[0] != e2e_crc(fid, data):
         return Decoded(kind, node, counter, False, "crc", sig)
-    if counter == 15:
+    if counter >= COUNTER_MOD:
         return Decoded(kind, node, counter, False, "counter", sig)
     return Decoded(kind, node, counter, True, "", sig)
 

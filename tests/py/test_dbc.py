@@ -1,19 +1,23 @@
-"""The DBC (firmware/proto/mehas.dbc) and the C codec (firmware/proto/mehas_proto.c, driven
-through build/bin/mehas-canframe) agree on every frame of docs/protocol.md, in both directions:
+"""The protocol's one description (firmware/proto/mehas_proto.toml), its generated copies, and
+the C codec against the DBC:
 
-- C encodes, cantools decodes: every physical value equals the wire value the C codec must
-  produce (round to nearest, saturate at the signal's range) times the DBC factor, exactly.
-- cantools encodes (with scaling; CRC and counter inserted here per the doc), C decodes: the
-  raw integer in the core's Q format equals the wire value times 2^shift, exactly.
-
-The layout table below is an independent transcription of docs/protocol.md; the DBC is checked
-against it too, and the checked-in DBC must equal the output of tools/gen_dbc.py.
+- `tools/gen_proto.py --check` passes on the tree, and fails, naming the file, when any one copy
+  (the DBC, the C layout header, docs/protocol.md) or the table alone is changed on a copy of
+  the tree: a change in one place that is not carried to the others fails the build;
+- cantools reads the DBC as the table says (IDs, positions, scaling, ranges, value tables);
+- C encodes (firmware/proto/mehas_proto.c, driven through build/bin/mehas-canframe), cantools
+  decodes: every physical value equals the wire value the C codec must produce (round to
+  nearest, saturate at the signal's range) times the DBC factor, exactly;
+- cantools encodes (with scaling; CRC and counter inserted here per the doc), C decodes: the raw
+  integer in the C Q format equals the wire value times 2^shift, exactly.
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import random
+import shutil
 import struct
 import subprocess
 import sys
@@ -24,36 +28,32 @@ import pytest
 
 import cantools  # noqa: E402  (requirements: cantools)
 
+from mehas_supervisor.protocol import crc8_j1850, e2e_crc
+
 REPO = Path(__file__).resolve().parents[2]
 DBC = REPO / "firmware" / "proto" / "mehas.dbc"
-GEN = REPO / "tools" / "gen_dbc.py"
-NODES = range(1, 9)  # template nodes in the DBC
-
-I32 = (-(1 << 31), (1 << 31) - 1)
-U32 = (0, (1 << 32) - 1)
-U16 = (0, (1 << 16) - 1)
-U8 = (0, 255)
-S8 = (-128, 127)
+GEN = REPO / "tools" / "gen_proto.py"
+_spec = importlib.util.spec_from_file_location("gen_proto", GEN)
+gen_proto = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(gen_proto)
+SPEC = gen_proto.load()
+NODES = range(1, SPEC["protocol"]["template_nodes"] + 1)  # template nodes in the DBC
 
 
 @dataclass(frozen=True)
 class Sig:
     """One signal: DBC name, start|len, signedness, wire Q (factor 2^-q; None: 1), the
-    mehas-canframe key, its C type range, and shift = core Q - wire Q (core = wire << shift)."""
+    mehas-canframe key (the C field), its C type range, and shift = C Q - wire Q."""
     name: str
     start: int
     length: int
-    signed: bool = False
-    q: int | None = None
-    key: str | None = None
-    ctype: tuple[int, int] = U8
-    shift: int = 0
-    is_float: bool = False
-    mask: bool = False  # run_id_lsb: the low bits, by definition (not saturated)
-
-    @property
-    def cli_key(self) -> str:
-        return self.key or self.name
+    signed: bool
+    q: int | None
+    key: str
+    ctype: tuple[int, int]
+    shift: int
+    is_float: bool
+    mask: bool  # limit_flags, run_id_lsb: the low bits, by definition (not saturated)
 
     @property
     def factor(self) -> float:
@@ -72,48 +72,25 @@ class Kind:
     msg: str
     fn: int
     signals: tuple[Sig, ...]
-    node0_name: str | None = None  # message name for node 0, if any
-    per_node: bool = True
+    node0_name: str | None  # message name for node 0, if any
+    per_node: bool
 
 
-# docs/protocol.md, "Signals"
-KINDS = [
-    Kind("state", "STATE", 0x2, (
-        Sig("z1", 12, 21, True, 20, "z1_m_q24", I32, 4),
-        Sig("z2", 33, 16, True, 13, "z2_m_s_q24", I32, 11),
-        Sig("z3", 49, 15, True, 3, "z3_m_s2_q16", I32, 13))),
-    Kind("state_s", "STATE_S", 0x3, (
-        Sig("s", 12, 28, True, 8, "s_m_s3_q8", I32, 0),
-        Sig("dhat", 40, 20, True, 10, "dhat_m_s2_q16", I32, 6),
-        Sig("limit_flags", 60, 4, mask=True))),
-    Kind("sens_a", "IO_SENS_A", 0x4, (
-        Sig("x1", 12, 26, True, 22, "x1_m_q24", I32, 2),
-        Sig("x2", 38, 26, True, 22, "x2_m_s_q24", I32, 2))),
-    Kind("sens_b", "IO_SENS_B", 0x5, (
-        Sig("x3", 12, 32, True, 11, "x3_N_q11", I32, 0),)),
-    Kind("valve", "IO_VALVE", 0x6, (
-        Sig("u", 12, 32, True, 24, "u_V_q24", I32, 0),
-        Sig("dhat", 44, 16, True, 10, "dhat_m_s2_q16", I32, 6),
-        Sig("limit_flags", 60, 4, mask=True))),
-    Kind("status", "STATUS", 0xE, (
-        Sig("state", 12, 3), Sig("nv_fallback", 15, 1), Sig("fault", 16, 8), Sig("numeric", 24, 1, key="numeric_fixed"),
-        Sig("n_active", 25, 5), Sig("n_stale", 30, 5), Sig("crc_errors", 35, 8),
-        Sig("counter_errors", 43, 8), Sig("other_drops", 51, 8),
-        Sig("run_id_lsb", 59, 5, mask=True))),
-    Kind("sup_heartbeat", "SUP_HEARTBEAT", 0xE, (
-        Sig("run_id", 12, 16, ctype=U16), Sig("sup_state", 28, 4), Sig("session_id", 32, 16, ctype=U16)),
-        node0_name="SUP_HEARTBEAT", per_node=False),
-    Kind("run_cmd", "RUN_CMD", 0x1, (
-        Sig("cmd", 12, 4), Sig("run_id", 16, 16, ctype=U16), Sig("t0_tick", 32, 32, ctype=U32)),
-        node0_name="RUN_CMD_ALL"),
-    Kind("estop", "ESTOP", 0x0, (Sig("reason", 12, 8),), node0_name="ESTOP", per_node=False),
-    Kind("param_req", "PARAM_REQ", 0xC, (
-        Sig("op", 12, 4), Sig("param_id", 16, 8), Sig("param_index", 24, 8),
-        Sig("value", 32, 32, key="value_f32", ctype=U32, is_float=True))),
-    Kind("param_rsp", "PARAM_RSP", 0xB, (
-        Sig("op", 12, 4), Sig("status", 16, 8, True, ctype=S8), Sig("param_id", 24, 8),
-        Sig("value", 32, 32, key="value_f32", ctype=U32, is_float=True))),
-]
+# mehas-canframe's name of each frame kind (tools/canframe/mehas_canframe.c)
+CLI = {"ESTOP": "estop", "RUN_CMD": "run_cmd", "STATE": "state", "STATE_S": "state_s",
+       "IO_SENS_A": "sens_a", "IO_SENS_B": "sens_b", "IO_VALVE": "valve", "PARAM_RSP": "param_rsp",
+       "PARAM_REQ": "param_req", "STATUS": "status", "SUP_HEARTBEAT": "sup_heartbeat"}
+
+
+def _kind(fr: dict) -> Kind:
+    sigs = tuple(Sig(s["name"], s["start"], s["len"], s["signed"], s.get("q"), s["c"],
+                     gen_proto.C_TYPES[s["c_type"]], s["shift"], s["float32"], s["kind"] == "MASK")
+                 for s in fr["signal"])
+    node0 = fr["name"] if not fr["per_node"] else fr.get("all_name")
+    return Kind(CLI[fr["name"]], fr["name"], fr["fn"], sigs, node0, fr["per_node"])
+
+
+KINDS = [_kind(fr) for fr in SPEC["frame"]]
 KIND_IDS = [k.cli for k in KINDS]
 
 
@@ -128,19 +105,6 @@ def targets(kind: Kind) -> list[tuple[int, str]]:
 
 
 # ---- the protocol, modelled here ------------------------------------------------------------
-def crc8_j1850(data: bytes) -> int:
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
-def e2e_crc(frame_id: int, data: bytes) -> int:
-    return crc8_j1850(bytes([frame_id & 0xFF, (frame_id >> 8) & 0xFF]) + bytes(data[1:8]))
-
-
 def c_wire(sig: Sig, v: int) -> int:
     """The wire value the C codec must send for the core value v."""
     if sig.is_float:
@@ -232,21 +196,83 @@ def test_crc_check_value():
     assert crc8_j1850(b"123456789") == 0x4B
 
 
-def test_dbc_is_generated_from_gen_dbc(tmp_path):
-    out = tmp_path / "mehas.dbc"
-    subprocess.run([sys.executable, str(GEN), "-o", str(out)], check=True, timeout=60)
-    assert out.read_text() == DBC.read_text(), (
-        "firmware/proto/mehas.dbc is out of date: run python3 tools/gen_dbc.py")
+def check(root: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(GEN), "--check", "--root", str(root)],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_generated_files_match_the_table():
+    p = check(REPO)
+    assert p.returncode == 0, p.stderr
+
+
+@pytest.fixture
+def tree(tmp_path):
+    """A copy of the table and of every generated file."""
+    for rel in (gen_proto.TABLE, gen_proto.DBC, gen_proto.HEADER, gen_proto.DOC):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(REPO / rel, tmp_path / rel)
+    assert check(tmp_path).returncode == 0
+    return tmp_path
+
+
+def mutate(path: Path, old: str, new: str) -> None:
+    text = path.read_text(encoding="utf-8")
+    assert text.count(old) >= 1, old
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
+
+
+# z1 of STATE is 21 bits: widen it by one in one place only
+MUTATIONS = {
+    "dbc": (gen_proto.DBC, " SG_ z1 : 12|21@1-", " SG_ z1 : 12|22@1-"),
+    "header": (gen_proto.HEADER, "{12u, 21u, 4u, MEHAS_SIG_SIGNED}", "{12u, 22u, 4u, MEHAS_SIG_SIGNED}"),
+    "doc": (gen_proto.DOC, "| z1 | 12\\|21 |", "| z1 | 12\\|22 |"),
+}
+
+
+@pytest.mark.parametrize("where", sorted(MUTATIONS))
+def test_a_changed_copy_fails_the_check(tree, where):
+    rel, old, new = MUTATIONS[where]
+    mutate(tree / rel, old, new)
+    p = check(tree)
+    assert p.returncode == 1, p.stderr
+    assert str(rel) in p.stderr.splitlines()[-1], p.stderr
+    others = {str(r) for r, _, _ in MUTATIONS.values()} - {str(rel)}
+    assert not any(o in p.stderr.splitlines()[-1] for o in others), p.stderr
+
+
+def test_a_changed_table_alone_fails_the_check(tree):
+    mutate(tree / gen_proto.TABLE, '{ name = "z3", start = 49, len = 15,', '{ name = "z3", start = 49, len = 14,')
+    p = check(tree)
+    assert p.returncode == 1, p.stderr
+    for r, _, _ in MUTATIONS.values():
+        assert str(r) in p.stderr.splitlines()[-1], p.stderr
+    # regenerating carries the change everywhere, and the copies agree again
+    subprocess.run([sys.executable, str(GEN), "--root", str(tree)], check=True, capture_output=True, timeout=120)
+    assert check(tree).returncode == 0
+    assert "{49u, 14u, 13u, MEHAS_SIG_SIGNED}" in (tree / gen_proto.HEADER).read_text()
+    assert "| z3 | 49\\|14 |" in (tree / gen_proto.DOC).read_text()
+    assert cantools.database.load_file(str(tree / gen_proto.DBC)).get_message_by_name(
+        "STATE_3").get_signal_by_name("z3").length == 14
+
+
+def test_an_inconsistent_table_is_refused(tree):
+    mutate(tree / gen_proto.TABLE, '{ name = "z2", start = 33,', '{ name = "z2", start = 32,')
+    p = check(tree)
+    assert p.returncode == 2 and "overlaps" in p.stderr and "z2" in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
 
 
 def test_dbc_layout_matches_protocol(db):
+    """cantools reads the DBC as the table says (the writer and the reader agree)."""
     expected = {name: (k, node) for k in KINDS for node, name in targets(k)}
     assert {m.name for m in db.messages} == set(expected)
-    assert len(db.messages) == 3 + 9 * 8
-    assert {n.name for n in db.nodes} == {"SUPERVISOR", "NODE", "EMULATOR"}
+    assert len(db.messages) == len(gen_proto.messages(SPEC))
+    assert {n.name for n in db.nodes} == set(SPEC["ecus"])
+    shift = SPEC["protocol"]["function_shift"]
     for m in db.messages:
         kind, node = expected[m.name]
-        assert m.frame_id == (kind.fn << 7) | node, m.name
+        assert m.frame_id == (kind.fn << shift) | node, m.name
         assert m.length == 8 and not m.is_extended_frame, m.name
         sigs = {s.name: s for s in m.signals}
         assert [s.name for s in m.signals][:2] == ["crc", "counter"], m.name
@@ -263,19 +289,32 @@ def test_dbc_layout_matches_protocol(db):
             if not s.is_float:
                 lo, hi = s.wire_range
                 assert (d.minimum, d.maximum) == (lo * s.factor, hi * s.factor), (m.name, s.name)
-    # value tables
-    st = db.get_message_by_name("STATUS_1")
-    assert {k: str(v) for k, v in st.get_signal_by_name("state").choices.items()} == {
-        0: "BOOT", 1: "IDLE", 2: "ARMED", 3: "RUNNING", 4: "FAULT"}
-    # mehas_fault_t 0..9 and 0x80 | id for every neighbour id 1..127 (docs/node.md, fault table)
-    fault_choices = st.get_signal_by_name("fault").choices
-    assert set(fault_choices) == set(range(10)) | {0x80 | i for i in range(1, 128)}
+        assert sigs["counter"].maximum == SPEC["protocol"]["counter_mod"] - 1
+    # value tables: the DBC's choices and the supervisor's codes are the table's
     from mehas_supervisor import protocol as P
+    for fr in SPEC["frame"]:
+        m = db.get_message_by_name(targets(_kind(fr))[-1][1])
+        for s in fr["signal"]:
+            if "values" in s:
+                assert set(m.get_signal_by_name(s["name"]).choices) == set(gen_proto.codes(SPEC, s["values"])), \
+                    (m.name, s["name"])
+    fault_choices = db.get_message_by_name("STATUS_1").get_signal_by_name("fault").choices
     assert set(fault_choices) == set(P.FAULT_CODES)
-    assert set(db.get_message_by_name("RUN_CMD_ALL").get_signal_by_name("cmd").choices) == {1, 2, 3, 4}
-    assert set(db.get_message_by_name("PARAM_REQ_1").get_signal_by_name("op").choices) == {1, 2, 3, 4, 5}
-    assert set(db.get_message_by_name("PARAM_RSP_1").get_signal_by_name("op").choices) == {1, 2, 3, 4, 5}
+    assert {0x80 | i for i in range(1, 128)} <= set(fault_choices)  # every neighbour id
+    assert P.fault_name(0x85) == "neighbour 5 lost" and P.STATE_NAMES[4] == "FAULT"
     assert db.get_message_by_name("STATE_1").get_signal_by_name("z3").unit == "m/s^2"
+
+
+def test_table_is_consistent():
+    """Every frame fits its 8 bytes, IDs are unique, the C types hold the wire values."""
+    ids = [fid for _, fid, _, _ in gen_proto.messages(SPEC)]
+    assert len(ids) == len(set(ids)) and max(ids) < (1 << gen_proto.ID_BITS)
+    for k in KINDS:
+        for s in k.signals:
+            lo, hi = s.wire_range
+            clo, chi = s.ctype
+            assert s.is_float or (clo <= lo << s.shift and hi << s.shift <= chi) or s.mask or \
+                (not s.signed and hi >= chi), (k.msg, s.name)
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=KIND_IDS)
@@ -284,7 +323,7 @@ def test_c_encode_cantools_decode(kind, canframe, db):
     for i in range(24):
         node, name = rng.choice(targets(kind))
         counter = i % 15
-        values = {s.cli_key: rand_core(rng, s) for s in kind.signals}
+        values = {s.key: rand_core(rng, s) for s in kind.signals}
         frame_id, data = c_encode(canframe, kind.cli, node, counter, values)
         msg = db.get_message_by_frame_id(frame_id)
         assert msg.name == name
@@ -292,13 +331,13 @@ def test_c_encode_cantools_decode(kind, canframe, db):
         assert dec["counter"] == counter
         assert dec["crc"] == e2e_crc(frame_id, data)
         for s in kind.signals:
-            v = values[s.cli_key]
+            v = values[s.key]
             got = dec[s.name]
             if s.is_float:
                 assert f32_bits(got) == v, (name, s.name)
                 continue
             want = c_wire(s, v) * s.factor
-            assert got == want, f"{name}.{s.name}: C({s.cli_key}={v}) -> {got}, want {want}"
+            assert got == want, f"{name}.{s.name}: C({s.key}={v}) -> {got}, want {want}"
             d = msg.get_signal_by_name(s.name)
             assert d.minimum <= got <= d.maximum  # saturated, never wrapped
 
@@ -322,7 +361,7 @@ def test_cantools_encode_c_decode(kind, canframe, db):
         assert int(out["counter"]) == counter
         for s in kind.signals:
             want = wire[s.name] if s.is_float else wire[s.name] << s.shift
-            assert int(out[s.cli_key]) == want, f"{name}.{s.name}: wire {wire[s.name]}"
+            assert int(out[s.key]) == want, f"{name}.{s.name}: wire {wire[s.name]}"
 
 
 def test_c_decode_e2e_outcomes(canframe):
