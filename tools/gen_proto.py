@@ -60,6 +60,12 @@ def load(root: Path = REPO) -> dict:
         names.add(fr["name"])
         if not 0 <= fr["fn"] < (1 << fn_bits):
             raise SpecError(f"frame {fr['name']}: fn {fr['fn']} needs more than {fn_bits} bits")
+        for key in ("c_struct",):
+            if key not in fr:
+                raise SpecError(f"frame {fr['name']}: no {key}")
+        for s in fr["signal"]:
+            if "c" not in s or "c_type" not in s:
+                raise SpecError(f"frame {fr['name']}, signal {s['name']}: no c or c_type")
         for ecu in fr["tx"] + fr["rx"]:
             if ecu not in spec["ecus"]:
                 raise SpecError(f"frame {fr['name']}: unknown ECU {ecu}")
@@ -253,12 +259,19 @@ def gen_header(spec: dict) -> str:
         "#define MEHAS_SIG_UNSIGNED 0u /* packing saturates at 2^len - 1 */",
         "#define MEHAS_SIG_SIGNED 1u   /* two's complement; packing rounds by shift, saturates */",
         "#define MEHAS_SIG_MASK 2u     /* the low len bits of the value, by definition */",
+        "/* the C field's type */",
+    ]
+    out += [f"#define MEHAS_C_{c.upper()} {i}u" for i, c in enumerate(C_TYPES)]
+    out += [
         "typedef struct {",
-        "    uint8_t start; /* first bit in the frame's 64-bit little-endian word */",
-        "    uint8_t len;   /* bits, 1..32 */",
-        "    uint8_t shift; /* C Q format - wire Q: wire = C value >> shift (rounded), C = wire << shift */",
-        "    uint8_t kind;  /* MEHAS_SIG_UNSIGNED, _SIGNED, _MASK */",
+        "    uint8_t start;   /* first bit in the frame's 64-bit little-endian word */",
+        "    uint8_t len;     /* bits, 1..32 */",
+        "    uint8_t shift;   /* C Q format - wire Q: wire = C value >> shift (rounded), C = wire << shift */",
+        "    uint8_t kind;    /* MEHAS_SIG_UNSIGNED, _SIGNED, _MASK */",
+        "    uint8_t ctype;   /* MEHAS_C_UINT8_T ... : the type of the C field */",
+        "    uint16_t offset; /* offsetof the C field in the frame's struct */",
         "} mehas_sig_layout_t;",
+        "/* MEHAS_LAYOUT_<FRAME>: the initializer of the frame's table (uses offsetof: <stddef.h>) */",
     ]
     for fr in spec["frame"]:
         sigs = fr["signal"]
@@ -269,7 +282,8 @@ def gen_header(spec: dict) -> str:
         out.append("enum { " + ", ".join(c_ident(fr["name"], s["name"]) for s in sigs)
                    + f", MEHAS_SIG_{fr['name']}_COUNT }};")
         out.append(f"#define MEHAS_LAYOUT_{fr['name']} {{ "
-                   + ", ".join(f"{{{s['start']}u, {s['len']}u, {s['shift']}u, MEHAS_SIG_{s['kind']}}}"
+                   + ", ".join(f"{{{s['start']}u, {s['len']}u, {s['shift']}u, MEHAS_SIG_{s['kind']}, "
+                               f"MEHAS_C_{s['c_type'].upper()}, offsetof({fr['c_struct']}, {s['c']})}}"
                                for s in sigs) + " }")
     out += ["", "#endif /* MEHAS_PROTO_LAYOUT_H */", ""]
     return "\n".join(out)

@@ -8,6 +8,8 @@
  * formats by a right shift with round-to-nearest (ties toward +infinity, i.e. (v + h) >> k) and
  * saturation at the signal's range; unpacking sign-extends and scales back by 2^k (exact).
  */
+#include <stddef.h> /* offsetof, in the layout tables */
+
 #include "mehas_proto.h"
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
@@ -228,9 +230,8 @@ int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_st
 
 /* ---- frames ---------------------------------------------------------------------------------
  * Every frame is packed and unpacked by its layout table (mehas_proto_layout.h, generated from
- * firmware/proto/mehas_proto.toml): w[i] is the C value of signal i, indexed by the table's
- * MEHAS_SIG_<FRAME>_<SIGNAL> names. int64_t holds every C field type (int8..int32, uint8..uint32)
- * exactly. */
+ * firmware/proto/mehas_proto.toml): each entry names the wire field and the C struct field
+ * (offset and type) it carries, so no frame has code of its own. */
 static const mehas_sig_layout_t lay_estop[MEHAS_SIG_ESTOP_COUNT] = MEHAS_LAYOUT_ESTOP;
 static const mehas_sig_layout_t lay_run_cmd[MEHAS_SIG_RUN_CMD_COUNT] = MEHAS_LAYOUT_RUN_CMD;
 static const mehas_sig_layout_t lay_state[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
@@ -243,11 +244,53 @@ static const mehas_sig_layout_t lay_param_req[MEHAS_SIG_PARAM_REQ_COUNT] = MEHAS
 static const mehas_sig_layout_t lay_status[MEHAS_SIG_STATUS_COUNT] = MEHAS_LAYOUT_STATUS;
 static const mehas_sig_layout_t lay_sup_hb[MEHAS_SIG_SUP_HEARTBEAT_COUNT] = MEHAS_LAYOUT_SUP_HEARTBEAT;
 
-/* Fills id, dlc = 8 and the payload from w by the layout (n signals), then protects it.
- * SIGNED: rounded by the shift, saturated at the field's range; UNSIGNED: saturated;
+/* The C field of signal s in the struct at v, widened to int64_t (holds every field type). The
+ * field is an object of that type at that offset (offsetof), so the access is well defined. */
+static int64_t field_get(const void *v, const mehas_sig_layout_t *s)
+{
+    const uint8_t *p = (const uint8_t *)v + s->offset;
+    switch (s->ctype) {
+    case MEHAS_C_UINT16_T:
+        return *(const uint16_t *)(const void *)p;
+    case MEHAS_C_UINT32_T:
+        return *(const uint32_t *)(const void *)p;
+    case MEHAS_C_INT8_T:
+        return *(const int8_t *)(const void *)p;
+    case MEHAS_C_INT32_T:
+        return *(const int32_t *)(const void *)p;
+    default:
+        return *p; /* MEHAS_C_UINT8_T */
+    }
+}
+
+/* Stores w (in the field's range: unpack produces no other) into the C field of signal s. */
+static void field_set(void *v, const mehas_sig_layout_t *s, int64_t w)
+{
+    uint8_t *p = (uint8_t *)v + s->offset;
+    switch (s->ctype) {
+    case MEHAS_C_UINT16_T:
+        *(uint16_t *)(void *)p = (uint16_t)w;
+        break;
+    case MEHAS_C_UINT32_T:
+        *(uint32_t *)(void *)p = (uint32_t)w;
+        break;
+    case MEHAS_C_INT8_T:
+        *(int8_t *)(void *)p = (int8_t)w;
+        break;
+    case MEHAS_C_INT32_T:
+        *(int32_t *)(void *)p = (int32_t)w;
+        break;
+    default:
+        *p = (uint8_t)w; /* MEHAS_C_UINT8_T */
+        break;
+    }
+}
+
+/* Fills id, dlc = 8 and the payload from the struct v by the layout (n signals), then protects
+ * it. SIGNED: rounded by the shift, saturated at the field's range; UNSIGNED: saturated;
  * MASK: the low len bits. */
 static void pack_frame(mehas_frame_t *f, uint32_t fn, uint32_t node, uint8_t counter,
-                       const mehas_sig_layout_t *lay, uint32_t n, const int64_t *w)
+                       const mehas_sig_layout_t *lay, uint32_t n, const void *v)
 {
     uint32_t i;
     f->id = MEHAS_CAN_ID(fn, node);
@@ -257,73 +300,76 @@ static void pack_frame(mehas_frame_t *f, uint32_t fn, uint32_t node, uint8_t cou
     }
     for (i = 0u; i < n; i++) {
         uint32_t start = lay[i].start, len = lay[i].len;
+        int64_t w = field_get(v, &lay[i]);
         if (lay[i].kind == MEHAS_SIG_SIGNED) {
-            put_signed(f->data, start, len, q_to_wire((int32_t)w[i], lay[i].shift, len));
+            put_signed(f->data, start, len, q_to_wire((int32_t)w, lay[i].shift, len));
         } else if (lay[i].kind == MEHAS_SIG_MASK) {
-            put_bits(f->data, start, len, (uint32_t)w[i] & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
+            put_bits(f->data, start, len, (uint32_t)w & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
         } else {
-            put_unsigned_sat(f->data, start, len, (uint32_t)w[i]);
+            put_unsigned_sat(f->data, start, len, (uint32_t)w);
         }
     }
     mehas_e2e_protect(f, counter);
 }
 
-/* Reads the payload into w by the layout: signed fields sign-extended and scaled back by the
- * shift (exact), the others as unsigned integers. */
-static void unpack_frame(const mehas_frame_t *f, const mehas_sig_layout_t *lay, uint32_t n, int64_t *w)
+/* Reads the payload into the struct v by the layout: signed fields sign-extended and scaled back
+ * by the shift (exact), the others as unsigned integers. Fields not in the layout are left. */
+static void unpack_frame(const mehas_frame_t *f, const mehas_sig_layout_t *lay, uint32_t n, void *v)
 {
     uint32_t i;
     for (i = 0u; i < n; i++) {
         if (lay[i].kind == MEHAS_SIG_SIGNED) {
-            w[i] = q_from_wire(get_signed(f->data, lay[i].start, lay[i].len), lay[i].shift);
+            field_set(v, &lay[i], q_from_wire(get_signed(f->data, lay[i].start, lay[i].len), lay[i].shift));
         } else {
-            w[i] = get_bits(f->data, lay[i].start, lay[i].len);
+            field_set(v, &lay[i], get_bits(f->data, lay[i].start, lay[i].len));
+        }
+    }
+}
+
+/* The wire's rounding and saturation applied to every signed field of the struct v. */
+static void quantize_fields(const mehas_sig_layout_t *lay, uint32_t n, void *v)
+{
+    uint32_t i;
+    for (i = 0u; i < n; i++) {
+        if (lay[i].kind == MEHAS_SIG_SIGNED) {
+            field_set(v, &lay[i], quant((int32_t)field_get(v, &lay[i]), &lay[i]));
         }
     }
 }
 
 void mehas_pack_state(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_STATE_COUNT];
-    w[MEHAS_SIG_STATE_Z1] = v->z1_m_q24;
-    w[MEHAS_SIG_STATE_Z2] = v->z2_m_s_q24;
-    w[MEHAS_SIG_STATE_Z3] = v->z3_m_s2_q16;
-    pack_frame(f, MEHAS_FN_STATE, node, counter, lay_state, MEHAS_SIG_STATE_COUNT, w);
+    pack_frame(f, MEHAS_FN_STATE, node, counter, lay_state, MEHAS_SIG_STATE_COUNT, v);
 }
-
 void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_STATE_COUNT];
-    unpack_frame(f, lay_state, MEHAS_SIG_STATE_COUNT, w);
-    v->z1_m_q24 = (int32_t)w[MEHAS_SIG_STATE_Z1];
-    v->z2_m_s_q24 = (int32_t)w[MEHAS_SIG_STATE_Z2];
-    v->z3_m_s2_q16 = (int32_t)w[MEHAS_SIG_STATE_Z3];
+    unpack_frame(f, lay_state, MEHAS_SIG_STATE_COUNT, v);
 }
-
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_STATE_S_COUNT];
-    w[MEHAS_SIG_STATE_S_S] = v->s_m_s3_q8;
-    w[MEHAS_SIG_STATE_S_DHAT] = v->dhat_m_s2_q16;
-    w[MEHAS_SIG_STATE_S_LIMIT_FLAGS] = v->limit_flags;
-    pack_frame(f, MEHAS_FN_STATE_S, node, counter, lay_state_s, MEHAS_SIG_STATE_S_COUNT, w);
+    pack_frame(f, MEHAS_FN_STATE_S, node, counter, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
 }
-
 void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_STATE_S_COUNT];
-    unpack_frame(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, w);
-    v->s_m_s3_q8 = (int32_t)w[MEHAS_SIG_STATE_S_S];
-    v->dhat_m_s2_q16 = (int32_t)w[MEHAS_SIG_STATE_S_DHAT];
-    v->limit_flags = (uint8_t)w[MEHAS_SIG_STATE_S_LIMIT_FLAGS];
+    unpack_frame(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
 }
 
+/* z1..z3 and s, as STATE and STATE_S carry them (the core's message has the same fields). */
 void mehas_state_msg_quantize(mehas_state_msg_t *msg)
 {
-    msg->z1_m_q24 = quant(msg->z1_m_q24, &lay_state[MEHAS_SIG_STATE_Z1]);
-    msg->z2_m_s_q24 = quant(msg->z2_m_s_q24, &lay_state[MEHAS_SIG_STATE_Z2]);
-    msg->z3_m_s2_q16 = quant(msg->z3_m_s2_q16, &lay_state[MEHAS_SIG_STATE_Z3]);
-    msg->s_m_s3_q8 = quant(msg->s_m_s3_q8, &lay_state_s[MEHAS_SIG_STATE_S_S]);
+    mehas_state_wire_t w;
+    w.z1_m_q24 = msg->z1_m_q24;
+    w.z2_m_s_q24 = msg->z2_m_s_q24;
+    w.z3_m_s2_q16 = msg->z3_m_s2_q16;
+    w.s_m_s3_q8 = msg->s_m_s3_q8;
+    w.dhat_m_s2_q16 = 0;
+    w.limit_flags = 0u;
+    quantize_fields(lay_state, MEHAS_SIG_STATE_COUNT, &w);
+    quantize_fields(lay_state_s, MEHAS_SIG_STATE_S_COUNT, &w);
+    msg->z1_m_q24 = w.z1_m_q24;
+    msg->z2_m_s_q24 = w.z2_m_s_q24;
+    msg->z3_m_s2_q16 = w.z3_m_s2_q16;
+    msg->s_m_s3_q8 = w.s_m_s3_q8;
 }
 
 uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus_divider)
@@ -340,188 +386,95 @@ uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus
 
 void mehas_pack_sens_a(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
 {
-    int64_t w[MEHAS_SIG_IO_SENS_A_COUNT];
-    w[MEHAS_SIG_IO_SENS_A_X1] = s->x1_m_q24;
-    w[MEHAS_SIG_IO_SENS_A_X2] = s->x2_m_s_q24;
-    pack_frame(f, MEHAS_FN_IO_SENS_A, node, counter, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, w);
+    pack_frame(f, MEHAS_FN_IO_SENS_A, node, counter, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
 }
-
 void mehas_pack_sens_b(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
 {
-    int64_t w[MEHAS_SIG_IO_SENS_B_COUNT];
-    w[MEHAS_SIG_IO_SENS_B_X3] = s->x3_N_q11;
-    pack_frame(f, MEHAS_FN_IO_SENS_B, node, counter, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, w);
+    pack_frame(f, MEHAS_FN_IO_SENS_B, node, counter, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
 }
-
 void mehas_unpack_sens_a(const mehas_frame_t *f, mehas_sensors_t *s)
 {
-    int64_t w[MEHAS_SIG_IO_SENS_A_COUNT];
-    unpack_frame(f, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, w);
-    s->x1_m_q24 = (int32_t)w[MEHAS_SIG_IO_SENS_A_X1];
-    s->x2_m_s_q24 = (int32_t)w[MEHAS_SIG_IO_SENS_A_X2];
+    unpack_frame(f, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
 }
-
 void mehas_unpack_sens_b(const mehas_frame_t *f, mehas_sensors_t *s)
 {
-    int64_t w[MEHAS_SIG_IO_SENS_B_COUNT];
-    unpack_frame(f, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, w);
-    s->x3_N_q11 = (int32_t)w[MEHAS_SIG_IO_SENS_B_X3];
+    unpack_frame(f, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
 }
-
 void mehas_sensors_quantize(mehas_sensors_t *s)
 {
-    s->x1_m_q24 = quant(s->x1_m_q24, &lay_sens_a[MEHAS_SIG_IO_SENS_A_X1]);
-    s->x2_m_s_q24 = quant(s->x2_m_s_q24, &lay_sens_a[MEHAS_SIG_IO_SENS_A_X2]);
-    s->x3_N_q11 = quant(s->x3_N_q11, &lay_sens_b[MEHAS_SIG_IO_SENS_B_X3]);
+    quantize_fields(lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
+    quantize_fields(lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
 }
 
 void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_IO_VALVE_COUNT];
-    w[MEHAS_SIG_IO_VALVE_U] = v->u_V_q24;
-    w[MEHAS_SIG_IO_VALVE_DHAT] = v->dhat_m_s2_q16;
-    w[MEHAS_SIG_IO_VALVE_LIMIT_FLAGS] = v->limit_flags;
-    pack_frame(f, MEHAS_FN_IO_VALVE, node, counter, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, w);
+    pack_frame(f, MEHAS_FN_IO_VALVE, node, counter, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, v);
 }
-
 void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_IO_VALVE_COUNT];
-    unpack_frame(f, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, w);
-    v->u_V_q24 = (int32_t)w[MEHAS_SIG_IO_VALVE_U];
-    v->dhat_m_s2_q16 = (int32_t)w[MEHAS_SIG_IO_VALVE_DHAT];
-    v->limit_flags = (uint8_t)w[MEHAS_SIG_IO_VALVE_LIMIT_FLAGS];
+    unpack_frame(f, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, v);
 }
-
 void mehas_valve_quantize(mehas_valve_wire_t *v)
 {
-    v->u_V_q24 = quant(v->u_V_q24, &lay_valve[MEHAS_SIG_IO_VALVE_U]);
-    v->dhat_m_s2_q16 = quant(v->dhat_m_s2_q16, &lay_valve[MEHAS_SIG_IO_VALVE_DHAT]);
+    quantize_fields(lay_valve, MEHAS_SIG_IO_VALVE_COUNT, v);
 }
 
-/* STATUS: run_id_lsb is a MASK signal (the low bits of the run id, by definition); the other
- * fields saturate. */
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_STATUS_COUNT];
-    w[MEHAS_SIG_STATUS_STATE] = v->state;
-    w[MEHAS_SIG_STATUS_NV_FALLBACK] = v->nv_fallback;
-    w[MEHAS_SIG_STATUS_FAULT] = v->fault;
-    w[MEHAS_SIG_STATUS_NUMERIC] = v->numeric_fixed;
-    w[MEHAS_SIG_STATUS_N_ACTIVE] = v->n_active;
-    w[MEHAS_SIG_STATUS_N_STALE] = v->n_stale;
-    w[MEHAS_SIG_STATUS_CRC_ERRORS] = v->crc_errors;
-    w[MEHAS_SIG_STATUS_COUNTER_ERRORS] = v->counter_errors;
-    w[MEHAS_SIG_STATUS_OTHER_DROPS] = v->other_drops;
-    w[MEHAS_SIG_STATUS_RUN_ID_LSB] = v->run_id_lsb;
-    pack_frame(f, MEHAS_FN_STATUS, node, counter, lay_status, MEHAS_SIG_STATUS_COUNT, w);
+    pack_frame(f, MEHAS_FN_STATUS, node, counter, lay_status, MEHAS_SIG_STATUS_COUNT, v);
 }
-
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_STATUS_COUNT];
-    unpack_frame(f, lay_status, MEHAS_SIG_STATUS_COUNT, w);
-    v->state = (uint8_t)w[MEHAS_SIG_STATUS_STATE];
-    v->nv_fallback = (uint8_t)w[MEHAS_SIG_STATUS_NV_FALLBACK];
-    v->fault = (uint8_t)w[MEHAS_SIG_STATUS_FAULT];
-    v->numeric_fixed = (uint8_t)w[MEHAS_SIG_STATUS_NUMERIC];
-    v->n_active = (uint8_t)w[MEHAS_SIG_STATUS_N_ACTIVE];
-    v->n_stale = (uint8_t)w[MEHAS_SIG_STATUS_N_STALE];
-    v->crc_errors = (uint8_t)w[MEHAS_SIG_STATUS_CRC_ERRORS];
-    v->counter_errors = (uint8_t)w[MEHAS_SIG_STATUS_COUNTER_ERRORS];
-    v->other_drops = (uint8_t)w[MEHAS_SIG_STATUS_OTHER_DROPS];
-    v->run_id_lsb = (uint8_t)w[MEHAS_SIG_STATUS_RUN_ID_LSB];
+    unpack_frame(f, lay_status, MEHAS_SIG_STATUS_COUNT, v);
 }
 
 void mehas_pack_sup_heartbeat(mehas_frame_t *f, uint8_t counter, const mehas_sup_hb_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_SUP_HEARTBEAT_COUNT];
-    w[MEHAS_SIG_SUP_HEARTBEAT_RUN_ID] = v->run_id;
-    w[MEHAS_SIG_SUP_HEARTBEAT_SUP_STATE] = v->sup_state;
-    w[MEHAS_SIG_SUP_HEARTBEAT_SESSION_ID] = v->session_id;
     pack_frame(f, MEHAS_FN_SUP_HEARTBEAT, MEHAS_CAN_NODE(MEHAS_ID_SUP_HEARTBEAT), counter, lay_sup_hb,
-               MEHAS_SIG_SUP_HEARTBEAT_COUNT, w);
+               MEHAS_SIG_SUP_HEARTBEAT_COUNT, v);
 }
-
 void mehas_unpack_sup_heartbeat(const mehas_frame_t *f, mehas_sup_hb_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_SUP_HEARTBEAT_COUNT];
-    unpack_frame(f, lay_sup_hb, MEHAS_SIG_SUP_HEARTBEAT_COUNT, w);
-    v->run_id = (uint16_t)w[MEHAS_SIG_SUP_HEARTBEAT_RUN_ID];
-    v->sup_state = (uint8_t)w[MEHAS_SIG_SUP_HEARTBEAT_SUP_STATE];
-    v->session_id = (uint16_t)w[MEHAS_SIG_SUP_HEARTBEAT_SESSION_ID];
+    unpack_frame(f, lay_sup_hb, MEHAS_SIG_SUP_HEARTBEAT_COUNT, v);
 }
 
 void mehas_pack_run_cmd(mehas_frame_t *f, uint8_t target, uint8_t counter, const mehas_run_cmd_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_RUN_CMD_COUNT];
-    w[MEHAS_SIG_RUN_CMD_CMD] = v->cmd;
-    w[MEHAS_SIG_RUN_CMD_RUN_ID] = v->run_id;
-    w[MEHAS_SIG_RUN_CMD_T0_TICK] = v->t0_tick;
-    pack_frame(f, MEHAS_FN_RUN_CMD, target, counter, lay_run_cmd, MEHAS_SIG_RUN_CMD_COUNT, w);
+    pack_frame(f, MEHAS_FN_RUN_CMD, target, counter, lay_run_cmd, MEHAS_SIG_RUN_CMD_COUNT, v);
 }
-
 void mehas_unpack_run_cmd(const mehas_frame_t *f, mehas_run_cmd_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_RUN_CMD_COUNT];
-    unpack_frame(f, lay_run_cmd, MEHAS_SIG_RUN_CMD_COUNT, w);
-    v->cmd = (uint8_t)w[MEHAS_SIG_RUN_CMD_CMD];
-    v->run_id = (uint16_t)w[MEHAS_SIG_RUN_CMD_RUN_ID];
-    v->t0_tick = (uint32_t)w[MEHAS_SIG_RUN_CMD_T0_TICK];
+    unpack_frame(f, lay_run_cmd, MEHAS_SIG_RUN_CMD_COUNT, v);
 }
 
 void mehas_pack_estop(mehas_frame_t *f, uint8_t counter, uint8_t reason)
 {
-    int64_t w[MEHAS_SIG_ESTOP_COUNT];
-    w[MEHAS_SIG_ESTOP_REASON] = reason;
-    pack_frame(f, MEHAS_FN_ESTOP, MEHAS_CAN_NODE(MEHAS_ID_ESTOP), counter, lay_estop, MEHAS_SIG_ESTOP_COUNT, w);
+    mehas_estop_wire_t v;
+    v.reason = reason;
+    pack_frame(f, MEHAS_FN_ESTOP, MEHAS_CAN_NODE(MEHAS_ID_ESTOP), counter, lay_estop, MEHAS_SIG_ESTOP_COUNT, &v);
 }
-
 uint8_t mehas_unpack_estop(const mehas_frame_t *f)
 {
-    int64_t w[MEHAS_SIG_ESTOP_COUNT];
-    unpack_frame(f, lay_estop, MEHAS_SIG_ESTOP_COUNT, w);
-    return (uint8_t)w[MEHAS_SIG_ESTOP_REASON];
+    mehas_estop_wire_t v;
+    unpack_frame(f, lay_estop, MEHAS_SIG_ESTOP_COUNT, &v);
+    return v.reason;
 }
 
 void mehas_pack_param_req(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_req_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_PARAM_REQ_COUNT];
-    w[MEHAS_SIG_PARAM_REQ_OP] = v->op;
-    w[MEHAS_SIG_PARAM_REQ_PARAM_ID] = v->param_id;
-    w[MEHAS_SIG_PARAM_REQ_PARAM_INDEX] = v->param_index;
-    w[MEHAS_SIG_PARAM_REQ_VALUE] = v->value_f32;
-    pack_frame(f, MEHAS_FN_PARAM_REQ, node, counter, lay_param_req, MEHAS_SIG_PARAM_REQ_COUNT, w);
+    pack_frame(f, MEHAS_FN_PARAM_REQ, node, counter, lay_param_req, MEHAS_SIG_PARAM_REQ_COUNT, v);
 }
-
 void mehas_unpack_param_req(const mehas_frame_t *f, mehas_param_req_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_PARAM_REQ_COUNT];
-    unpack_frame(f, lay_param_req, MEHAS_SIG_PARAM_REQ_COUNT, w);
-    v->op = (uint8_t)w[MEHAS_SIG_PARAM_REQ_OP];
-    v->param_id = (uint8_t)w[MEHAS_SIG_PARAM_REQ_PARAM_ID];
-    v->param_index = (uint8_t)w[MEHAS_SIG_PARAM_REQ_PARAM_INDEX];
-    v->value_f32 = (uint32_t)w[MEHAS_SIG_PARAM_REQ_VALUE];
+    unpack_frame(f, lay_param_req, MEHAS_SIG_PARAM_REQ_COUNT, v);
 }
-
 void mehas_pack_param_rsp(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_param_rsp_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_PARAM_RSP_COUNT];
-    w[MEHAS_SIG_PARAM_RSP_OP] = v->op;
-    w[MEHAS_SIG_PARAM_RSP_STATUS] = v->status;
-    w[MEHAS_SIG_PARAM_RSP_PARAM_ID] = v->param_id;
-    w[MEHAS_SIG_PARAM_RSP_VALUE] = v->value_f32;
-    pack_frame(f, MEHAS_FN_PARAM_RSP, node, counter, lay_param_rsp, MEHAS_SIG_PARAM_RSP_COUNT, w);
+    pack_frame(f, MEHAS_FN_PARAM_RSP, node, counter, lay_param_rsp, MEHAS_SIG_PARAM_RSP_COUNT, v);
 }
-
 void mehas_unpack_param_rsp(const mehas_frame_t *f, mehas_param_rsp_wire_t *v)
 {
-    int64_t w[MEHAS_SIG_PARAM_RSP_COUNT];
-    unpack_frame(f, lay_param_rsp, MEHAS_SIG_PARAM_RSP_COUNT, w);
-    v->op = (uint8_t)w[MEHAS_SIG_PARAM_RSP_OP];
-    v->status = (int8_t)w[MEHAS_SIG_PARAM_RSP_STATUS];
-    v->param_id = (uint8_t)w[MEHAS_SIG_PARAM_RSP_PARAM_ID];
-    v->value_f32 = (uint32_t)w[MEHAS_SIG_PARAM_RSP_VALUE];
+    unpack_frame(f, lay_param_rsp, MEHAS_SIG_PARAM_RSP_COUNT, v);
 }
 
 /* ---- CRC-32 for the non-volatile parameter record (not on the wire) ------------------------- */

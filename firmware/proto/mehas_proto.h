@@ -156,6 +156,9 @@ typedef struct {
 void mehas_pack_run_cmd(mehas_frame_t *f, uint8_t target, uint8_t counter, const mehas_run_cmd_wire_t *v);
 void mehas_unpack_run_cmd(const mehas_frame_t *f, mehas_run_cmd_wire_t *v);
 
+typedef struct {
+    uint8_t reason;
+} mehas_estop_wire_t;
 void mehas_pack_estop(mehas_frame_t *f, uint8_t counter, uint8_t reason);
 uint8_t mehas_unpack_estop(const mehas_frame_t *f);
 

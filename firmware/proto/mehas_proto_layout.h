@@ -66,44 +66,53 @@ typedef enum {
 #define MEHAS_SIG_UNSIGNED 0u /* packing saturates at 2^len - 1 */
 #define MEHAS_SIG_SIGNED 1u   /* two's complement; packing rounds by shift, saturates */
 #define MEHAS_SIG_MASK 2u     /* the low len bits of the value, by definition */
+/* the C field's type */
+#define MEHAS_C_UINT8_T 0u
+#define MEHAS_C_UINT16_T 1u
+#define MEHAS_C_UINT32_T 2u
+#define MEHAS_C_INT8_T 3u
+#define MEHAS_C_INT32_T 4u
 typedef struct {
-    uint8_t start; /* first bit in the frame's 64-bit little-endian word */
-    uint8_t len;   /* bits, 1..32 */
-    uint8_t shift; /* C Q format - wire Q: wire = C value >> shift (rounded), C = wire << shift */
-    uint8_t kind;  /* MEHAS_SIG_UNSIGNED, _SIGNED, _MASK */
+    uint8_t start;   /* first bit in the frame's 64-bit little-endian word */
+    uint8_t len;     /* bits, 1..32 */
+    uint8_t shift;   /* C Q format - wire Q: wire = C value >> shift (rounded), C = wire << shift */
+    uint8_t kind;    /* MEHAS_SIG_UNSIGNED, _SIGNED, _MASK */
+    uint8_t ctype;   /* MEHAS_C_UINT8_T ... : the type of the C field */
+    uint16_t offset; /* offsetof the C field in the frame's struct */
 } mehas_sig_layout_t;
+/* MEHAS_LAYOUT_<FRAME>: the initializer of the frame's table (uses offsetof: <stddef.h>) */
 /* ESTOP: reason 12|8 */
 enum { MEHAS_SIG_ESTOP_REASON, MEHAS_SIG_ESTOP_COUNT };
-#define MEHAS_LAYOUT_ESTOP { {12u, 8u, 0u, MEHAS_SIG_UNSIGNED} }
+#define MEHAS_LAYOUT_ESTOP { {12u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_estop_wire_t, reason)} }
 /* RUN_CMD: cmd 12|4, run_id 16|16, t0_tick 32|32 */
 enum { MEHAS_SIG_RUN_CMD_CMD, MEHAS_SIG_RUN_CMD_RUN_ID, MEHAS_SIG_RUN_CMD_T0_TICK, MEHAS_SIG_RUN_CMD_COUNT };
-#define MEHAS_LAYOUT_RUN_CMD { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED}, {16u, 16u, 0u, MEHAS_SIG_UNSIGNED}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED} }
+#define MEHAS_LAYOUT_RUN_CMD { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_run_cmd_wire_t, cmd)}, {16u, 16u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT16_T, offsetof(mehas_run_cmd_wire_t, run_id)}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT32_T, offsetof(mehas_run_cmd_wire_t, t0_tick)} }
 /* STATE: z1 12|21 Q20 (z1_m_q24 Q24), z2 33|16 Q13 (z2_m_s_q24 Q24), z3 49|15 Q3 (z3_m_s2_q16 Q16) */
 enum { MEHAS_SIG_STATE_Z1, MEHAS_SIG_STATE_Z2, MEHAS_SIG_STATE_Z3, MEHAS_SIG_STATE_COUNT };
-#define MEHAS_LAYOUT_STATE { {12u, 21u, 4u, MEHAS_SIG_SIGNED}, {33u, 16u, 11u, MEHAS_SIG_SIGNED}, {49u, 15u, 13u, MEHAS_SIG_SIGNED} }
+#define MEHAS_LAYOUT_STATE { {12u, 21u, 4u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z1_m_q24)}, {33u, 16u, 11u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z2_m_s_q24)}, {49u, 15u, 13u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z3_m_s2_q16)} }
 /* STATE_S: s 12|28 Q8 (s_m_s3_q8 Q8), dhat 40|20 Q10 (dhat_m_s2_q16 Q16), limit_flags 60|4 */
 enum { MEHAS_SIG_STATE_S_S, MEHAS_SIG_STATE_S_DHAT, MEHAS_SIG_STATE_S_LIMIT_FLAGS, MEHAS_SIG_STATE_S_COUNT };
-#define MEHAS_LAYOUT_STATE_S { {12u, 28u, 0u, MEHAS_SIG_SIGNED}, {40u, 20u, 6u, MEHAS_SIG_SIGNED}, {60u, 4u, 0u, MEHAS_SIG_MASK} }
+#define MEHAS_LAYOUT_STATE_S { {12u, 28u, 0u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, s_m_s3_q8)}, {40u, 20u, 6u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, dhat_m_s2_q16)}, {60u, 4u, 0u, MEHAS_SIG_MASK, MEHAS_C_UINT8_T, offsetof(mehas_state_wire_t, limit_flags)} }
 /* IO_SENS_A: x1 12|26 Q22 (x1_m_q24 Q24), x2 38|26 Q22 (x2_m_s_q24 Q24) */
 enum { MEHAS_SIG_IO_SENS_A_X1, MEHAS_SIG_IO_SENS_A_X2, MEHAS_SIG_IO_SENS_A_COUNT };
-#define MEHAS_LAYOUT_IO_SENS_A { {12u, 26u, 2u, MEHAS_SIG_SIGNED}, {38u, 26u, 2u, MEHAS_SIG_SIGNED} }
+#define MEHAS_LAYOUT_IO_SENS_A { {12u, 26u, 2u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_sensors_t, x1_m_q24)}, {38u, 26u, 2u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_sensors_t, x2_m_s_q24)} }
 /* IO_SENS_B: x3 12|32 Q11 (x3_N_q11 Q11) */
 enum { MEHAS_SIG_IO_SENS_B_X3, MEHAS_SIG_IO_SENS_B_COUNT };
-#define MEHAS_LAYOUT_IO_SENS_B { {12u, 32u, 0u, MEHAS_SIG_SIGNED} }
+#define MEHAS_LAYOUT_IO_SENS_B { {12u, 32u, 0u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_sensors_t, x3_N_q11)} }
 /* IO_VALVE: u 12|32 Q24 (u_V_q24 Q24), dhat 44|16 Q10 (dhat_m_s2_q16 Q16), limit_flags 60|4 */
 enum { MEHAS_SIG_IO_VALVE_U, MEHAS_SIG_IO_VALVE_DHAT, MEHAS_SIG_IO_VALVE_LIMIT_FLAGS, MEHAS_SIG_IO_VALVE_COUNT };
-#define MEHAS_LAYOUT_IO_VALVE { {12u, 32u, 0u, MEHAS_SIG_SIGNED}, {44u, 16u, 6u, MEHAS_SIG_SIGNED}, {60u, 4u, 0u, MEHAS_SIG_MASK} }
+#define MEHAS_LAYOUT_IO_VALVE { {12u, 32u, 0u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_valve_wire_t, u_V_q24)}, {44u, 16u, 6u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_valve_wire_t, dhat_m_s2_q16)}, {60u, 4u, 0u, MEHAS_SIG_MASK, MEHAS_C_UINT8_T, offsetof(mehas_valve_wire_t, limit_flags)} }
 /* PARAM_RSP: op 12|4, status 16|8, param_id 24|8, value 32|32 */
 enum { MEHAS_SIG_PARAM_RSP_OP, MEHAS_SIG_PARAM_RSP_STATUS, MEHAS_SIG_PARAM_RSP_PARAM_ID, MEHAS_SIG_PARAM_RSP_VALUE, MEHAS_SIG_PARAM_RSP_COUNT };
-#define MEHAS_LAYOUT_PARAM_RSP { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED}, {16u, 8u, 0u, MEHAS_SIG_SIGNED}, {24u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED} }
+#define MEHAS_LAYOUT_PARAM_RSP { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_param_rsp_wire_t, op)}, {16u, 8u, 0u, MEHAS_SIG_SIGNED, MEHAS_C_INT8_T, offsetof(mehas_param_rsp_wire_t, status)}, {24u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_param_rsp_wire_t, param_id)}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT32_T, offsetof(mehas_param_rsp_wire_t, value_f32)} }
 /* PARAM_REQ: op 12|4, param_id 16|8, param_index 24|8, value 32|32 */
 enum { MEHAS_SIG_PARAM_REQ_OP, MEHAS_SIG_PARAM_REQ_PARAM_ID, MEHAS_SIG_PARAM_REQ_PARAM_INDEX, MEHAS_SIG_PARAM_REQ_VALUE, MEHAS_SIG_PARAM_REQ_COUNT };
-#define MEHAS_LAYOUT_PARAM_REQ { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED}, {16u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {24u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED} }
+#define MEHAS_LAYOUT_PARAM_REQ { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_param_req_wire_t, op)}, {16u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_param_req_wire_t, param_id)}, {24u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_param_req_wire_t, param_index)}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT32_T, offsetof(mehas_param_req_wire_t, value_f32)} }
 /* STATUS: state 12|3, nv_fallback 15|1, fault 16|8, numeric 24|1, n_active 25|5, n_stale 30|5, crc_errors 35|8, counter_errors 43|8, other_drops 51|8, run_id_lsb 59|5 */
 enum { MEHAS_SIG_STATUS_STATE, MEHAS_SIG_STATUS_NV_FALLBACK, MEHAS_SIG_STATUS_FAULT, MEHAS_SIG_STATUS_NUMERIC, MEHAS_SIG_STATUS_N_ACTIVE, MEHAS_SIG_STATUS_N_STALE, MEHAS_SIG_STATUS_CRC_ERRORS, MEHAS_SIG_STATUS_COUNTER_ERRORS, MEHAS_SIG_STATUS_OTHER_DROPS, MEHAS_SIG_STATUS_RUN_ID_LSB, MEHAS_SIG_STATUS_COUNT };
-#define MEHAS_LAYOUT_STATUS { {12u, 3u, 0u, MEHAS_SIG_UNSIGNED}, {15u, 1u, 0u, MEHAS_SIG_UNSIGNED}, {16u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {24u, 1u, 0u, MEHAS_SIG_UNSIGNED}, {25u, 5u, 0u, MEHAS_SIG_UNSIGNED}, {30u, 5u, 0u, MEHAS_SIG_UNSIGNED}, {35u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {43u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {51u, 8u, 0u, MEHAS_SIG_UNSIGNED}, {59u, 5u, 0u, MEHAS_SIG_MASK} }
+#define MEHAS_LAYOUT_STATUS { {12u, 3u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, state)}, {15u, 1u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, nv_fallback)}, {16u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, fault)}, {24u, 1u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, numeric_fixed)}, {25u, 5u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, n_active)}, {30u, 5u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, n_stale)}, {35u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, crc_errors)}, {43u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, counter_errors)}, {51u, 8u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, other_drops)}, {59u, 5u, 0u, MEHAS_SIG_MASK, MEHAS_C_UINT8_T, offsetof(mehas_status_wire_t, run_id_lsb)} }
 /* SUP_HEARTBEAT: run_id 12|16, sup_state 28|4, session_id 32|16 */
 enum { MEHAS_SIG_SUP_HEARTBEAT_RUN_ID, MEHAS_SIG_SUP_HEARTBEAT_SUP_STATE, MEHAS_SIG_SUP_HEARTBEAT_SESSION_ID, MEHAS_SIG_SUP_HEARTBEAT_COUNT };
-#define MEHAS_LAYOUT_SUP_HEARTBEAT { {12u, 16u, 0u, MEHAS_SIG_UNSIGNED}, {28u, 4u, 0u, MEHAS_SIG_UNSIGNED}, {32u, 16u, 0u, MEHAS_SIG_UNSIGNED} }
+#define MEHAS_LAYOUT_SUP_HEARTBEAT { {12u, 16u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT16_T, offsetof(mehas_sup_hb_wire_t, run_id)}, {28u, 4u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_sup_hb_wire_t, sup_state)}, {32u, 16u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT16_T, offsetof(mehas_sup_hb_wire_t, session_id)} }
 
 #endif /* MEHAS_PROTO_LAYOUT_H */

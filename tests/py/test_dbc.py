@@ -225,7 +225,7 @@ def mutate(path: Path, old: str, new: str) -> None:
 # z1 of STATE is 21 bits: widen it by one in one place only
 MUTATIONS = {
     "dbc": (gen_proto.DBC, " SG_ z1 : 12|21@1-", " SG_ z1 : 12|22@1-"),
-    "header": (gen_proto.HEADER, "{12u, 21u, 4u, MEHAS_SIG_SIGNED}", "{12u, 22u, 4u, MEHAS_SIG_SIGNED}"),
+    "header": (gen_proto.HEADER, "{12u, 21u, 4u, MEHAS_SIG_SIGNED,", "{12u, 22u, 4u, MEHAS_SIG_SIGNED,"),
     "doc": (gen_proto.DOC, "| z1 | 12\\|21 |", "| z1 | 12\\|22 |"),
 }
 
@@ -250,7 +250,7 @@ def test_a_changed_table_alone_fails_the_check(tree):
     # regenerating carries the change everywhere, and the copies agree again
     subprocess.run([sys.executable, str(GEN), "--root", str(tree)], check=True, capture_output=True, timeout=120)
     assert check(tree).returncode == 0
-    assert "{49u, 14u, 13u, MEHAS_SIG_SIGNED}" in (tree / gen_proto.HEADER).read_text()
+    assert "{49u, 14u, 13u, MEHAS_SIG_SIGNED," in (tree / gen_proto.HEADER).read_text()
     assert "| z3 | 49\\|14 |" in (tree / gen_proto.DOC).read_text()
     assert cantools.database.load_file(str(tree / gen_proto.DBC)).get_message_by_name(
         "STATE_3").get_signal_by_name("z3").length == 14
