@@ -884,9 +884,11 @@ int scenario_load(const char *path, scenario_t *out, char *err, size_t err_len)
     }
     len = fread(buf, 1, (size_t)TL_MAX_INPUT + 1u, f);
     if (ferror(f)) {
+        int read_errno = errno; /* EISDIR for a directory: say so, not just "read error" */
         fclose(f);
         free(buf);
-        if (err != NULL && err_len > 0) (void)snprintf(err, err_len, "%s: read error", path);
+        if (err != NULL && err_len > 0)
+            (void)snprintf(err, err_len, "%s: cannot read: %s", path, strerror(read_errno));
         return -1;
     }
     fclose(f);

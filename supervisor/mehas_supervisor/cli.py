@@ -43,7 +43,15 @@ def _gains(argv: list[str]) -> int:
         if a.action == "set":
             values: dict[str, float] = {}
             if a.params:
-                values.update(P.read_file(a.params))
+                try:
+                    from_file = P.read_file(a.params)
+                except OSError as exc:
+                    raise ValueError(f"{a.params}: cannot open: {exc.strerror or exc}") from None
+                except UnicodeDecodeError:
+                    raise ValueError(f"{a.params}: not a parameter file (not text)") from None
+                if not from_file:
+                    raise ValueError(f"{a.params}: no parameters in the file (docs/node.md, 'name = value' lines)")
+                values.update(from_file)
             for it in a.items:
                 k, eq, v = it.partition("=")
                 if not eq:
@@ -83,8 +91,6 @@ def _scenario_error(path: str) -> str:
     """'' when the scenario is valid, else the C loader's one-line message (every scenario reader
     validates through it: mehas-sil, mehas-node, mehas-emu and these subcommands)."""
     from .scenario import ScenarioError, check
-    if not Path(path).is_file():
-        return f"{path}: no such file"
     try:
         check(Path(path))
     except ScenarioError as exc:

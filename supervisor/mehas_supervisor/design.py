@@ -101,6 +101,11 @@ def resolve(scn: dict | str | os.PathLike, synthesize: bool = False, name: str |
         text, label = S.to_toml(scn), name or "scenario"
     else:
         label = name or str(scn)
+        try:  # the loader first: a file it refuses (missing, a directory, binary...) gets its message
+            S.check(scn)
+        except S.ScenarioError as exc:
+            if not (synthesize and str(exc).endswith("control.P: missing required key")):
+                raise DesignError(str(exc)) from None
         try:
             text = Path(scn).read_text(encoding="utf-8")
         except OSError as exc:

@@ -34,9 +34,7 @@ def check(path: str | os.PathLike, P: Sequence[Sequence[float]] | None = None) -
     exe = BIN / "mehas-sil"
     if not exe.exists():
         raise RuntimeError(f"{exe} is missing: run make")
-    p = Path(path)
-    if not p.is_file():
-        raise ScenarioError(f"{p}: no such file" if not p.exists() else f"{p}: not a regular file")
+    p = Path(path)  # a missing file, a directory, ...: the loader's message too, no check of our own
     args = [str(exe), str(p), "--check", "--json"]
     if P is not None:
         args += ["--P", ",".join(repr(float(v)) for row in P for v in row)]
