@@ -77,6 +77,11 @@ def load(root: Path = REPO) -> dict:
                     raise SpecError(f"frame {fr['name']}: signal {s['name']} overlaps another "
                                     f"signal or leaves the 8 bytes (bit {b})")
                 used[b] = True
+    seen: dict[int, str] = {}
+    for name, fid, _, _ in messages(spec):
+        if fid in seen:
+            raise SpecError(f"frames {seen[fid]} and {name} have the same ID 0x{fid:03X}")
+        seen[fid] = name
     return spec
 
 
@@ -106,8 +111,16 @@ def _complete(spec: dict, frame: str, s: dict) -> None:
         s["wire_range"] = (-(1 << (s["len"] - 1)), (1 << (s["len"] - 1)) - 1)
     else:
         s["wire_range"] = (0, s.get("max", (1 << s["len"]) - 1))
-    if "c_type" in s and s["c_type"] not in C_TYPES:
-        raise SpecError(f"{where}: unknown c_type {s['c_type']}")
+    if "c_type" in s:
+        if s["c_type"] not in C_TYPES:
+            raise SpecError(f"{where}: unknown c_type {s['c_type']}")
+        if s["signed"] != s["c_type"].startswith("int") or (s["signed"] and s["c_type"] == "int8_t" and s["len"] > 8):
+            raise SpecError(f"{where}: c_type {s['c_type']} cannot carry this signal (a signed signal: "
+                            "int8_t or int32_t; an unsigned one: uint8_t, uint16_t, uint32_t)")
+        lo, hi = C_TYPES[s["c_type"]]
+        wlo, whi = s["wire_range"]
+        if not s["float32"] and (wlo << s["shift"] < lo or whi << s["shift"] > hi):
+            raise SpecError(f"{where}: the wire range times 2^shift does not fit {s['c_type']}")
 
 
 def factor(s: dict) -> float:

@@ -244,45 +244,51 @@ static const mehas_sig_layout_t lay_param_req[MEHAS_SIG_PARAM_REQ_COUNT] = MEHAS
 static const mehas_sig_layout_t lay_status[MEHAS_SIG_STATUS_COUNT] = MEHAS_LAYOUT_STATUS;
 static const mehas_sig_layout_t lay_sup_hb[MEHAS_SIG_SUP_HEARTBEAT_COUNT] = MEHAS_LAYOUT_SUP_HEARTBEAT;
 
-/* The C field of signal s in the struct at v, widened to int64_t (holds every field type). The
- * field is an object of that type at that offset (offsetof), so the access is well defined. */
-static int64_t field_get(const void *v, const mehas_sig_layout_t *s)
+/* The C field of signal s in the struct at v. The field is an object of that type at that
+ * offset (offsetof), so the access is well defined. Signed signals are carried by int8_t or
+ * int32_t fields, unsigned ones by uint8_t, uint16_t or uint32_t (tools/gen_proto.py checks). */
+static int32_t field_get_signed(const void *v, const mehas_sig_layout_t *s)
 {
     const uint8_t *p = (const uint8_t *)v + s->offset;
-    switch (s->ctype) {
-    case MEHAS_C_UINT16_T:
-        return *(const uint16_t *)(const void *)p;
-    case MEHAS_C_UINT32_T:
-        return *(const uint32_t *)(const void *)p;
-    case MEHAS_C_INT8_T:
+    if (s->ctype == MEHAS_C_INT8_T) {
         return *(const int8_t *)(const void *)p;
-    case MEHAS_C_INT32_T:
-        return *(const int32_t *)(const void *)p;
-    default:
-        return *p; /* MEHAS_C_UINT8_T */
+    }
+    return *(const int32_t *)(const void *)p;
+}
+
+static uint32_t field_get_unsigned(const void *v, const mehas_sig_layout_t *s)
+{
+    const uint8_t *p = (const uint8_t *)v + s->offset;
+    if (s->ctype == MEHAS_C_UINT8_T) {
+        return *p;
+    }
+    if (s->ctype == MEHAS_C_UINT16_T) {
+        return *(const uint16_t *)(const void *)p;
+    }
+    return *(const uint32_t *)(const void *)p;
+}
+
+/* Stores w, which is in the field's range (the wire field is no wider than the C field), into
+ * the C field of signal s. */
+static void field_set_signed(void *v, const mehas_sig_layout_t *s, int32_t w)
+{
+    uint8_t *p = (uint8_t *)v + s->offset;
+    if (s->ctype == MEHAS_C_INT8_T) {
+        *(int8_t *)(void *)p = (int8_t)w;
+    } else {
+        *(int32_t *)(void *)p = w;
     }
 }
 
-/* Stores w (in the field's range: unpack produces no other) into the C field of signal s. */
-static void field_set(void *v, const mehas_sig_layout_t *s, int64_t w)
+static void field_set_unsigned(void *v, const mehas_sig_layout_t *s, uint32_t w)
 {
     uint8_t *p = (uint8_t *)v + s->offset;
-    switch (s->ctype) {
-    case MEHAS_C_UINT16_T:
+    if (s->ctype == MEHAS_C_UINT8_T) {
+        *p = (uint8_t)w;
+    } else if (s->ctype == MEHAS_C_UINT16_T) {
         *(uint16_t *)(void *)p = (uint16_t)w;
-        break;
-    case MEHAS_C_UINT32_T:
-        *(uint32_t *)(void *)p = (uint32_t)w;
-        break;
-    case MEHAS_C_INT8_T:
-        *(int8_t *)(void *)p = (int8_t)w;
-        break;
-    case MEHAS_C_INT32_T:
-        *(int32_t *)(void *)p = (int32_t)w;
-        break;
-    default:
-        *p = (uint8_t)w; /* MEHAS_C_UINT8_T */
-        break;
+    } else {
+        *(uint32_t *)(void *)p = w;
     }
 }
 
@@ -299,14 +305,14 @@ static void pack_frame(mehas_frame_t *f, uint32_t fn, uint32_t node, uint8_t cou
         f->data[i] = 0u;
     }
     for (i = 0u; i < n; i++) {
-        uint32_t start = lay[i].start, len = lay[i].len;
-        int64_t w = field_get(v, &lay[i]);
-        if (lay[i].kind == MEHAS_SIG_SIGNED) {
-            put_signed(f->data, start, len, q_to_wire((int32_t)w, lay[i].shift, len));
-        } else if (lay[i].kind == MEHAS_SIG_MASK) {
-            put_bits(f->data, start, len, (uint32_t)w & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
+        const mehas_sig_layout_t *s = &lay[i];
+        uint32_t start = s->start, len = s->len;
+        if (s->kind == MEHAS_SIG_SIGNED) {
+            put_signed(f->data, start, len, q_to_wire(field_get_signed(v, s), s->shift, len));
+        } else if (s->kind == MEHAS_SIG_MASK) {
+            put_bits(f->data, start, len, field_get_unsigned(v, s) & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
         } else {
-            put_unsigned_sat(f->data, start, len, (uint32_t)w);
+            put_unsigned_sat(f->data, start, len, field_get_unsigned(v, s));
         }
     }
     mehas_e2e_protect(f, counter);
@@ -318,10 +324,11 @@ static void unpack_frame(const mehas_frame_t *f, const mehas_sig_layout_t *lay, 
 {
     uint32_t i;
     for (i = 0u; i < n; i++) {
-        if (lay[i].kind == MEHAS_SIG_SIGNED) {
-            field_set(v, &lay[i], q_from_wire(get_signed(f->data, lay[i].start, lay[i].len), lay[i].shift));
+        const mehas_sig_layout_t *s = &lay[i];
+        if (s->kind == MEHAS_SIG_SIGNED) {
+            field_set_signed(v, s, q_from_wire(get_signed(f->data, s->start, s->len), s->shift));
         } else {
-            field_set(v, &lay[i], get_bits(f->data, lay[i].start, lay[i].len));
+            field_set_unsigned(v, s, get_bits(f->data, s->start, s->len));
         }
     }
 }
@@ -332,7 +339,7 @@ static void quantize_fields(const mehas_sig_layout_t *lay, uint32_t n, void *v)
     uint32_t i;
     for (i = 0u; i < n; i++) {
         if (lay[i].kind == MEHAS_SIG_SIGNED) {
-            field_set(v, &lay[i], quant((int32_t)field_get(v, &lay[i]), &lay[i]));
+            field_set_signed(v, &lay[i], quant(field_get_signed(v, &lay[i]), &lay[i]));
         }
     }
 }

@@ -3,7 +3,7 @@
 - Every bad scenario (malformed TOML, unknown key, out-of-range value, wrong type, missing
   required table, missing file, a directory, an empty file, a binary file) to every scenario
   reader: mehas-sil (run and --check), mehas-node --scenario, mehas-emu --scenario, and the
-  `mehas` subcommands design, sim, run and bench up. Each must reject it with the C loader's
+  `mehas` subcommands design (with and without --synthesize), sim, run and bench up. Each must reject it with the C loader's
   message (`mehas-sil F --check` is the authority; a program may put its name in front),
   exactly one line on stderr, exit 2, no traceback.
 - A bad bus spec to every subcommand (and C program) that takes --bus, a missing file to every
@@ -106,6 +106,7 @@ def scenario_readers(f: str, tmp: Path) -> dict[str, tuple[list[str], str]]:
         "mehas-emu": ([str(BIN / "mehas-emu"), "--bus", "udp", "--scenario", f, "--lockstep", "--lcm", "none",
                        "--quiet"], "mehas-emu: "),
         "mehas design": (m + ["design", f], "mehas design: "),
+        "mehas design --synthesize": (m + ["design", f, "--synthesize"], "mehas design: "),
         "mehas sim": (m + ["sim", f, "--log", str(tmp / "sim.lcmlog")], "mehas sim: "),
         "mehas run": (m + ["run", f, "--bus", "udp", "--log", str(tmp / "run.lcmlog")], "mehas run: "),
         "mehas bench up": (m + ["bench", "up", f, "--bus", "udp", "--dir", str(tmp / "bench")], "mehas bench up: "),

@@ -256,13 +256,6 @@ def test_a_changed_table_alone_fails_the_check(tree):
         "STATE_3").get_signal_by_name("z3").length == 14
 
 
-def test_an_inconsistent_table_is_refused(tree):
-    mutate(tree / gen_proto.TABLE, '{ name = "z2", start = 33,', '{ name = "z2", start = 32,')
-    p = check(tree)
-    assert p.returncode == 2 and "overlaps" in p.stderr and "z2" in p.stderr, p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
-
-
 def test_dbc_layout_matches_protocol(db):
     """cantools reads the DBC as the table says (the writer and the reader agree)."""
     expected = {name: (k, node) for k in KINDS for node, name in targets(k)}
@@ -305,16 +298,20 @@ def test_dbc_layout_matches_protocol(db):
     assert db.get_message_by_name("STATE_1").get_signal_by_name("z3").unit == "m/s^2"
 
 
-def test_table_is_consistent():
-    """Every frame fits its 8 bytes, IDs are unique, the C types hold the wire values."""
-    ids = [fid for _, fid, _, _ in gen_proto.messages(SPEC)]
-    assert len(ids) == len(set(ids)) and max(ids) < (1 << gen_proto.ID_BITS)
-    for k in KINDS:
-        for s in k.signals:
-            lo, hi = s.wire_range
-            clo, chi = s.ctype
-            assert s.is_float or (clo <= lo << s.shift and hi << s.shift <= chi) or s.mask or \
-                (not s.signed and hi >= chi), (k.msg, s.name)
+@pytest.mark.parametrize("old,new,complaint", [
+    ('{ name = "z2", start = 33,', '{ name = "z2", start = 32,', "overlaps"),            # z1 is 12|21
+    ('name = "STATE_S"\nc_struct = "mehas_state_wire_t"\nfn = 0x3', 'name = "STATE_S"\nc_struct = "mehas_state_wire_t"\nfn = 0x2',
+     "same ID"),
+    ('{ name = "x3", start = 12, len = 32, signed = true, q = 11, unit = "N", c = "x3_N_q11", c_q = 11',
+     '{ name = "x3", start = 12, len = 32, signed = true, q = 11, unit = "N", c = "x3_N_q11", c_q = 12', "does not fit"),
+    ('c = "status", c_type = "int8_t"', 'c = "status", c_type = "uint8_t"', "cannot carry"),
+])
+def test_an_inconsistent_table_is_refused(tree, old, new, complaint):
+    """The generator refuses a table that breaks the protocol's rules: one line, exit 2."""
+    mutate(tree / gen_proto.TABLE, old, new)
+    p = check(tree)
+    assert p.returncode == 2 and complaint in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=KIND_IDS)
