@@ -24,8 +24,12 @@ import argparse
 import difflib
 import re
 import sys
-import tomllib
 from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    sys.exit("gen_proto: needs Python 3.11 or later (tomllib)")
 
 REPO = Path(__file__).resolve().parents[1]
 TABLE = Path("firmware/proto/mehas_proto.toml")
@@ -324,7 +328,7 @@ def _meaning(spec: dict, s: dict) -> str:
         listed = ", ".join(f"{c['v']} {c['text']}" for c in t["codes"])
         r = t.get("range")
         if r:
-            listed += f", 0x{r['base']:X} \\| id {r['text'].format(id='id')}"
+            listed += f", 0x{r['base']:X} | id {r['text'].format(id='id')}"
         text = f"{listed}; {text}" if text else listed
     return text.replace("|", "\\|")
 
