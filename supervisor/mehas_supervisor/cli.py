@@ -182,7 +182,7 @@ def _estop(argv: list[str]) -> int:
 
     def tap(m, d):
         if d.ok and d.kind == "STATUS" and d.node > 0 and d.node not in confirmed:
-            if int(d.signals["state"]) == 4 and int(d.signals["fault"]) == protocol.FAULT_ESTOP:
+            if int(d.signals["state"]) == protocol.NODE_STATE["FAULT"] and int(d.signals["fault"]) == protocol.FAULT_ESTOP:
                 confirmed[d.node] = time.monotonic()
 
     try:
@@ -240,7 +240,7 @@ def _status(argv: list[str]) -> int:
     for n, v in sorted(views.items()):
         sg = v.signals
         rows.append({"node": n, "state": protocol.STATE_NAMES.get(v.state, str(v.state)),
-                     "fault": protocol.fault_name(v.fault) if v.state == 4 else "none", "fault_code": int(v.fault),
+                     "fault": protocol.fault_name(v.fault) if v.state == protocol.NODE_STATE["FAULT"] else "none", "fault_code": int(v.fault),
                      "crc_errors": int(sg.get("crc_errors", 0)), "counter_errors": int(sg.get("counter_errors", 0)),
                      "other_drops": int(sg.get("other_drops", 0)), "n_active": int(sg.get("n_active", 0)),
                      "n_stale": int(sg.get("n_stale", 0)), "numeric": "fixed" if sg.get("numeric") else "float",
@@ -277,17 +277,18 @@ def _reset(argv: list[str]) -> int:
                 return 1
             link.run_cmd("RESET_FAULT", 0, target=a.node)
             try:
-                link.wait_nodes(nodes, lambda v: v.state == 1, "IDLE after RESET_FAULT", a.timeout, fail_on_fault=False)
+                link.wait_nodes(nodes, lambda v: v.state == protocol.NODE_STATE["IDLE"], "IDLE after RESET_FAULT", a.timeout, fail_on_fault=False)
             except LinkError:
                 bad = []
                 for n in nodes:
                     v = link.nodes.get(n)
                     if v is None or not link.present(n):
                         bad.append(f"node {n} is absent")
-                    elif v.state == 4:
-                        hint = " (a bus fault clears only once the bus is back)" if v.fault in (7, 8) else ""
+                    elif v.state == protocol.NODE_STATE["FAULT"]:
+                        bus_faults = (protocol.FAULT["BUS_OFF"], protocol.FAULT["TX_BLOCKED"])
+                        hint = " (a bus fault clears only once the bus is back)" if v.fault in bus_faults else ""
                         bad.append(f"node {n} is still in FAULT ({protocol.fault_name(v.fault)}){hint}")
-                    elif v.state != 1:
+                    elif v.state != protocol.NODE_STATE["IDLE"]:
                         bad.append(f"node {n} is {protocol.STATE_NAMES.get(v.state, '?')} (RESET_FAULT clears only FAULT)")
                 print("mehas reset: " + "; ".join(bad), file=sys.stderr)
                 return 1

@@ -47,6 +47,8 @@ if [(s["start"], s["len"]) for s in SPEC["e2e"]["signal"]] != [(0, 8), (8, 4)]:
     raise ImportError(f"{SPEC_PATH}: this module expects crc at 0|8 and counter at 8|4")
 
 STATE_NAMES = _codes("node_state")
+NODE_STATE = {c["c"]: c["v"] for c in SPEC["values"]["node_state"]["codes"]}  # "IDLE": 1, ...
+FAULT = {c["c"]: c["v"] for c in SPEC["values"]["fault"]["codes"]}  # "ESTOP": 3, ...
 FAULT_NAMES = _codes("fault")
 FAULT_ESTOP = _code("fault", "ESTOP")
 _NBR_LOST = SPEC["values"]["fault"]["range"]
