@@ -298,6 +298,23 @@ def test_dbc_layout_matches_protocol(db):
     assert db.get_message_by_name("STATE_1").get_signal_by_name("z3").unit == "m/s^2"
 
 
+def test_node_doc_fault_table_matches_the_table():
+    """docs/node.md's fault table (when each fault is raised, how to clear it) names the codes
+    and texts of the protocol table: a code added or renamed in one place only fails here."""
+    lines = (REPO / "docs" / "node.md").read_text(encoding="utf-8").splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("| code | fault |"))
+    rows = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip().replace("\x00", "|") for c in line.replace("\\|", "\x00").strip("|").split("|")]
+        rows[cells[0]] = cells[1]
+    t = SPEC["values"]["fault"]
+    want = {str(c["v"]): c["text"] for c in t["codes"] if c["v"] != 0}
+    want[f"0x{t['range']['base']:X} | id"] = t["range"]["text"].format(id="id")
+    assert rows == want
+
+
 @pytest.mark.parametrize("old,new,complaint", [
     ('{ name = "z2", start = 33,', '{ name = "z2", start = 32,', "overlaps"),            # z1 is 12|21
     ('name = "STATE_S"\nc_struct = "mehas_state_wire_t"\nfn = 0x3', 'name = "STATE_S"\nc_struct = "mehas_state_wire_t"\nfn = 0x2',
