@@ -98,7 +98,7 @@ void mehas_state_msg_quantize(mehas_state_msg_t *msg);
  * consensus_divider 0 is taken as 1. */
 uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus_divider);
 
-/* IO_SENS_A/B: x1, x2 in Q24 (wire Q22, +-8), x3 in Q11 (wire int32). */
+/* IO_SENS_A: x1, x2; IO_SENS_B: x3 (wire formats: MEHAS_LAYOUT_IO_SENS_A/_B, docs/protocol.md). */
 void mehas_pack_sens_a(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s);
 void mehas_pack_sens_b(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s);
 void mehas_unpack_sens_a(const mehas_frame_t *f, mehas_sensors_t *s);  /* x1, x2 */
@@ -108,8 +108,8 @@ void mehas_sensors_quantize(mehas_sensors_t *s);
 
 typedef struct {
     int32_t u_V_q24;          /* int32 as is */
-    int32_t dhat_m_s2_q16;    /* wire Q10 in 16 bits: +-32 m/s^2 (diagnostics) */
-    uint8_t limit_flags;      /* low 4 bits */
+    int32_t dhat_m_s2_q16;    /* diagnostics: a narrower wire field than STATE_S's (docs/protocol.md) */
+    uint8_t limit_flags;      /* MEHAS_LIMIT_* bits */
 } mehas_valve_wire_t;
 void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v);
 void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v);
@@ -132,9 +132,8 @@ typedef struct {
     uint8_t nv_fallback;  /* 1: the parameter set in use is not a stored record (why: node
                            * parameter nv_status, docs/node.md) */
 } mehas_status_wire_t;
-/* pack: state (3 bits), numeric_fixed, nv_fallback, n_active, n_stale saturate at their field's
- * range; run_id_lsb is masked to its low 5 bits (the signal is defined as the low 5 bits of the
- * run id). */
+/* pack: every field saturates at its signal's range, except run_id_lsb, which is masked (the
+ * signal is defined as the low bits of the run id). */
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v);
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v);
 
