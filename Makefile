@@ -16,20 +16,20 @@ WARN    := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshado
 OPT     := -O2 -g
 SAN     := -fsanitize=undefined -fno-sanitize-recover=all
 INC     := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux \
-           -Isim/plant -Isim/sil -Isim/common -Isim/bus -Isim/load -Itests/c
+           -Iconfig -Isim/plant -Isim/sil -Isim/bus -Isim/load -Itests/c
 
 CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
 PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
-SCN_SRC   := sim/sil/scenario.c sim/common/toml_lite.c
+SCN_SRC   := config/scenario.c config/toml_lite.c
 HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
-SIL_LIB   := sim/sil/sil_run.c sim/sil/scenario_json.c sim/bus/canbus_model.c firmware/proto/mehas_proto.c
+SIL_LIB   := sim/sil/sil_run.c config/scenario_json.c sim/bus/canbus_model.c firmware/proto/mehas_proto.c
 PROTO_SRC := firmware/proto/mehas_proto.c
 APP_SRC   := firmware/app/mehas_node.c
 LOOP_SRC  := firmware/app/mehas_node_loop.c
 BUS_SRC   := firmware/port/linux/mehas_bus.c
 NODE_SRC  := firmware/port/linux/mehas_node_main.c firmware/port/linux/mehas_param_file.c
-ALL_HDR   := $(wildcard firmware/*/*.h firmware/*/*/*.h firmware/core/include/mehas/*.h sim/*/*.h)
+ALL_HDR   := $(wildcard firmware/*/*.h firmware/*/*/*.h firmware/core/include/mehas/*.h sim/*/*.h config/*.h)
 
 # LCM: the pip package ships lcm-gen, liblcm and its headers; types are generated at build time.
 GEN      := $(BUILD)/gen
@@ -170,7 +170,7 @@ $(BIN)/test_plant: tests/c/test_plant.c $(PLANT_SRC) sim/plant/eha_plant.h tests
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_plant.c $(PLANT_SRC) -lm -o $@
 
-$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o sim/sil/scenario.h sim/common/toml_lite.h tests/c/mtest.h
+$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o config/scenario.h config/toml_lite.h tests/c/mtest.h
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o -lm -o $@
 

@@ -16,7 +16,7 @@ $(OBJ)/arm/arm2dof_ubsan.o: $(ARM_SRC) $(ARM_HDR)
 	$(CXX) $(CXXWARN) $(OPT) $(SAN) $(EIGEN_INC) -Isim/load -c $(ARM_SRC) -o $@
 
 # arm model invariants, the plant with the arm load, the scenario keys (arm2dof, theta_nominal), under UBSan
-$(BIN)/test_arm: tests/c/test_arm.c sim/plant/eha_plant.c sim/plant/eha_sensors.c $(SCN_SRC) $(OBJ)/arm/arm2dof_ubsan.o sim/plant/eha_plant.h sim/plant/eha_sensors.h sim/sil/scenario.h $(ARM_HDR) tests/c/mtest.h
+$(BIN)/test_arm: tests/c/test_arm.c sim/plant/eha_plant.c sim/plant/eha_sensors.c $(SCN_SRC) $(OBJ)/arm/arm2dof_ubsan.o sim/plant/eha_plant.h sim/plant/eha_sensors.h config/scenario.h $(ARM_HDR) tests/c/mtest.h
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_arm.c sim/plant/eha_plant.c sim/plant/eha_sensors.c $(SCN_SRC) $(OBJ)/arm/arm2dof_ubsan.o -lm -o $@
 

@@ -57,7 +57,7 @@ FUZZ_CORES := $(FUZZ_OBJ)/core_float.o $(FUZZ_OBJ)/core_fixed.o
 # sources linked into each harness besides its own file
 FUZZ_SRC_proto      := $(PROTO_SRC)
 FUZZ_SRC_node       := $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(FUZZ_CORES)
-FUZZ_SRC_toml       := sim/common/toml_lite.c
+FUZZ_SRC_toml       := config/toml_lite.c
 FUZZ_SRC_scenario   := $(SCN_SRC) $(OBJ)/arm/arm2dof.o  # the loader checks the arm load through it
 FUZZ_SRC_param_file := firmware/port/linux/mehas_param_file.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(FUZZ_CORES)
 FUZZ_SRC_bus_spec   := $(BUS_SRC)
