@@ -15,15 +15,18 @@ ARM_NM  := arm-none-eabi-nm
 WARN    := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic
 OPT     := -O2 -g
 SAN     := -fsanitize=undefined -fno-sanitize-recover=all
-INC     := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux \
-           -Iconfig -Isim/plant -Isim/sil -Isim/bus -Isim/load -Itests/c
+# firmware/ never includes sim/ (tools/check_layering.sh); the node is compiled with FW_INC alone
+FW_INC  := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux -Iconfig
+INC     := $(FW_INC) -Isim/plant -Isim/sil -Isim/bus -Isim/load -Itests/c
 
 CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
 PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
-SCN_SRC   := config/scenario.c config/toml_lite.c
+# config/: scenario files -> plant and node parameters (no sim/ code; the node links it)
+SCN_SRC   := config/scenario.c config/toml_lite.c config/arm_params.c
+NODEPAR_SRC := config/node_params.c
 HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
-SIL_LIB   := sim/sil/sil_run.c sim/sil/scenario_json.c sim/bus/canbus_model.c firmware/proto/mehas_proto.c
+SIL_LIB   := sim/sil/sil_run.c $(NODEPAR_SRC) sim/sil/scenario_json.c sim/bus/canbus_model.c firmware/proto/mehas_proto.c
 PROTO_SRC := firmware/proto/mehas_proto.c
 APP_SRC   := firmware/app/mehas_node.c
 LOOP_SRC  := firmware/app/mehas_node_loop.c
@@ -99,9 +102,11 @@ $(OBJ)/lcm.a: $(GEN)/.stamp-c
 	@for f in $(GEN)/c/*.c; do $(CC) -std=gnu99 -O2 -fPIC $(LCM_CFLAGS) -c $$f -o $(OBJ)/lcm/$$(basename $$f .c).o || exit 1; done
 	@rm -f $@ && ar rcs $@ $(OBJ)/lcm/*.o
 
-$(BIN)/mehas-node: $(NODE_SRC) $(APP_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) sim/sil/sil_run.c $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(ALL_HDR)
+# the node: firmware/ and config/ only, no sim/ include path and no sim/ code (mk/layering.mk)
+NODE_LINK := $(NODE_SRC) $(APP_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(NODEPAR_SRC) $(HOST_SRC) $(CORES_REL)
+$(BIN)/mehas-node: $(NODE_LINK) $(ALL_HDR)
 	@mkdir -p $(BIN)
-	$(CC) $(WARN) $(OPT) $(INC) $(NODE_SRC) $(APP_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) sim/sil/sil_run.c $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
+	$(CC) $(WARN) $(OPT) $(FW_INC) $(NODE_LINK) -lm -o $@
 
 $(BIN)/mehas-emu: sim/emulator/mehas_emu.c $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(ALL_HDR)
 	@mkdir -p $(BIN)
@@ -115,11 +120,11 @@ $(BIN)/mehas-canpipe: tools/canframe/mehas_canpipe.c $(BUS_SRC) $(ALL_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(INC) tools/canframe/mehas_canpipe.c $(BUS_SRC) -o $@
 
-$(BIN)/mehas-sil: sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h) $(CORE_HDR)
+$(BIN)/mehas-sil: sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h config/*.h) $(CORE_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(INC) sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
 
-$(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h) $(CORE_HDR)
+$(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h config/*.h) $(CORE_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) -O2 $(INC) tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
 
@@ -166,13 +171,13 @@ $(BIN)/test_bus_udp: tests/c/test_bus_udp.c $(BUS_SRC) $(ALL_HDR) tests/c/mtest.
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_bus_udp.c $(BUS_SRC) -o $@
 
-$(BIN)/test_plant: tests/c/test_plant.c $(PLANT_SRC) sim/plant/eha_plant.h tests/c/mtest.h
+$(BIN)/test_plant: tests/c/test_plant.c $(PLANT_SRC) config/arm_params.c sim/plant/eha_plant.h tests/c/mtest.h
 	@mkdir -p $(BIN)
-	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_plant.c $(PLANT_SRC) -lm -o $@
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_plant.c $(PLANT_SRC) config/arm_params.c -lm -o $@
 
-$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o config/scenario.h config/toml_lite.h tests/c/mtest.h
+$(BIN)/test_scenario: tests/c/test_scenario.c $(SCN_SRC) $(wildcard config/*.h) tests/c/mtest.h
 	@mkdir -p $(BIN)
-	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_scenario.c $(SCN_SRC) $(OBJ)/arm/arm2dof.o -lm -o $@
+	$(CC) $(WARN) $(OPT) $(SAN) -fsanitize=address $(INC) tests/c/test_scenario.c $(SCN_SRC) -lm -o $@
 
 # fixed vs float, parameter path, API behaviour: both real builds, under UBSan
 $(BIN)/test_core: tests/c/test_core.c $(HOST_SRC) $(CORES_UBSAN) tests/c/mtest.h

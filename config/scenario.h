@@ -7,7 +7,7 @@
 #define MEHAS_SCENARIO_H
 
 #include <stddef.h>
-#include "eha_plant.h"
+#include "plant_params.h" /* eha_plant_params_t, eha_load_t, EHA_MAX_NODES: plain structs, no model */
 
 #define SCN_MAX_NODES EHA_MAX_NODES
 

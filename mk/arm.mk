@@ -5,15 +5,15 @@ CXX      ?= g++
 EIGEN_INC := -isystem /usr/include/eigen3
 CXXWARN  := -std=c++17 -Wall -Wextra -Werror -Wconversion -Wshadow -pedantic -fno-exceptions -fno-rtti
 ARM_SRC  := sim/load/arm2dof.cpp
-ARM_HDR  := sim/load/arm2dof.h
+ARM_HDR  := sim/load/arm2dof.h config/arm_params.h
 
 $(OBJ)/arm/arm2dof.o: $(ARM_SRC) $(ARM_HDR)
 	@mkdir -p $(@D)
-	$(CXX) $(CXXWARN) $(OPT) $(EIGEN_INC) -Isim/load -c $(ARM_SRC) -o $@
+	$(CXX) $(CXXWARN) $(OPT) $(EIGEN_INC) -Isim/load -Iconfig -c $(ARM_SRC) -o $@
 
 $(OBJ)/arm/arm2dof_ubsan.o: $(ARM_SRC) $(ARM_HDR)
 	@mkdir -p $(@D)
-	$(CXX) $(CXXWARN) $(OPT) $(SAN) $(EIGEN_INC) -Isim/load -c $(ARM_SRC) -o $@
+	$(CXX) $(CXXWARN) $(OPT) $(SAN) $(EIGEN_INC) -Isim/load -Iconfig -c $(ARM_SRC) -o $@
 
 # arm model invariants, the plant with the arm load, the scenario keys (arm2dof, theta_nominal), under UBSan
 $(BIN)/test_arm: tests/c/test_arm.c sim/plant/eha_plant.c sim/plant/eha_sensors.c $(SCN_SRC) $(OBJ)/arm/arm2dof_ubsan.o sim/plant/eha_plant.h sim/plant/eha_sensors.h config/scenario.h $(ARM_HDR) tests/c/mtest.h

@@ -58,7 +58,7 @@ FUZZ_CORES := $(FUZZ_OBJ)/core_float.o $(FUZZ_OBJ)/core_fixed.o
 FUZZ_SRC_proto      := $(PROTO_SRC)
 FUZZ_SRC_node       := $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(FUZZ_CORES)
 FUZZ_SRC_toml       := config/toml_lite.c
-FUZZ_SRC_scenario   := $(SCN_SRC) $(OBJ)/arm/arm2dof.o  # the loader checks the arm load through it
+FUZZ_SRC_scenario   := $(SCN_SRC)
 FUZZ_SRC_param_file := firmware/port/linux/mehas_param_file.c $(APP_SRC) $(PROTO_SRC) $(HOST_SRC) $(FUZZ_CORES)
 FUZZ_SRC_bus_spec   := $(BUS_SRC)
 FUZZ_SRC_udp_frame  := $(BUS_SRC)
@@ -74,9 +74,9 @@ $(FUZZ_DIR)/fuzz_%: tests/fuzz/fuzz_%.c $(FUZZ_HDR) $(SCN_SRC) $(PROTO_SRC) $(AP
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -fsanitize=fuzzer $< $(FUZZ_SRC_$*) -lm -o $@
 
 # ---- the observers against an independent double-precision reference, many steps under load ----
-$(BIN)/test_observer_ref: tests/c/test_observer_ref.c $(HOST_SRC) $(PLANT_SRC) $(CORES_UBSAN) $(CORE_HDR) sim/plant/eha_plant.h tests/c/mtest.h
+$(BIN)/test_observer_ref: tests/c/test_observer_ref.c $(HOST_SRC) $(PLANT_SRC) config/arm_params.c $(CORES_UBSAN) $(CORE_HDR) sim/plant/eha_plant.h tests/c/mtest.h
 	@mkdir -p $(BIN)
-	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_observer_ref.c $(HOST_SRC) $(PLANT_SRC) $(CORES_UBSAN) -lm -o $@
+	$(CC) $(WARN) $(OPT) $(SAN) $(INC) tests/c/test_observer_ref.c $(HOST_SRC) $(PLANT_SRC) config/arm_params.c $(CORES_UBSAN) -lm -o $@
 
 test-observer-ref: $(BIN)/test_observer_ref ## the observers (paper, local) vs a double-precision reference, thousands of steps under load
 	@$(BIN)/test_observer_ref

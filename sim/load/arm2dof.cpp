@@ -1,11 +1,12 @@
 // arm2dof.cpp - the 2-DOF arm load (see arm2dof.h and docs/arm.md). C++17, Eigen 3, fixed-size
 // matrices only: no heap, no exceptions, no RTTI, so the object needs no C++ runtime.
+// The parameters' validation and the inverse crank are plain C in config/arm_params.c: the
+// scenario loader needs them without the model.
 #define EIGEN_NO_MALLOC 1          // any hidden heap use aborts instead of allocating
 #define EIGEN_NO_IO 1
 #include <Eigen/Dense>
 
 #include <cmath>
-#include <cstdio>
 
 #include "arm2dof.h"
 
@@ -13,8 +14,6 @@ namespace {
 
 using Mat2 = Eigen::Matrix2d;
 using Vec2 = Eigen::Vector2d;
-
-constexpr double kPi = 3.14159265358979323846;
 
 struct Crank {
     double a, r, beta, q0;
@@ -68,52 +67,9 @@ Vec2 gravity(const arm2dof_params_t *p, const double q[2])
     return Vec2((m1 * lc1 + m2 * l1) * g * c1 + m2 * lc2 * g * c12, m2 * lc2 * g * c12);
 }
 
-int fail(char *why, unsigned long why_len, const char *msg, unsigned i)
-{
-    if (why != nullptr && why_len > 0u) {
-        (void)std::snprintf(why, static_cast<size_t>(why_len), msg, i);
-    }
-    return -1;
-}
-
 }  // namespace
 
 extern "C" {
-
-int arm2dof_check(const arm2dof_params_t *p, double x_min_m, double x_max_m, char *why, unsigned long why_len)
-{
-    if (p == nullptr) return fail(why, why_len, "no arm parameters", 0u);
-    if (!(p->gravity_m_s2 >= 0.0) || !std::isfinite(p->gravity_m_s2))
-        return fail(why, why_len, "gravity_m_s2 must be finite and >= 0", 0u);
-    for (unsigned i = 0; i < 2u; ++i) {
-        if (!(p->link_length_m[i] > 0.0) || !std::isfinite(p->link_length_m[i]))
-            return fail(why, why_len, "link_length_m[%u] must be finite and > 0", i);
-        if (!(p->link_mass_kg[i] > 0.0) || !std::isfinite(p->link_mass_kg[i]))
-            return fail(why, why_len, "link_mass_kg[%u] must be finite and > 0", i);
-        if (!(p->link_com_m[i] >= 0.0) || !(p->link_com_m[i] <= p->link_length_m[i]))
-            return fail(why, why_len, "link_com_m[%u] must lie in [0, link_length_m]", i);
-        if (!(p->link_inertia_kg_m2[i] >= 0.0) || !std::isfinite(p->link_inertia_kg_m2[i]))
-            return fail(why, why_len, "link_inertia_kg_m2[%u] must be finite and >= 0", i);
-        if (!(p->crank_radius_m[i] > 0.0) || !std::isfinite(p->crank_radius_m[i]))
-            return fail(why, why_len, "crank_radius_m[%u] must be finite and > 0", i);
-        if (!(p->crank_anchor_m[i] > p->crank_radius_m[i]) || !std::isfinite(p->crank_anchor_m[i]))
-            return fail(why, why_len, "crank_anchor_m[%u] must be finite and > crank_radius_m", i);
-        if (!(p->crank_angle_rad[i] > 0.0) || !(p->crank_angle_rad[i] < kPi))
-            return fail(why, why_len, "crank_angle_rad[%u] must lie in (0, pi)", i);
-        if (!std::isfinite(p->balance_q_rad[i]))
-            return fail(why, why_len, "balance_q_rad[%u] must be finite", i);
-        // The crank must be monotonic over the whole stroke: phi + beta stays inside (0, pi).
-        double q_lo = 0.0, q_hi = 0.0;
-        if (arm2dof_joint_from_stroke(p, i, x_min_m, &q_lo) != 0 ||
-            arm2dof_joint_from_stroke(p, i, x_max_m, &q_hi) != 0)
-            return fail(why, why_len, "cylinder %u: the stroke does not fit the crank geometry", i);
-        const Crank c = crank_of(p, i);
-        const double lo = q_lo - c.q0 + c.beta, hi = q_hi - c.q0 + c.beta;
-        if (!(lo > 1e-3) || !(hi < kPi - 1e-3))
-            return fail(why, why_len, "cylinder %u: the crank passes a dead centre within the stroke", i);
-    }
-    return 0;
-}
 
 void arm2dof_mass(const arm2dof_params_t *p, const double q_rad[2], double M[2][2])
 {
@@ -167,16 +123,6 @@ double arm2dof_stroke_jac_dq_m(const arm2dof_params_t *p, unsigned i, double q_r
     const double len = cyl_len_m(c, phi);
     const double dl = c.a * c.r * std::sin(phi + c.beta) / len;
     return (c.a * c.r * std::cos(phi + c.beta) - dl * dl) / len;
-}
-
-int arm2dof_joint_from_stroke(const arm2dof_params_t *p, unsigned i, double x_m, double *q_rad)
-{
-    const Crank c = crank_of(p, i);
-    const double len = x_m + cyl_len_m(c, 0.0);
-    const double cs = (c.a * c.a + c.r * c.r - len * len) / (2.0 * c.a * c.r);
-    if (!(len > 0.0) || !(cs >= -1.0 && cs <= 1.0)) return -1;
-    *q_rad = c.q0 + std::acos(cs) - c.beta;  // the branch phi + beta in [0, pi]
-    return 0;
 }
 
 void arm2dof_coupled_accel(const arm2dof_params_t *p, const double q_rad[2], const double qd_rad_s[2],

@@ -21,25 +21,11 @@
 #ifndef ARM2DOF_H
 #define ARM2DOF_H
 
+#include "arm_params.h" /* arm2dof_params_t, arm2dof_check, arm2dof_joint_from_stroke */
+
 #ifdef __cplusplus
 extern "C" {
 #endif
-
-typedef struct {
-    double link_length_m[2];       /* l1, l2 > 0 */
-    double link_mass_kg[2];        /* m1, m2 > 0 */
-    double link_com_m[2];          /* lc1, lc2: joint to centre of mass, in [0, l] */
-    double link_inertia_kg_m2[2];  /* I1, I2 about the centre of mass, >= 0 */
-    double gravity_m_s2;           /* >= 0 */
-    double crank_radius_m[2];      /* r_i > 0 */
-    double crank_anchor_m[2];      /* a_i > r_i */
-    double crank_angle_rad[2];     /* beta_i: crank angle at phi = 0, in (0, pi) */
-    double balance_q_rad[2];       /* q0: the joint angles at x1 = 0 */
-} arm2dof_params_t;
-
-/* 0 if the parameters are valid and the stroke map is monotonic over [x_min_m, x_max_m] for both
- * cylinders; -1 otherwise. On -1, writes a one-line reason into why (if why_len > 0). */
-int arm2dof_check(const arm2dof_params_t *p, double x_min_m, double x_max_m, char *why, unsigned long why_len);
 
 /* M(q) (symmetric), C(q, q') (Christoffel form, so M' - 2C is skew), G(q) = dV/dq. */
 void arm2dof_mass(const arm2dof_params_t *p, const double q_rad[2], double M[2][2]);
@@ -54,9 +40,6 @@ double arm2dof_energy_J(const arm2dof_params_t *p, const double q_rad[2], const 
 double arm2dof_stroke_m(const arm2dof_params_t *p, unsigned i, double q_rad);
 double arm2dof_stroke_jac_m(const arm2dof_params_t *p, unsigned i, double q_rad);
 double arm2dof_stroke_jac_dq_m(const arm2dof_params_t *p, unsigned i, double q_rad);
-
-/* Inverse crank: the joint angle at piston position x_m. 0 ok, -1 if x_m is unreachable. */
-int arm2dof_joint_from_stroke(const arm2dof_params_t *p, unsigned i, double x_m, double *q_rad);
 
 /* The coupled arm + pistons: q'' and F_L from the net piston forces f_N (x3 - K x1 - b x2) and the
  * piston masses. A joint with locked[i] != 0 is held by its end stop (q_i'' = 0). */

@@ -194,7 +194,7 @@ int main(int argc, char **argv)
         for (i = 0; i < scn.n_nodes; i++) {
             mehas_params_t p;
             uint32_t id, k;
-            if (sil_node_params(&scn, i, &p, err, sizeof err) != MEHAS_OK) {
+            if (scenario_node_params(&scn, i, &p, err, sizeof err) != MEHAS_OK) {
                 char e2[1024];
                 snprintf(e2, sizeof e2, "%s: %s", scn_path, err);
                 return bad_input(e2);

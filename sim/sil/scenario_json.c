@@ -214,7 +214,7 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
         uint32_t id, k;
         int first = 1;
         fputs(i ? ",\n  {" : "\n  {", f);
-        if (sil_node_params(s, i, &p, err, sizeof err) != MEHAS_OK) {
+        if (scenario_node_params(s, i, &p, err, sizeof err) != MEHAS_OK) {
             fputs("}", f);
             continue;
         }

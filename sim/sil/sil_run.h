@@ -15,6 +15,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include "mehas_core_vt.h"
+#include "node_params.h" /* scenario_node_params: the parameter set of each node */
 #include "scenario.h"
 
 typedef struct {
@@ -28,10 +29,6 @@ typedef struct {
 
 /* Return non-zero to stop the run early. */
 typedef int (*sil_row_fn)(void *user, const sil_row_t *row);
-
-/* Fills a core parameter set for node i (0-based; node id = i + 1) from the scenario. On error
- * returns a negative mehas_err_t and writes "<key>: <problem>" to err. */
-int sil_node_params(const scenario_t *scn, size_t i, mehas_params_t *params, char *err, size_t err_len);
 
 /* Runs the scenario for n_periods (0 = the scenario's duration). Returns 0, or -1 with a
  * message in err (parameter or configuration rejected by the core). */

@@ -219,7 +219,7 @@ static size_t run_loops(const scenario_t *scn, const mehas_core_vt_t *core, size
     for (i = 0; i < n_fake; i++) {
         mehas_params_t p;
         CHECK(core->ctl_size <= sizeof mem[i]);
-        CHECK_MSG(sil_node_params(scn, i, &p, err, sizeof err) == 0, "%s", err);
+        CHECK_MSG(scenario_node_params(scn, i, &p, err, sizeof err) == 0, "%s", err);
         cur = i;
         CHECK(mehas_node_loop_init(&loops[i], core, mem[i], (uint8_t)(i + 1), &p, NULL) == MEHAS_OK);
     }

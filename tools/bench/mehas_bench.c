@@ -74,7 +74,7 @@ static double bench_step(const mehas_core_vt_t *core, unsigned n_nbrs, unsigned 
         exit(1);
     }
     for (j = 0; j < scn.n_nodes; j++) scn.adjacency[0][j] = scn.adjacency[j][0] = (j != 0 && j <= n_nbrs) ? 1.0 : 0.0;
-    if (sil_node_params(&scn, 0, &p, err, sizeof err) != 0 || core->init(mem) != 0 || core->configure(mem, &p) != 0 ||
+    if (scenario_node_params(&scn, 0, &p, err, sizeof err) != 0 || core->init(mem) != 0 || core->configure(mem, &p) != 0 ||
         core->reset(mem) != 0) {
         fprintf(stderr, "bench: configure failed: %s\n", err);
         exit(1);

@@ -25,7 +25,8 @@
 #include "mehas_core_vt.h"
 #include "mehas_node.h"
 #include "mehas_param_file.h"
-#include "sil_run.h"
+#include "node_params.h"
+#include "scenario.h"
 
 static volatile sig_atomic_t g_stop;
 static void on_signal(int sig) { (void)sig; g_stop = 1; }
@@ -483,7 +484,7 @@ int main(int argc, char **argv)
         char e2[512];
         if (scenario_load(scn_path, &scn, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
         if ((size_t)node_id > scn.n_nodes) { fprintf(stderr, "mehas-node: --node %d: the scenario has %zu nodes\n", node_id, scn.n_nodes); return 2; }
-        if (sil_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
+        if (scenario_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
         cfg.on_nbr_loss = scn.on_neighbour_loss == SCN_NBR_LOSS_CONTINUE ? MEHAS_NBR_LOSS_CONTINUE : MEHAS_NBR_LOSS_FAULT;
     } else if (params_path != NULL) {
         if (mehas_param_file_load(params_path, &params, &cfg, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
