@@ -30,7 +30,9 @@ SIL_LIB   := sim/sil/sil_run.c $(NODEPAR_SRC) sim/sil/scenario_json.c sim/bus/ca
 PROTO_SRC := firmware/proto/mehas_proto.c
 APP_SRC   := firmware/app/mehas_node.c
 LOOP_SRC  := firmware/app/mehas_node_loop.c
-BUS_SRC   := firmware/port/linux/mehas_bus.c
+# the Linux bus layer: dispatch and spec parsing, one unit per transport, the host utilities
+BUS_SRC   := firmware/port/linux/mehas_bus.c firmware/port/linux/mehas_bus_socketcan.c firmware/port/linux/mehas_bus_udp.c \
+             firmware/port/linux/mehas_host.c
 NODE_SRC  := firmware/port/linux/mehas_node_main.c firmware/port/linux/mehas_param_file.c
 ALL_HDR   := $(wildcard firmware/*/*.h firmware/*/*/*.h firmware/core/include/mehas/*.h sim/*/*.h config/*.h)
 

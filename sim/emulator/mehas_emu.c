@@ -482,15 +482,11 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
     uint64_t k = 0, start = (uint64_t)e->t0_tick * period_us, late = 0, overruns = 0;
     size_t i;
     while (k < n_periods && !g_stop) {
-        struct timespec ts;
         const uint8_t ctr = (uint8_t)(k % MEHAS_COUNTER_MOD);
         const uint64_t t_k = start + k * period_us, deadline = t_k + (9u * period_us) / 10u;
         size_t answered = 0;
         static uint8_t got[MAXN];
-        ts.tv_sec = (time_t)(t_k / 1000000u);
-        ts.tv_nsec = (long)((t_k % 1000000u) * 1000u);
-        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
-        }
+        mehas_sleep_until_us(t_k, &g_stop);
         for (i = 0; i < n; i++) {
             got[i] = 0;
             send_sensors(e, i, ctr);

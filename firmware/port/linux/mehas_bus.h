@@ -17,6 +17,9 @@
  * channel, dlc, data, is_fd, bitrate_switch, error_state_indicator, so python-can and its tools
  * attach with interface='udp_multicast'. Multicast TTL is 0 (never leaves the host) and loopback
  * is on; a process never receives the frames it sent itself (like a SocketCAN raw socket).
+ *
+ * Units: mehas_bus.c (spec parsing, filters, error-frame state, dispatch), mehas_bus_socketcan.c,
+ * mehas_bus_udp.c (with the msgpack codec); the transport interface is in mehas_bus_internal.h.
  */
 #ifndef MEHAS_BUS_H
 #define MEHAS_BUS_H
@@ -24,6 +27,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "mehas_host.h" /* mehas_mono_us (the clock of rx_time_us), mehas_sched_fifo */
 #include "mehas_proto.h"
 
 typedef enum { MEHAS_BUS_SOCKETCAN = 1, MEHAS_BUS_UDP = 2 } mehas_bus_kind_t;
@@ -95,12 +99,5 @@ int mehas_bus_error_state(uint32_t err_class, const uint8_t *data, size_t len);
 
 /* mehas_bus_send, retrying briefly while the transmit queue is full (-ENOBUFS). */
 int mehas_bus_send_wait(mehas_bus_t *bus, const mehas_frame_t *f);
-
-/* CLOCK_MONOTONIC in microseconds (the clock of rx_time_us and of the real-time loops). */
-uint64_t mehas_mono_us(void);
-
-/* Asks for SCHED_FIFO at priority prio (1..99) for the calling process; when not permitted,
- * says so on stderr, prefixed with prog, and the process goes on with the default scheduler. */
-void mehas_sched_fifo(const char *prog, int prio);
 
 #endif

@@ -1,6 +1,7 @@
-/* mehas_bus_internal.h - internals of mehas_bus.c exposed for its tests: python-can's
- * udp_multicast wire format (one msgpack map per frame), encoder and bounded decoder.
- * Not an API for programs; use mehas_bus.h. */
+/* mehas_bus_internal.h - between the bus layer's units, and exposed for their tests: the
+ * transport interface that mehas_bus.c dispatches to (mehas_bus_socketcan.c, mehas_bus_udp.c),
+ * and python-can's udp_multicast wire format (one msgpack map per frame), encoder and bounded
+ * decoder (mehas_bus_udp.c). Not an API for programs; use mehas_bus.h. */
 #ifndef MEHAS_BUS_INTERNAL_H
 #define MEHAS_BUS_INTERNAL_H
 
@@ -45,5 +46,30 @@ int mehas_udp_to_frame(const mehas_udp_msg_t *m, mehas_frame_t *f);
 
 /* 1 when id passes the filters (n == 0: everything passes). */
 int mehas_bus_filter_pass(const mehas_bus_filter_t *filters, size_t n, uint32_t id);
+
+/* ---- the transports behind mehas_bus.h ------------------------------------------------------ */
+
+/* One transport. mehas_bus_open has checked the address and the filters, reset the bus
+ * (descriptors -1) and set bus->label; it stores the filters in the bus after open succeeds. */
+typedef struct {
+    /* Opens rx_fd/tx_fd (and own_port) of bus. 0, or -1 with a one-line message in err and no
+     * descriptor left open. */
+    int (*open)(mehas_bus_t *bus, const mehas_bus_addr_t *addr, const mehas_bus_filter_t *filters,
+                size_t n_filters, char *err, size_t err_len);
+    /* Sends one classic 11-bit frame (checked by mehas_bus_send). 0 or -errno. */
+    int (*send)(mehas_bus_t *bus, const mehas_frame_t *f);
+    /* One non-blocking read: 1 with a frame that passes the filters, 0 when nothing is queued,
+     * 2 when it consumed something not for us (counted in the bus), -errno on error. */
+    int (*read)(mehas_bus_t *bus, mehas_frame_t *f);
+} mehas_bus_transport_t;
+
+extern const mehas_bus_transport_t mehas_bus_transport_socketcan; /* mehas_bus_socketcan.c */
+extern const mehas_bus_transport_t mehas_bus_transport_udp;       /* mehas_bus_udp.c */
+
+/* snprintf into err (if err_len > 0). */
+void mehas_bus_seterr(char *err, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+
+/* A received error frame (SocketCAN's layout): counts it, updates bus->can_state. */
+void mehas_bus_note_error_frame(mehas_bus_t *bus, uint32_t err_class, const uint8_t *data, size_t len);
 
 #endif

@@ -18,7 +18,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/mman.h>
 #include <time.h>
 
 #include "mehas_bus.h"
@@ -332,13 +331,9 @@ static int run_realtime(ctx_t *c)
     flush(c, &out);
     boundary_us = (mehas_mono_us() / period_us + 1u) * period_us;
     while (!g_stop) {
-        struct timespec ts;
         const uint64_t tick = boundary_us / period_us, deadline_us = boundary_us + compute_by_us;
         uint64_t now, next_k, t0, t0_us;
-        ts.tv_sec = (time_t)(boundary_us / 1000000u);
-        ts.tv_nsec = (long)((boundary_us % 1000000u) * 1000u);
-        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
-        }
+        mehas_sleep_until_us(boundary_us, &g_stop);
         now = mehas_mono_us();
         drain_field(c, &out, 0); /* may START a run: read t0 after it */
         flush(c, &out);
@@ -364,6 +359,7 @@ static int run_realtime(ctx_t *c)
             }
             /* this period: its pair, or the held one at the deadline */
             while (!done && !g_stop && c->node.state == MEHAS_NODE_RUNNING) {
+                struct timespec ts;
                 uint64_t ref_us;
                 now = mehas_mono_us();
                 if (rt_read_io(c, &r, now)) {
@@ -493,8 +489,7 @@ int main(int argc, char **argv)
     if (sup_timeout >= 0) cfg.sup_timeout_ms = (uint32_t)sup_timeout;
 
     if (rt_prio > 0) mehas_sched_fifo("mehas-node", rt_prio);
-    if (lock_mem && mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
-        fprintf(stderr, "mehas-node: mlockall not permitted (%s): needs CAP_IPC_LOCK or a higher RLIMIT_MEMLOCK; continuing unlocked\n", strerror(errno));
+    if (lock_mem) mehas_lock_memory("mehas-node");
 
     if (mehas_bus_open(&c.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: field bus: %s\n", err); return 1; }
     {
