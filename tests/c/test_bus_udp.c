@@ -1,4 +1,4 @@
-/* test_bus_udp.c - tests of firmware/port/linux/mehas_bus.c: bus spec parsing and formatting,
+/* test_bus_udp.c - tests of firmware/port/linux/mehas_bus*.c: bus spec parsing and formatting,
  * the python-can udp_multicast wire format (msgpack encoder/decoder, fuzzed), and two UDP buses
  * talking in one process. The bus part needs a private network namespace with multicast on
  * loopback: run it as  tools/netns-run.sh /tmp/test_bus_udp  */

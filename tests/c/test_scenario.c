@@ -1,4 +1,4 @@
-/* test_scenario.c - scenario loader (sim/sil/scenario.c) and TOML subset parser (sim/common/toml_lite.c). */
+/* test_scenario.c - scenario loader (config/scenario.c) and TOML subset parser (config/toml_lite.c). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>

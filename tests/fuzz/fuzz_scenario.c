@@ -1,5 +1,5 @@
-/* fuzz_scenario.c - libFuzzer harness: the scenario loader (sim/sil/scenario.c, over
- * sim/common/toml_lite.c) from a memory buffer, scenario_parse().
+/* fuzz_scenario.c - libFuzzer harness: the scenario loader (config/scenario.c, over
+ * config/toml_lite.c) from a memory buffer, scenario_parse().
  *
  * Checks (docs/scenario.md): a rejected file gives exactly one line, "<name>: ...", and a zeroed
  * structure; an accepted one holds what the loader guarantees: 2 <= N <= SCN_MAX_NODES, a

@@ -1,4 +1,4 @@
-/* fuzz_toml.c - libFuzzer harness: the TOML subset parser (sim/common/toml_lite.c) on the raw
+/* fuzz_toml.c - libFuzzer harness: the TOML subset parser (config/toml_lite.c) on the raw
  * input bytes (it takes a buffer and length, and must never read past it).
  *
  * Checks: an error is one line "line N: <problem>" with N inside the input; a parsed tree is

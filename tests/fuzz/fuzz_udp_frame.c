@@ -1,5 +1,5 @@
 /* fuzz_udp_frame.c - libFuzzer harness: the UDP transport's datagram decoder
- * (firmware/port/linux/mehas_bus.c, mehas_udp_decode: python-can's udp_multicast msgpack map),
+ * (firmware/port/linux/mehas_bus_udp.c, mehas_udp_decode: python-can's udp_multicast msgpack map),
  * the receive path of every frame on the udp bus.
  *
  * Checks: the decoder reads only the datagram (ASan), never returns more than 64 data bytes;

@@ -39,7 +39,7 @@ PAPER_X0 = [[0.03, 0.01, 100.0], [-0.02, -0.01, -100.0]]
 PAPER_LOAD_AMPLITUDE_N = [0.5, 0.3]
 PAPER_LOAD_OMEGA = 0.5 * math.pi
 
-# Documented defaults of the scenario format (docs/scenario.md, sim/sil/scenario.h).
+# Documented defaults of the scenario format (docs/scenario.md, config/scenario.h).
 DEFAULT_QD = 10.0
 DEFAULT_MD = 4.0
 DEFAULT_OBSERVER = "local"

@@ -1,4 +1,4 @@
-"""Interop of mehas's UDP bus (firmware/port/linux/mehas_bus.c) with real python-can.
+"""Interop of mehas's UDP bus (firmware/port/linux/mehas_bus_udp.c) with real python-can.
 
 mehas-canpipe (tools/canframe/mehas_canpipe.c, built by make into build/bin or $MEHAS_BIN_DIR)
 sends and receives frames on a mehas bus; python-can attaches to the same multicast group with
