@@ -1,18 +1,11 @@
 /* node_params.c - see node_params.h. */
 #include "node_params.h"
 #include "mehas_core_vt.h" /* mehas_err_str */
+#include "mehas_f32.h"
 
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
-
-static uint32_t f32_bits(double v)
-{
-    float f = (float)v;
-    uint32_t b;
-    memcpy(&b, &f, sizeof b);
-    return b;
-}
 
 typedef struct {
     mehas_param_id_t id;
@@ -85,7 +78,7 @@ int scenario_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, cha
     }
 #undef ITEM
     for (k = 0; k < n; k++) {
-        rc = mehas_params_set(p, items[k].id, items[k].index, f32_bits(items[k].value));
+        rc = mehas_params_set(p, items[k].id, items[k].index, mehas_f32_bits(items[k].value));
         if (rc != MEHAS_OK) {
             const mehas_param_info_t *info = mehas_param_info(items[k].id);
             snprintf(err, err_len, "%s: %.9g rejected by the controller core (parameter %s): %s", items[k].key,
@@ -94,4 +87,25 @@ int scenario_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, cha
         }
     }
     return MEHAS_OK;
+}
+
+int node_params_entry(const mehas_params_t *p, size_t j, char *name, size_t name_len, double *value)
+{
+    uint32_t id;
+    for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
+        const mehas_param_info_t *info = mehas_param_info((mehas_param_id_t)id);
+        uint32_t bits;
+        if (j >= info->count) {
+            j -= info->count;
+            continue;
+        }
+        (void)mehas_params_get(p, (mehas_param_id_t)id, (uint32_t)j, &bits);
+        if (info->count > 1)
+            (void)snprintf(name, name_len, "%s[%u]", info->name, (unsigned)j);
+        else
+            (void)snprintf(name, name_len, "%s", info->name);
+        *value = mehas_f32_value(bits);
+        return 0;
+    }
+    return -1;
 }

@@ -19,4 +19,9 @@
  * a negative mehas_err_t and writes "<key>: <problem>" to err. */
 int scenario_node_params(const scenario_t *scn, size_t i, mehas_params_t *params, char *err, size_t err_len);
 
+/* Entry j (0, 1, ...) of a parameter set in the core's table order, array parameters expanded:
+ * its name ("Kp[1]", "c") and its value (the binary32 held, widened to double). Returns 0, or -1
+ * past the last entry. For printing a set: `mehas-sil --params`, `--check --json`. */
+int node_params_entry(const mehas_params_t *p, size_t j, char *name, size_t name_len, double *value);
+
 #endif /* MEHAS_NODE_PARAMS_H */

@@ -242,6 +242,17 @@ static void arm_deriv(const eha_plant_t *plant, const double y[ARM_NY], const do
     }
 }
 
+/* The coupled state y of the plant as it is now. */
+static void arm_state(const eha_plant_t *plant, double y[ARM_NY])
+{
+    unsigned i;
+    for (i = 0; i < 2u; ++i) {
+        y[i] = plant->q_rad[i];
+        y[2u + i] = plant->qd_rad_s[i];
+        y[4u + i] = plant->x[i][2];
+    }
+}
+
 /* x1, x2 of both nodes from q, q'; F_L at the current state. */
 static void arm_sync(eha_plant_t *plant)
 {
@@ -249,11 +260,7 @@ static void arm_sync(eha_plant_t *plant)
     double dy[ARM_NY];
     arm_flags_t fl;
     unsigned i;
-    for (i = 0; i < 2u; ++i) {
-        y[i] = plant->q_rad[i];
-        y[2u + i] = plant->qd_rad_s[i];
-        y[4u + i] = plant->x[i][2];
-    }
+    arm_state(plant, y);
     arm_deriv(plant, y, plant->spool_V, dy, &fl);
     for (i = 0; i < 2u; ++i) {
         plant->x[i][0] = arm2dof_stroke_m(&plant->load.arm, i, plant->q_rad[i]);
@@ -272,11 +279,7 @@ static void arm_rk4_substep(eha_plant_t *plant, double h_s)
     unsigned i;
     unsigned k;
 
-    for (i = 0; i < 2u; ++i) {
-        y[i] = plant->q_rad[i];
-        y[2u + i] = plant->qd_rad_s[i];
-        y[4u + i] = plant->x[i][2];
-    }
+    arm_state(plant, y);
     for (i = 0; i < 2u; ++i) {
         u0_V[i] = spool_after_V(plant, i, 0.0);
         um_V[i] = spool_after_V(plant, i, 0.5 * h_s);

@@ -193,26 +193,16 @@ int main(int argc, char **argv)
         size_t i;
         for (i = 0; i < scn.n_nodes; i++) {
             mehas_params_t p;
-            uint32_t id, k;
+            char name[64];
+            double v;
+            size_t j;
             if (scenario_node_params(&scn, i, &p, err, sizeof err) != MEHAS_OK) {
                 char e2[1024];
                 snprintf(e2, sizeof e2, "%s: %s", scn_path, err);
                 return bad_input(e2);
             }
             printf("# node %zu\n", i + 1);
-            for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
-                const mehas_param_info_t *info = mehas_param_info((mehas_param_id_t)id);
-                for (k = 0; k < info->count; k++) {
-                    uint32_t bits;
-                    float f;
-                    (void)mehas_params_get(&p, (mehas_param_id_t)id, k, &bits);
-                    memcpy(&f, &bits, sizeof f);
-                    if (info->count > 1)
-                        printf("%s[%u] = %.9g\n", info->name, k, (double)f);
-                    else
-                        printf("%s = %.9g\n", info->name, (double)f);
-                }
-            }
+            for (j = 0; node_params_entry(&p, j, name, sizeof name, &v) == 0; j++) printf("%s = %.9g\n", name, v);
         }
         return 0;
     }

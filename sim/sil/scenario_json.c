@@ -210,32 +210,19 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
     fputs(" \"node_params\": [", f);
     for (i = 0; i < n; i++) {
         mehas_params_t p;
-        char err[256];
-        uint32_t id, k;
-        int first = 1;
+        char err[256], name[64];
+        double v;
+        size_t k;
         fputs(i ? ",\n  {" : "\n  {", f);
         if (scenario_node_params(s, i, &p, err, sizeof err) != MEHAS_OK) {
             fputs("}", f);
             continue;
         }
-        for (id = 0; id < (uint32_t)MEHAS_PARAM_COUNT; id++) {
-            const mehas_param_info_t *info = mehas_param_info((mehas_param_id_t)id);
-            for (k = 0; k < info->count; k++) {
-                uint32_t bits;
-                float fv;
-                char name[64];
-                (void)mehas_params_get(&p, (mehas_param_id_t)id, k, &bits);
-                memcpy(&fv, &bits, sizeof fv);
-                if (info->count > 1)
-                    snprintf(name, sizeof name, "%s[%u]", info->name, k);
-                else
-                    snprintf(name, sizeof name, "%s", info->name);
-                if (!first) fputs(", ", f);
-                first = 0;
-                jstr(f, name);
-                fputs(": ", f);
-                jnum(f, (double)fv);
-            }
+        for (k = 0; node_params_entry(&p, k, name, sizeof name, &v) == 0; k++) {
+            if (k > 0) fputs(", ", f);
+            jstr(f, name);
+            fputs(": ", f);
+            jnum(f, v);
         }
         fputs("}", f);
     }

@@ -1,6 +1,7 @@
 /* mehas_param_file.c - see mehas_param_file.h. */
 #define _POSIX_C_SOURCE 200809L
 #include "mehas_param_file.h"
+#include "mehas_f32.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -40,21 +41,6 @@ int mehas_param_lookup(const char *name, uint32_t *id)
         }
     }
     return -1;
-}
-
-static uint32_t f32_bits(double v)
-{
-    float f = (float)v;
-    uint32_t b;
-    memcpy(&b, &f, sizeof b);
-    return b;
-}
-
-static double bits_f64(uint32_t b)
-{
-    float f;
-    memcpy(&f, &b, sizeof f);
-    return (double)f;
 }
 
 /* Reads every line of fp (named path in messages) and closes it. */
@@ -120,7 +106,7 @@ static int load_stream(FILE *fp, const char *path, mehas_params_t *p, mehas_node
             fclose(fp);
             return -1;
         }
-        rc = mehas_node_param_write(&scratch, id, index, f32_bits(v));
+        rc = mehas_node_param_write(&scratch, id, index, mehas_f32_bits(v));
         if (rc != MEHAS_OK) {
             snprintf(err, err_len, "%s:%d: %s = %s rejected: %s", path, lineno, key, val, mehas_err_str(rc));
             fclose(fp);
@@ -181,9 +167,9 @@ int mehas_param_file_save(const char *path, const mehas_params_t *p, const mehas
         for (k = 0; k < count; k++) {
             if (mehas_node_param_read(&scratch, id, k, &bits) != MEHAS_OK) continue;
             if (count > 1)
-                fprintf(fp, "%s[%u] = %.9g\n", name, k, bits_f64(bits));
+                fprintf(fp, "%s[%u] = %.9g\n", name, k, mehas_f32_value(bits));
             else
-                fprintf(fp, "%s = %.9g\n", name, bits_f64(bits));
+                fprintf(fp, "%s = %.9g\n", name, mehas_f32_value(bits));
         }
     }
     if (fclose(fp) != 0 || rename(tmp, path) != 0) {
