@@ -506,12 +506,50 @@ static int load_load(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
+int scenario_kv_from_P(const double P[3][3], double Kv[3], size_t *pivot, double *pivot_value)
+{
+    double Lc[3][3] = {{0.0}}, z[3], y[3];
+    size_t i, j, k;
+    /* Cholesky P = Lc Lc^T */
+    for (j = 0; j < 3; j++) {
+        double d = P[j][j];
+        for (k = 0; k < j; k++) d -= Lc[j][k] * Lc[j][k];
+        if (!(d > 0.0)) {
+            if (pivot != NULL) *pivot = j;
+            if (pivot_value != NULL) *pivot_value = d;
+            return -1;
+        }
+        Lc[j][j] = sqrt(d);
+        for (i = j + 1; i < 3; i++) {
+            double e = P[i][j];
+            for (k = 0; k < j; k++) e -= Lc[i][k] * Lc[j][k];
+            Lc[i][j] = e / Lc[j][j];
+        }
+    }
+    /* y = P^-1 e3: Lc z = e3, Lc^T y = z. Kv = -Bc^T P^-1 = -y^T (P^-1 symmetric). */
+    for (i = 0; i < 3; i++) {
+        double e = i == 2 ? 1.0 : 0.0;
+        for (k = 0; k < i; k++) e -= Lc[i][k] * z[k];
+        z[i] = e / Lc[i][i];
+    }
+    for (i = 3; i-- > 0;) {
+        double e = z[i];
+        for (k = i + 1; k < 3; k++) e -= Lc[k][i] * y[k];
+        y[i] = e / Lc[i][i];
+    }
+    for (i = 0; i < 3; i++) {
+        Kv[i] = -y[i];
+        if (!isfinite(Kv[i])) return -2;
+    }
+    return 0;
+}
+
 static int load_gains(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
     const char *S = "control";
     const tl_value_t *kp = tl_get(t, "Kp"), *pl = tl_get(t, "poles"), *v;
-    double a0, a1, a2, scale = 0.0, Lc[3][3], z[3], y[3];
-    size_t i, j, k;
+    double a0, a1, a2, scale = 0.0, pivot_value = 0.0;
+    size_t i, j, pivot = 0;
 
     if (kp != NULL && pl != NULL)
         return scn_fail(c, S, "Kp", "give exactly one of control.Kp and control.poles, not both");
@@ -563,32 +601,10 @@ static int load_gains(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
             s->P[i][j] = s->P[j][i] = 0.5 * (s->P[i][j] + s->P[j][i]);
         }
     }
-    /* Cholesky P = Lc Lc^T */
-    for (j = 0; j < 3; j++) {
-        double d = s->P[j][j];
-        for (k = 0; k < j; k++) d -= Lc[j][k] * Lc[j][k];
-        if (!(d > 0.0)) return scn_fail(c, S, "P", "not positive definite (Cholesky pivot %zu = %g)", j, d);
-        Lc[j][j] = sqrt(d);
-        for (i = j + 1; i < 3; i++) {
-            double e = s->P[i][j];
-            for (k = 0; k < j; k++) e -= Lc[i][k] * Lc[j][k];
-            Lc[i][j] = e / Lc[j][j];
-        }
-    }
-    /* y = P^-1 e3: Lc z = e3, Lc^T y = z. Kv = -Bc^T P^-1 = -y^T (P^-1 symmetric). */
-    for (i = 0; i < 3; i++) {
-        double e = i == 2 ? 1.0 : 0.0;
-        for (k = 0; k < i; k++) e -= Lc[i][k] * z[k];
-        z[i] = e / Lc[i][i];
-    }
-    for (i = 3; i-- > 0;) {
-        double e = z[i];
-        for (k = i + 1; k < 3; k++) e -= Lc[k][i] * y[k];
-        y[i] = e / Lc[i][i];
-    }
-    for (i = 0; i < 3; i++) {
-        s->Kv[i] = -y[i];
-        if (!isfinite(s->Kv[i])) return scn_fail(c, S, "P", "inverse is not finite (P is near singular)");
+    switch (scenario_kv_from_P((const double(*)[3])s->P, s->Kv, &pivot, &pivot_value)) {
+    case -1: return scn_fail(c, S, "P", "not positive definite (Cholesky pivot %zu = %g)", pivot, pivot_value);
+    case -2: return scn_fail(c, S, "P", "inverse is not finite (P is near singular)");
+    default: break;
     }
     return 0;
 }

@@ -81,4 +81,10 @@ int scenario_load(const char *path, scenario_t *out, char *err, size_t err_len);
 /* Same, from a string already in memory (name is used in messages). */
 int scenario_parse(const char *name, const char *text, scenario_t *out, char *err, size_t err_len);
 
+/* Kv = -Bc^T P^-1 (the third row of P^-1, negated) through the Cholesky factor of P, as the
+ * loader derives it from control.P. Returns 0; -1 when P is not positive definite (the failing
+ * pivot's index and value in *pivot, *pivot_value, either may be NULL); -2 when the inverse is
+ * not finite. P must be symmetric (only its lower triangle is read). */
+int scenario_kv_from_P(const double P[3][3], double Kv[3], size_t *pivot, double *pivot_value);
+
 #endif /* MEHAS_SCENARIO_H */

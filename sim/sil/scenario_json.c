@@ -62,25 +62,26 @@ static const char *load_kind_name(eha_load_kind_t k)
 
 int scenario_set_P(scenario_t *s, const double P[3][3], char *err, size_t err_len)
 {
-    /* Kv = -Bc^T P^-1: minus the third row of the inverse, by cofactors */
-    const double a = P[0][0], b = P[0][1], c = P[0][2], d = P[1][0], e = P[1][1], f = P[1][2], g = P[2][0],
-                 h = P[2][1], k = P[2][2];
-    const double det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
-    size_t i, j;
+    double Kv[3], pivot_value = 0.0;
+    size_t i, j, pivot = 0;
     for (i = 0; i < 3; i++)
         for (j = 0; j < 3; j++)
             if (!isfinite(P[i][j]) || P[i][j] != P[j][i]) {
                 snprintf(err, err_len, "--P: not a finite symmetric 3 x 3 matrix");
                 return -1;
             }
-    if (!(fabs(det) > 0.0) || !isfinite(det)) {
+    /* the loader's derivation, so a P given here and the same P in the file give the same Kv */
+    switch (scenario_kv_from_P(P, Kv, &pivot, &pivot_value)) {
+    case -1:
+        snprintf(err, err_len, "--P: not positive definite (Cholesky pivot %zu = %g)", pivot, pivot_value);
+        return -1;
+    case -2:
         snprintf(err, err_len, "--P: singular");
         return -1;
+    default: break;
     }
     memcpy(s->P, P, sizeof s->P);
-    s->Kv[0] = -(d * h - e * g) / det;
-    s->Kv[1] = -(-(a * h - b * g)) / det;
-    s->Kv[2] = -(a * e - b * d) / det;
+    memcpy(s->Kv, Kv, sizeof s->Kv);
     return 0;
 }
 
