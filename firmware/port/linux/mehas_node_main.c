@@ -18,14 +18,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/mman.h>
 #include <time.h>
 
 #include "mehas_bus.h"
 #include "mehas_core_vt.h"
 #include "mehas_node.h"
 #include "mehas_param_file.h"
-#include "sil_run.h"
+#include "node_params.h"
+#include "scenario.h"
 
 static volatile sig_atomic_t g_stop;
 static void on_signal(int sig) { (void)sig; g_stop = 1; }
@@ -331,13 +331,9 @@ static int run_realtime(ctx_t *c)
     flush(c, &out);
     boundary_us = (mehas_mono_us() / period_us + 1u) * period_us;
     while (!g_stop) {
-        struct timespec ts;
         const uint64_t tick = boundary_us / period_us, deadline_us = boundary_us + compute_by_us;
         uint64_t now, next_k, t0, t0_us;
-        ts.tv_sec = (time_t)(boundary_us / 1000000u);
-        ts.tv_nsec = (long)((boundary_us % 1000000u) * 1000u);
-        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
-        }
+        mehas_sleep_until_us(boundary_us, &g_stop);
         now = mehas_mono_us();
         drain_field(c, &out, 0); /* may START a run: read t0 after it */
         flush(c, &out);
@@ -363,6 +359,7 @@ static int run_realtime(ctx_t *c)
             }
             /* this period: its pair, or the held one at the deadline */
             while (!done && !g_stop && c->node.state == MEHAS_NODE_RUNNING) {
+                struct timespec ts;
                 uint64_t ref_us;
                 now = mehas_mono_us();
                 if (rt_read_io(c, &r, now)) {
@@ -483,7 +480,7 @@ int main(int argc, char **argv)
         char e2[512];
         if (scenario_load(scn_path, &scn, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
         if ((size_t)node_id > scn.n_nodes) { fprintf(stderr, "mehas-node: --node %d: the scenario has %zu nodes\n", node_id, scn.n_nodes); return 2; }
-        if (sil_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
+        if (scenario_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
         cfg.on_nbr_loss = scn.on_neighbour_loss == SCN_NBR_LOSS_CONTINUE ? MEHAS_NBR_LOSS_CONTINUE : MEHAS_NBR_LOSS_FAULT;
     } else if (params_path != NULL) {
         if (mehas_param_file_load(params_path, &params, &cfg, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
@@ -492,8 +489,7 @@ int main(int argc, char **argv)
     if (sup_timeout >= 0) cfg.sup_timeout_ms = (uint32_t)sup_timeout;
 
     if (rt_prio > 0) mehas_sched_fifo("mehas-node", rt_prio);
-    if (lock_mem && mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
-        fprintf(stderr, "mehas-node: mlockall not permitted (%s): needs CAP_IPC_LOCK or a higher RLIMIT_MEMLOCK; continuing unlocked\n", strerror(errno));
+    if (lock_mem) mehas_lock_memory("mehas-node");
 
     if (mehas_bus_open(&c.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: field bus: %s\n", err); return 1; }
     {
