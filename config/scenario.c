@@ -294,6 +294,257 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
     return n >= 2 ? eig[1] : 0.0;
 }
 
+/* ------------------------------------------------------------------ directed graphs */
+
+#define SCN_HQR_MAX_ITS 30 /* QR iterations per eigenvalue before giving up (EISPACK's bound) */
+
+/* Eigenvalues of the general real n x n matrix m (n <= SCN_MAX_NODES): reduction to upper
+ * Hessenberg form by stabilized elementary similarity transforms, then the Francis double-shift
+ * QR iteration with exceptional shifts at iterations 10 and 20 (EISPACK elmhes + hqr, as in Press
+ * et al., Numerical Recipes in C, 2nd ed., §11.5-11.6). 1-based internally, as those routines are.
+ * Bounded: at most SCN_HQR_MAX_ITS iterations per eigenvalue. Returns 0, or -1 when an eigenvalue
+ * did not converge. */
+static int general_eigenvalues(size_t n, double m[SCN_MAX_NODES][SCN_MAX_NODES], double wr[SCN_MAX_NODES],
+                               double wi[SCN_MAX_NODES])
+{
+    static double a[SCN_MAX_NODES + 1][SCN_MAX_NODES + 1]; /* host loader: not reentrant */
+    int nn, mm, l, k, j, its, i, mmin, ni = (int)n;
+    double z = 0.0, y, x, w, v, u, t, s, r = 0.0, q = 0.0, p = 0.0, anorm = 0.0;
+    for (i = 1; i <= ni; i++)
+        for (j = 1; j <= ni; j++) a[i][j] = m[i - 1][j - 1];
+    /* elmhes */
+    for (mm = 2; mm < ni; mm++) {
+        x = 0.0;
+        i = mm;
+        for (j = mm; j <= ni; j++) {
+            if (fabs(a[j][mm - 1]) > fabs(x)) {
+                x = a[j][mm - 1];
+                i = j;
+            }
+        }
+        if (i != mm) {
+            for (j = mm - 1; j <= ni; j++) {
+                double tmp = a[i][j];
+                a[i][j] = a[mm][j];
+                a[mm][j] = tmp;
+            }
+            for (j = 1; j <= ni; j++) {
+                double tmp = a[j][i];
+                a[j][i] = a[j][mm];
+                a[j][mm] = tmp;
+            }
+        }
+        if (x != 0.0) {
+            for (i = mm + 1; i <= ni; i++) {
+                y = a[i][mm - 1];
+                if (y != 0.0) {
+                    y /= x;
+                    a[i][mm - 1] = y;
+                    for (j = mm; j <= ni; j++) a[i][j] -= y * a[mm][j];
+                    for (j = 1; j <= ni; j++) a[j][mm] += y * a[j][i];
+                }
+            }
+        }
+    }
+    for (i = 3; i <= ni; i++) /* the multipliers below the subdiagonal are not part of H */
+        for (j = 1; j < i - 1; j++) a[i][j] = 0.0;
+    /* hqr */
+    for (i = 1; i <= ni; i++)
+        for (j = (i > 1 ? i - 1 : 1); j <= ni; j++) anorm += fabs(a[i][j]);
+    nn = ni;
+    t = 0.0;
+    while (nn >= 1) {
+        its = 0;
+        do {
+            for (l = nn; l >= 2; l--) {
+                s = fabs(a[l - 1][l - 1]) + fabs(a[l][l]);
+                if (s == 0.0) s = anorm;
+                if (fabs(a[l][l - 1]) + s == s) {
+                    a[l][l - 1] = 0.0;
+                    break;
+                }
+            }
+            x = a[nn][nn];
+            if (l == nn) {
+                wr[nn - 1] = x + t;
+                wi[nn - 1] = 0.0;
+                nn--;
+            } else {
+                y = a[nn - 1][nn - 1];
+                w = a[nn][nn - 1] * a[nn - 1][nn];
+                if (l == nn - 1) {
+                    p = 0.5 * (y - x);
+                    q = p * p + w;
+                    z = sqrt(fabs(q));
+                    x += t;
+                    if (q >= 0.0) {
+                        z = p + (p >= 0.0 ? fabs(z) : -fabs(z));
+                        wr[nn - 2] = wr[nn - 1] = x + z;
+                        if (z != 0.0) wr[nn - 1] = x - w / z;
+                        wi[nn - 2] = wi[nn - 1] = 0.0;
+                    } else {
+                        wr[nn - 2] = wr[nn - 1] = x + p;
+                        wi[nn - 1] = z;
+                        wi[nn - 2] = -z;
+                    }
+                    nn -= 2;
+                } else {
+                    if (its == SCN_HQR_MAX_ITS) return -1;
+                    if (its == 10 || its == 20) { /* exceptional shift */
+                        t += x;
+                        for (i = 1; i <= nn; i++) a[i][i] -= x;
+                        s = fabs(a[nn][nn - 1]) + fabs(a[nn - 1][nn - 2]);
+                        y = x = 0.75 * s;
+                        w = -0.4375 * s * s;
+                    }
+                    ++its;
+                    for (mm = nn - 2; mm >= l; mm--) {
+                        z = a[mm][mm];
+                        r = x - z;
+                        s = y - z;
+                        p = (r * s - w) / a[mm + 1][mm] + a[mm][mm + 1];
+                        q = a[mm + 1][mm + 1] - z - r - s;
+                        r = a[mm + 2][mm + 1];
+                        s = fabs(p) + fabs(q) + fabs(r);
+                        p /= s;
+                        q /= s;
+                        r /= s;
+                        if (mm == l) break;
+                        u = fabs(a[mm][mm - 1]) * (fabs(q) + fabs(r));
+                        v = fabs(p) * (fabs(a[mm - 1][mm - 1]) + fabs(z) + fabs(a[mm + 1][mm + 1]));
+                        if (u + v == v) break;
+                    }
+                    for (i = mm + 2; i <= nn; i++) {
+                        a[i][i - 2] = 0.0;
+                        if (i != mm + 2) a[i][i - 3] = 0.0;
+                    }
+                    for (k = mm; k <= nn - 1; k++) {
+                        if (k != mm) {
+                            p = a[k][k - 1];
+                            q = a[k + 1][k - 1];
+                            r = 0.0;
+                            if (k != nn - 1) r = a[k + 2][k - 1];
+                            if ((x = fabs(p) + fabs(q) + fabs(r)) != 0.0) {
+                                p /= x;
+                                q /= x;
+                                r /= x;
+                            }
+                        }
+                        s = sqrt(p * p + q * q + r * r);
+                        if (p < 0.0) s = -s;
+                        if (s != 0.0) {
+                            if (k == mm) {
+                                if (l != mm) a[k][k - 1] = -a[k][k - 1];
+                            } else {
+                                a[k][k - 1] = -s * x;
+                            }
+                            p += s;
+                            x = p / s;
+                            y = q / s;
+                            z = r / s;
+                            q /= p;
+                            r /= p;
+                            for (j = k; j <= nn; j++) {
+                                p = a[k][j] + q * a[k + 1][j];
+                                if (k != nn - 1) {
+                                    p += r * a[k + 2][j];
+                                    a[k + 2][j] -= p * z;
+                                }
+                                a[k + 1][j] -= p * y;
+                                a[k][j] -= p * x;
+                            }
+                            mmin = nn < k + 3 ? nn : k + 3;
+                            for (i = l; i <= mmin; i++) {
+                                p = x * a[i][k] + y * a[i][k + 1];
+                                if (k != nn - 1) {
+                                    p += z * a[i][k + 2];
+                                    a[i][k + 2] -= p * r;
+                                }
+                                a[i][k + 1] -= p * q;
+                                a[i][k] -= p;
+                            }
+                        }
+                    }
+                }
+            }
+        } while (l < nn - 1);
+    }
+    return 0;
+}
+
+/* Nodes reached from r along the information flow j -> i (a_ij > 0), into seen[]. */
+static size_t reach_from(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODES], size_t r, int seen[SCN_MAX_NODES])
+{
+    size_t queue[SCN_MAX_NODES], head = 0, tail = 0, i;
+    for (i = 0; i < n; i++) seen[i] = 0;
+    seen[r] = 1;
+    queue[tail++] = r;
+    while (head < tail) { /* bounded: each node is queued once */
+        size_t j = queue[head++];
+        for (i = 0; i < n; i++) {
+            if (adj[i][j] > 0.0 && !seen[i]) {
+                seen[i] = 1;
+                queue[tail++] = i;
+            }
+        }
+    }
+    return tail;
+}
+
+/* [topology] directed = true: a spanning tree (Ren & Beard 2005, Lemma 3.1: then L has exactly
+ * one zero eigenvalue and every other has a positive real part), and the smallest real part of
+ * the nonzero eigenvalues of L, the directed counterpart of lambda2 in the default c. */
+static int load_topology_directed(scn_ctx_t *c, scenario_t *s)
+{
+    const char *S = "topology", *K = "adjacency";
+    const size_t n = s->n_nodes;
+    double lap[SCN_MAX_NODES][SCN_MAX_NODES], wr[SCN_MAX_NODES], wi[SCN_MAX_NODES];
+    int seen[SCN_MAX_NODES], reached[SCN_MAX_NODES];
+    size_t i, j, r, zero = 0;
+    double minre = 0.0;
+    s->n_roots = 0;
+    for (i = 0; i < n; i++) reached[i] = 0;
+    for (r = 0; r < n; r++) {
+        if (reach_from(n, s->adjacency, r, seen) == n) s->roots[s->n_roots++] = r;
+        for (i = 0; i < n; i++) reached[i] |= (seen[i] && i != r);
+    }
+    if (s->n_roots == 0) {
+        /* name a node that no other node reaches if there is one, else the first one left out
+         * of the tree grown from node 0 */
+        for (i = 0; i < n; i++) {
+            if (!reached[i])
+                return scn_fail(c, S, K, "no spanning tree: node %zu is not reached from any node", i);
+        }
+        (void)reach_from(n, s->adjacency, 0, seen);
+        for (i = 0; i < n && seen[i]; i++) {
+        }
+        return scn_fail(c, S, K, "no spanning tree: no node reaches every other (node %zu is not reached from node 0)",
+                        i < n ? i : 0u);
+    }
+    for (i = 0; i < n; i++) {
+        double d = 0.0;
+        for (j = 0; j < n; j++) {
+            lap[i][j] = -s->adjacency[i][j];
+            d += s->adjacency[i][j];
+        }
+        lap[i][i] = d;
+    }
+    if (general_eigenvalues(n, lap, wr, wi) != 0)
+        return scn_fail(c, S, K, "the eigenvalues of the Laplacian did not converge (%d QR iterations)", SCN_HQR_MAX_ITS);
+    for (i = 1; i < n; i++) { /* the zero eigenvalue: the one of smallest modulus */
+        if (hypot(wr[i], wi[i]) < hypot(wr[zero], wi[zero])) zero = i;
+    }
+    minre = HUGE_VAL;
+    for (i = 0; i < n; i++) {
+        if (i != zero && wr[i] < minre) minre = wr[i];
+    }
+    s->lambda2 = minre;
+    if (!(minre > 0.0) || !isfinite(minre))
+        return scn_fail(c, S, K, "the nonzero eigenvalues of L have min Re = %g, not > 0 (numerically no spanning tree)",
+                        minre);
+    return 0;
+}
+
 /* ------------------------------------------------------------------ sections */
 
 static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", NULL};
@@ -303,7 +554,7 @@ static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pre
 static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", "link_length_m", "link_mass_kg",
                                      "link_com_m", "link_inertia_kg_m2", "gravity_m_s2", "crank_radius_m",
                                      "crank_anchor_m", "crank_angle_rad", "balance_q_rad", NULL};
-static const char *const k_topology[] = {"adjacency", NULL};
+static const char *const k_topology[] = {"adjacency", "directed", NULL};
 static const char *const k_control[] = {"rate_hz", "consensus_rate_hz", "Kp", "poles", "P", "c", "observer", "Qd",
                                         "Md", "local_observer_gain_per_s", "linearization", "valve_limit_V",
                                         "sqrt_margin_Pa", "neighbour_delay_periods", "neighbour_timeout_s",
@@ -394,6 +645,16 @@ static int load_topology(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
         for (j = 0; j < n; j++) {
             if (a[i][j] < 0.0) return scn_fail(c, S, K, "negative weight: a[%zu][%zu] = %g", i, j, a[i][j]);
         }
+    }
+    {
+        const tl_value_t *d = tl_get(t, "directed");
+        if (d != NULL && d->type != TL_BOOLEAN)
+            return scn_fail(c, S, "directed", "expected a boolean (true or false), got %s", tl_type_name(d->type));
+        s->directed = d != NULL && d->b;
+    }
+    if (s->directed) {
+        s->n_nodes = n;
+        return load_topology_directed(c, s);
     }
     for (i = 0; i < n; i++) {
         for (j = i + 1; j < n; j++) {
@@ -683,6 +944,10 @@ static int load_control(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 
     if (opt_choice(c, t, S, "observer", observers, 3, 1, &choice) != 0) return -1;
     s->observer = choice == 0 ? SCN_OBSERVER_PAPER : choice == 2 ? SCN_OBSERVER_NONE : SCN_OBSERVER_LOCAL;
+    if (s->directed && s->observer == SCN_OBSERVER_PAPER)
+        return scn_fail(c, S, "observer", "\"paper\" needs an undirected graph (its distributed eq. 12 relies on "
+                        "a_ij = a_ji: each node hears the s_j of the nodes that hear it); use \"local\" or \"none\" with "
+                        "topology.directed = true");
 
     for (i = 0; i < s->n_nodes; i++) {
         s->Qd[i] = 10.0;

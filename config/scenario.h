@@ -28,8 +28,13 @@ typedef struct {
     eha_load_t load;
 
     /* [topology] */
-    double adjacency[SCN_MAX_NODES][SCN_MAX_NODES]; /* symmetric, zero diagonal, >= 0, connected */
-    double lambda2;                       /* algebraic connectivity of L (computed) */
+    double adjacency[SCN_MAX_NODES][SCN_MAX_NODES]; /* zero diagonal, >= 0; symmetric and connected, or
+                                           * (directed) a_ij = weight with which i hears j, with a spanning tree */
+    double lambda2;                       /* algebraic connectivity of L (computed); directed: min Re of the
+                                           * nonzero eigenvalues of L (the same role in the default c) */
+    int directed;                         /* [topology] directed = true (default false) */
+    size_t n_roots;                       /* directed: spanning-tree roots (computed) */
+    size_t roots[SCN_MAX_NODES];
 
     /* [control] */
     double rate_hz;                       /* inner loop rate */

@@ -128,6 +128,9 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
     }
     fputs("],\n \"lambda2\": ", f);
     jnum(f, s->lambda2);
+    fprintf(f, ",\n \"directed\": %s,\n \"spanning_tree_roots\": [", s->directed ? "true" : "false");
+    for (i = 0; i < s->n_roots; i++) fprintf(f, "%s%zu", i ? ", " : "", s->roots[i]);
+    fputs("]", f);
     /* [control] */
     fputs(",\n \"rate_hz\": ", f);
     jnum(f, s->rate_hz);

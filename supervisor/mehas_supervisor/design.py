@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from . import consensus_theory as CT
 from . import scenario as S
 
 import numpy as np
@@ -274,6 +275,23 @@ def f32(v: float) -> float:
 # ================================================================================================
 # The design
 # ================================================================================================
+def directed_report(s: dict) -> dict:
+    """The design checks of a directed graph (docs/design.md, "Directed graphs and delays"): the
+    spanning-tree roots (Ren & Beard 2005, Lemma 3.1) and, for every eigenvalue lambda_k of L,
+    the spectral abscissa of Abar + c lambda_k Bc Kv (Fax & Murray 2004, Theorem 3: the loop is
+    stable iff every one is < 0). Exact for the linear model; LMI (14) with c lambda2 >= 1 assumes
+    a symmetric L and is not used."""
+    roots = CT.spanning_tree_roots(s["adjacency"])
+    modes = CT.directed_stability(s["adjacency"], s["Kp"], s["Kv"], s["c"])
+    lam = np.linalg.eigvals(np.asarray(s["laplacian"], dtype=float))
+    nz = sorted(lam, key=abs)[1:]
+    min_re = float(min(z.real for z in nz)) if nz else float("nan")
+    return {"spanning_tree_roots": roots, "criterion": "Fax & Murray 2004, Theorem 3 (per-eigenvalue)",
+            "modes": [{"lambda": [m.laplacian_eig.real, m.laplacian_eig.imag], "abscissa": m.abscissa} for m in modes],
+            "max_abscissa": max(m.abscissa for m in modes), "stable": all(m.abscissa < 0.0 for m in modes),
+            "min_re_nonzero": min_re, "c_recommended": 1.0 / min_re if min_re > 0 else None}
+
+
 def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | None = None) -> dict:
     """Compute the design for a scenario (a dict of tables, or a file path). Raises DesignError
     for a bad scenario and SynthesisError when the SDP solvers fail. The result is JSON-serialisable."""
@@ -291,10 +309,19 @@ def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | 
     res["hurwitz"] = bool(np.all(poles.real < 0))
 
     lap = np.asarray(s["laplacian"])
-    leig = np.linalg.eigvalsh(lap)
-    res.update(adjacency=s["adjacency"], laplacian=s["laplacian"], laplacian_eigenvalues=leig.tolist(),
+    directed = bool(s.get("directed", False))
+    leig = np.linalg.eigvals(lap).real if directed else np.linalg.eigvalsh(lap)
+    res.update(adjacency=s["adjacency"], laplacian=s["laplacian"], laplacian_eigenvalues=sorted(leig.tolist()),
                lambda2=s["lambda2"], c=s["c"], c_given=s["c_given"], c_lambda2=s["c"] * s["lambda2"])
-    if s["c"] * s["lambda2"] < 1.0 - 1e-12:
+    res["directed"] = directed
+    if directed:
+        res["directed_design"] = directed_report(s)   # replaces the LMI-lambda2 route (symmetric L only)
+        if not res["directed_design"]["stable"]:
+            m = max(res["directed_design"]["modes"], key=lambda d: d["abscissa"])
+            warnings.append(f"the directed closed loop is NOT stable (Fax & Murray 2004, Theorem 3): "
+                            f"Abar + c lambda_k Bc Kv for lambda_k = {_fmt_complex(complex(*m['lambda']))} has an "
+                            f"eigenvalue with real part {m['abscissa']:+.4g} >= 0 (c = {s['c']:g})")
+    elif s["c"] * s["lambda2"] < 1.0 - 1e-12:
         warnings.append(f"control.c = {s['c']:g} gives c*lambda2 = {s['c'] * s['lambda2']:.4g} < 1: the paper's "
                         "proof (eqs. 21-22) needs c*lambda2 >= 1; LMI (14) does not cover this c "
                         f"(default c = 1/lambda2 = {1.0 / s['lambda2']:.6g})")
@@ -327,12 +354,12 @@ def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | 
         res[key] = used[key]
 
     kp_txt = "[" + ", ".join(f"{x:g}" for x in kp) + "]"
-    if given is not None and not given["lmi_satisfied"]:
+    if given is not None and not given["lmi_satisfied"] and not directed:
         tail = ("; the synthesized P is used instead" if synthesize
                 else "; Theorem 1 gives no guarantee for this P (try --synthesize)")
         warnings.append(f"LMI (14) VIOLATED by control.P: largest eigenvalue {given['lmi_max_eigenvalue']:+.4g} >= 0 "
                         f"(Kp = {kp_txt}, delta = {delta:g}, k = {k:g}){tail}")
-    if synth is not None and not synth["lmi_satisfied"]:
+    if synth is not None and not synth["lmi_satisfied"] and not directed:
         warnings.append(f"LMI (14) VIOLATED by the synthesized P too: largest eigenvalue "
                         f"{synth['lmi_max_eigenvalue']:+.4g} >= 0; no P with trace(P) <= {SYNTH_TRACE_MAX:g} "
                         f"satisfies it for Kp = {kp_txt}, delta = {delta:g}, k = {k:g}")
@@ -448,10 +475,20 @@ def summary_text(res: dict, source: str = "") -> str:
     L.append(f"  poles     = {', '.join(_fmt_complex(complex(a, b)) for a, b in res['poles'])}   "
              f"({'Hurwitz' if res['hurwitz'] else 'NOT Hurwitz'})")
     L.append(f"  Laplacian = {_mat(res['laplacian'], 'g')}")
-    L.append(f"  eig(L)    = {_vec(res['laplacian_eigenvalues'])};  lambda2 = {res['lambda2']:.9g}")
-    L.append(f"  c         = {res['c']:.9g} ({'control.c' if res['c_given'] else 'default 1/lambda2'}); "
-             f"c*lambda2 = {res['c_lambda2']:.6g}")
-    g = res["given"]
+    dd = res.get("directed_design")
+    if dd is not None:
+        L.append(f"  directed graph: spanning-tree roots {dd['spanning_tree_roots']} (Ren & Beard 2005, Lemma 3.1)")
+        L.append(f"  c         = {res['c']:.9g} ({'control.c' if res['c_given'] else 'default 1/min Re lambda_k'}); "
+                 f"min Re lambda_k (nonzero) = {dd['min_re_nonzero']:.9g}")
+        L.append(f"  Fax & Murray (2004, Th. 3): max Re eig(Abar + c lambda_k Bc Kv) per eigenvalue lambda_k of L:")
+        for m in dd["modes"]:
+            L.append(f"    lambda = {_fmt_complex(complex(*m['lambda']))}: {m['abscissa']:+.6g}")
+        L.append(f"    -> {'stable' if dd['stable'] else 'NOT stable'} (largest {dd['max_abscissa']:+.6g})")
+    else:
+        L.append(f"  eig(L)    = {_vec(res['laplacian_eigenvalues'])};  lambda2 = {res['lambda2']:.9g}")
+        L.append(f"  c         = {res['c']:.9g} ({'control.c' if res['c_given'] else 'default 1/lambda2'}); "
+                 f"c*lambda2 = {res['c_lambda2']:.6g}")
+    g = res["given"] if dd is None else None
     if g is not None:
         L.append(f"  P (control.P) = {_mat(g['P'])}")
         L.append(f"    LMI (14), delta = {res['delta']:g}, k = {res['k']:g}: eigenvalues {_vec(g['lmi_eigenvalues'], '.4g')}; "

@@ -69,6 +69,20 @@ def lambda2(adjacency: Sequence[Sequence[float]]) -> float:
     return float(np.sort(ev)[1])
 
 
+def min_re_nonzero(adjacency: Sequence[Sequence[float]]) -> float:
+    """Directed graph: the smallest real part of the nonzero eigenvalues of L (the zero one is
+    the eigenvalue of smallest modulus; one zero eigenvalue when there is a spanning tree)."""
+    ev = sorted(np.linalg.eigvals(laplacian(adjacency)), key=abs)
+    return float(min(z.real for z in ev[1:]))
+
+
+def scenario_file(name: str) -> dict:
+    """A scenario of scenarios/ as a dict (tomllib), e.g. scenario_file("chain4_directed")."""
+    import tomllib
+    path = Path(__file__).resolve().parents[2] / "scenarios" / f"{name}.toml"
+    return tomllib.loads(path.read_text(encoding="utf-8"))
+
+
 def kp_from_poles(poles: Iterable[float]) -> list[float]:
     """Kp = -(a0, a1, a2) for the characteristic polynomial s^3 + a2 s^2 + a1 s + a0 with the
     given roots (paper Remark 4, docs/sources.md §1)."""
@@ -246,7 +260,8 @@ def resolved_control(scn: Mapping[str, Any]) -> dict:
     out = {
         "Kp": kp,
         "P": np.asarray(ctl["P"], dtype=float),
-        "c": float(ctl["c"]) if "c" in ctl else 1.0 / lambda2(adj),
+        "c": float(ctl["c"]) if "c" in ctl else 1.0 / (
+            min_re_nonzero(adj) if scn["topology"].get("directed", False) else lambda2(adj)),
         "observer": ctl.get("observer", DEFAULT_OBSERVER),
         "Qd": [float(v) for v in ctl.get("Qd", [DEFAULT_QD] * n)],
         "Md": [float(v) for v in ctl.get("Md", [DEFAULT_MD] * n)],

@@ -78,6 +78,15 @@ def _drop_table(name: str):
     return make
 
 
+def _edit_file(name: str, old: str, new: str):
+    """Like _edit, on scenarios/<name>.toml."""
+    def make(path: Path) -> None:
+        text = (REPO / "scenarios" / f"{name}.toml").read_text(encoding="utf-8")
+        assert old in text, old
+        path.write_text(text.replace(old, new, 1), encoding="utf-8")
+    return make
+
+
 def _mkdir(path: Path) -> None:
     path.mkdir()
 
@@ -92,6 +101,9 @@ BAD_SCENARIOS = {
     "directory": _mkdir,
     "empty_file": lambda p: p.write_bytes(b""),
     "binary_file": lambda p: p.write_bytes(bytes([0x7F, 0x45, 0x4C, 0x46, 2, 1, 1, 0]) + bytes(range(256))),
+    # directed graphs (docs/scenario.md [topology]): node 1 of the chain no longer hears node 0
+    "no_spanning_tree": _edit_file("chain4_directed", "    [1.0, 0.0, 0.0, 0.0],", "    [0.0, 0.0, 0.0, 0.0],"),
+    "paper_observer_directed": _edit_file("chain4_directed", 'observer = "local"', 'observer = "paper"'),
 }
 
 
@@ -147,7 +159,9 @@ def test_loader_messages_name_the_problem(bad_scenarios):
     """The authority's own messages say what is wrong (not only that something is)."""
     want = {"malformed_toml": "line", "unknown_key": "mass_kg", "out_of_range": "piston_area_m2",
             "wrong_type": "supply_pressure_Pa", "missing_table": "topology", "missing_file": "no such file",
-            "directory": "directory", "empty_file": "missing", "binary_file": "line"}
+            "directory": "directory", "empty_file": "missing", "binary_file": "line",
+            "no_spanning_tree": "no spanning tree: node 0 is not reached from any node",
+            "paper_observer_directed": "needs an undirected graph"}
     for case, (_, msg) in bad_scenarios.items():
         problem = msg.removeprefix(f"{bad_scenarios[case][0]}: ")
         assert want[case].lower() in problem.lower(), f"{case}: {msg}"

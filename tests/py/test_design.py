@@ -490,3 +490,44 @@ def test_design_warns_when_the_planned_bus_load_is_too_high(tmp_path):
     res = D.design(s)
     w = [w for w in res["warnings"] if "field-bus" in w]
     assert w and "541 %" in w[0] and "consensus_rate_hz" in w[0] and "CAN FD" in w[0], res["warnings"]
+
+
+# ------------------------------------------------------------------------------------------------
+# directed graphs (docs/design.md "Directed graphs and delays")
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name,roots", [("chain4_directed", [0]), ("ring4_directed", [0, 1, 2, 3])])
+def test_directed_design_roots_and_fax_murray(name, roots, metric):
+    """mehas design on a directed graph: the spanning-tree roots, and one Fax-Murray abscissa per
+    eigenvalue of L; their maximum is the abscissa of the whole 3N-state closed loop (the
+    decomposition is exact), and the LMI-lambda2 route is not reported."""
+    from mehas_supervisor import consensus_theory as CT
+    res = D.design(REPO_ROOT / "scenarios" / f"{name}.toml")
+    dd = res["directed_design"]
+    assert res["directed"] is True and dd["spanning_tree_roots"] == roots
+    lam = np.linalg.eigvals(np.asarray(res["laplacian"]))
+    assert len(dd["modes"]) == lam.size
+    ref = CT.directed_stability(res["adjacency"], res["Kp"], res["Kv"], res["c"])
+    assert [m["abscissa"] for m in dd["modes"]] == [m.abscissa for m in ref]
+    assert dd["max_abscissa"] == pytest.approx(res["predicted"]["closed_loop_max_real"], abs=1e-8)
+    assert dd["stable"] and not res["warnings"]
+    assert res["c"] == pytest.approx(dd["c_recommended"], rel=1e-12)
+    text = D.summary_text(res, name)
+    assert "spanning-tree roots" in text and "Fax & Murray" in text and "LMI (14)" not in text
+    metric(f"{name} max Fax-Murray abscissa", dd["max_abscissa"], "1/s")
+
+
+def test_directed_unstable_is_warned():
+    """A Kv that the directed ring's complex eigenvalues destabilize: P^-1 = [[10,0,5],[0,1,0],
+    [5,0,3]] gives Kv = [-5, 0, -3]; with c = 100 on the unit 4-ring the lambda = 1 +- i modes
+    have abscissa +0.029 (numpy, consensus_theory.directed_stability)."""
+    s = load(REPO_ROOT / "scenarios" / "ring4_directed.toml")
+    s["topology"]["adjacency"] = [[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
+                                  [0.0, 0.0, 1.0, 0.0]]
+    s["control"]["P"] = np.linalg.inv(np.array([[10.0, 0.0, 5.0], [0.0, 1.0, 0.0], [5.0, 0.0, 3.0]])).tolist()
+    s["control"]["c"] = 100.0
+    res = D.design(s)
+    assert res["Kv"] == pytest.approx([-5.0, 0.0, -3.0], abs=1e-9)
+    dd = res["directed_design"]
+    assert not dd["stable"] and dd["max_abscissa"] == pytest.approx(0.029, abs=1e-3)
+    assert dd["max_abscissa"] == pytest.approx(res["predicted"]["closed_loop_max_real"], abs=1e-8)
+    assert any("directed closed loop is NOT stable" in w for w in res["warnings"])

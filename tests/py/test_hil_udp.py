@@ -23,7 +23,7 @@ import pytest
 
 import harness
 import hil
-from scenario import paper_scenario, weighted4_scenario
+from scenario import paper_scenario, scenario_file, weighted4_scenario
 
 from mehas_supervisor import protocol
 
@@ -53,6 +53,9 @@ CASES = {
     # exchange every period: a neighbour is often one period ahead when its frame arrives
     "paper2_fullrate": lambda: paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=10000.0,
                                               duration_s=3.0, load_kind="none"),
+    # directed graphs (issue 13): each node hears only its in-neighbours
+    "chain4_directed": lambda: scenario_file("chain4_directed"),
+    "ring4_directed": lambda: scenario_file("ring4_directed"),
 }
 
 
