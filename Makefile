@@ -18,7 +18,7 @@ SAN     := -fsanitize=undefined -fno-sanitize-recover=all
 INC     := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux \
            -Isim/plant -Isim/sil -Isim/common -Isim/bus -Isim/load -Itests/c
 
-CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
+CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c firmware/core/src/mehas_vel_est.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
 PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
 SCN_SRC   := sim/sil/scenario.c sim/common/toml_lite.c

@@ -398,7 +398,7 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
 {
     const size_t n = e->scn.n_nodes;
     const double T = 1.0 / e->scn.rate_hz;
-    static double u[MAXN], dh[MAXN];
+    static double u[MAXN], dh[MAXN], ue[MAXN], lat_s[MAXN];
     static uint8_t st[MAXN], got[MAXN];
     uint64_t k, t_start = mehas_mono_us();
     size_t i;
@@ -450,8 +450,11 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
         }
         /* dead nodes that answered late this period are already back; others stay at 0 V */
         emit_row(e, o, k, u, dh, st);
-        for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, e->dead[i] ? 0.0 : u[i]);
-        eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
+        for (i = 0; i < n; i++) {
+            ue[i] = e->dead[i] ? 0.0 : u[i];
+            lat_s[i] = e->scn.compute_latency_us * 1e-6; /* declared: as SIL does */
+        }
+        eha_plant_advance_latency(&e->plant, T, e->scn.plant_substeps, lat_s, ue);
         if ((k & 255u) == 0u) {
             drain_field(e, 0);
             if (e->follow_stop && !any_running(e)) {
@@ -469,17 +472,18 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
 
 /* Real time: period k starts at t0 + k T (absolute clock_nanosleep). The sensor pair of period k
  * goes out at its start; the nodes compute half a period later (their phase, docs/node.md) and
- * answer. A command that arrives within 90 % of the period is applied to that period, as in
- * lockstep (the compute latency is not modelled); a late one leaves the previous command held
- * and the period is counted late, per node. */
+ * answer. A command that arrives within 90 % of the period takes effect in that period at the
+ * instant its frame arrived (measured on the emulator's clock from the period's start); a late one
+ * leaves the previous command held and the period is counted late, per node. */
 static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
 {
     const size_t n = e->scn.n_nodes;
     const double T = 1.0 / e->scn.rate_hz;
     const uint64_t period_us = (uint64_t)llround(1e6 / e->scn.rate_hz);
-    static double u[MAXN], dh[MAXN];
+    static double u[MAXN], dh[MAXN], lat_s[MAXN], arr_s[MAXN];
     static uint8_t st[MAXN];
     uint64_t k = 0, start = (uint64_t)e->t0_tick * period_us, late = 0, overruns = 0;
+    uint64_t lat_sum_us = 0, lat_n = 0, lat_max_us = 0; /* measured command latency from the period's start */
     size_t i;
     while (k < n_periods && !g_stop) {
         struct timespec ts;
@@ -501,22 +505,31 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
             if (now >= deadline) break;
             who = recv_valve(e, (int)((deadline - now + 999u) / 1000u), ctr, u, dh, st);
             if (who >= 0 && !got[who]) {
+                const uint64_t at = mehas_mono_us();
+                const uint64_t lat_us = at > t_k ? at - t_k : 0u;
                 got[who] = 1;
                 answered++;
+                arr_s[who] = (double)lat_us * 1e-6;
+                lat_sum_us += lat_us;
+                lat_n++;
+                if (lat_us > lat_max_us) lat_max_us = lat_us;
             }
         }
         late += n - answered;
         heartbeat_due(e);
         emit_row(e, o, k, u, dh, st);
-        for (i = 0; i < n; i++) eha_plant_set_u(&e->plant, i, u[i]);
-        eha_plant_advance(&e->plant, T, e->scn.plant_substeps);
+        /* each command takes effect when its frame arrived (a late node's held command: no change) */
+        for (i = 0; i < n; i++) lat_s[i] = got[i] ? arr_s[i] : 0.0;
+        eha_plant_advance_latency(&e->plant, T, e->scn.plant_substeps, lat_s, u);
         if ((k & 255u) == 0u) drain_field(e, 0);
         k++;
         if (mehas_mono_us() > start + k * period_us) overruns++;
     }
     if (!e->quiet)
-        fprintf(stderr, "mehas-emu: real time: %llu node-periods late (command held), %llu emulator overruns\n",
-                (unsigned long long)late, (unsigned long long)overruns);
+        fprintf(stderr, "mehas-emu: real time: %llu node-periods late (command held), %llu emulator overruns; "
+                        "command latency from the period's start: mean %.0f us, max %llu us (applied as measured)\n",
+                (unsigned long long)late, (unsigned long long)overruns,
+                lat_n ? (double)lat_sum_us / (double)lat_n : 0.0, (unsigned long long)lat_max_us);
     return (int)k;
 }
 
@@ -583,6 +596,7 @@ int main(int argc, char **argv)
     }
     eha_sensors_init(&e.sens, e.scn.sensor_quantum, e.scn.sensor_noise, e.scn.sensor_seed, e.scn.sensor_force_from_pressures,
                              e.scn.sensor_pressure_quantum_Pa, e.scn.sensor_pressure_noise_Pa, &e.scn.plant);
+    e.sens.velocity_absent = e.scn.velocity_estimated; /* the node estimates it: no velocity sent */
     n_periods = (uint64_t)llround(e.scn.duration_s * e.scn.rate_hz);
 
     if (strcmp(lcm_url, "none") != 0) {
@@ -681,6 +695,7 @@ int main(int argc, char **argv)
             if (eha_plant_init(&e.plant, e.scn.n_nodes, &e.scn.plant, &e.scn.load, (const double(*)[3])e.scn.x0) != 0) return 1;
             eha_sensors_init(&e.sens, e.scn.sensor_quantum, e.scn.sensor_noise, e.scn.sensor_seed, e.scn.sensor_force_from_pressures,
                              e.scn.sensor_pressure_quantum_Pa, e.scn.sensor_pressure_noise_Pa, &e.scn.plant);
+            e.sens.velocity_absent = e.scn.velocity_estimated;
             /* wait until the nodes have left RUNNING before looking for the next START */
             while (!g_stop && any_running(&e)) drain_field(&e, 20);
         }

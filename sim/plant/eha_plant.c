@@ -10,9 +10,14 @@ typedef struct {
     int stop_blocked;
 } deriv_flags_t;
 
-/* |x3| <= Ap*(ps - pr): both chamber pressures stay in [pr, ps] (Remark 1). */
+/* |x3| <= Ap*(ps - pr): both chamber pressures stay in [pr, ps] (Remark 1). With a relief valve
+ * (relief_pressure_Pa > 0) the chambers, p1,2 = (ps + pr +- pL)/2 as the pressure transducers read
+ * them (eha_sensors.c), are capped at the relief pressure pv: |pL| <= 2 pv - ps - pr (docs/arm.md). */
 static double pressure_bound_N(const eha_plant_params_t *p)
 {
+    if (p->relief_pressure_Pa > 0.0) {
+        return p->piston_area_m2 * (2.0 * p->relief_pressure_Pa - p->supply_pressure_Pa - p->return_pressure_Pa);
+    }
     return p->piston_area_m2 * (p->supply_pressure_Pa - p->return_pressure_Pa);
 }
 
@@ -138,6 +143,11 @@ static int params_valid(const eha_plant_params_t *p)
         return 0;
     }
     if (!(p->spool_time_constant_s >= 0.0) || !isfinite(p->spool_time_constant_s)) {
+        return 0;
+    }
+    if (p->relief_pressure_Pa != 0.0 &&
+        !(p->relief_pressure_Pa > 0.5 * (p->supply_pressure_Pa + p->return_pressure_Pa) &&
+          p->relief_pressure_Pa <= p->supply_pressure_Pa)) {
         return 0;
     }
     return 1;
@@ -536,4 +546,44 @@ void eha_plant_advance(eha_plant_t *plant, double dt_s, unsigned substeps)
         }
     }
     plant->t_s = t0_s + dt_s;
+}
+
+void eha_plant_advance_latency(eha_plant_t *plant, double dt_s, unsigned substeps, const double *latency_s,
+                               const double *u_new_V)
+{
+    unsigned char done[EHA_MAX_NODES];
+    double t_s = 0.0;
+    size_t i, left;
+    if (plant == NULL || u_new_V == NULL) {
+        return;
+    }
+    for (i = 0; i < plant->n_nodes; ++i) {
+        done[i] = 0u;
+    }
+    left = plant->n_nodes;
+    /* switching instants in increasing order; nodes switching at the same instant together */
+    while (left > 0u) {
+        double next_s = dt_s;
+        for (i = 0; i < plant->n_nodes; ++i) {
+            const double l_s = (latency_s != NULL && latency_s[i] > 0.0) ? latency_s[i] : 0.0;
+            if (!done[i] && l_s < next_s) {
+                next_s = l_s;
+            }
+        }
+        if (next_s > t_s) {
+            eha_plant_advance(plant, next_s - t_s, substeps);
+            t_s = next_s;
+        }
+        for (i = 0; i < plant->n_nodes; ++i) {
+            const double l_s = (latency_s != NULL && latency_s[i] > 0.0) ? latency_s[i] : 0.0;
+            if (!done[i] && (l_s <= t_s || t_s >= dt_s)) {
+                eha_plant_set_u(plant, i, u_new_V[i]);
+                done[i] = 1u;
+                left--;
+            }
+        }
+    }
+    if (t_s < dt_s) {
+        eha_plant_advance(plant, dt_s - t_s, substeps);
+    }
 }

@@ -38,6 +38,9 @@ typedef struct {
      * time constant spool_time_constant_s (exact exponential within each RK4 sub-step). */
     unsigned valve_dac_bits;        /* 0 (ideal) or 2..24 */
     double spool_time_constant_s;   /* 0 (ideal) or > 0 */
+    /* Relief valve (0 = none, the default): each chamber's pressure is capped at relief_pressure_Pa
+     * (pr < relief <= ps), so |x3| <= Ap (relief - pr) instead of Ap (ps - pr) (docs/arm.md). */
+    double relief_pressure_Pa;
 } eha_plant_params_t;
 
 typedef enum { EHA_LOAD_NONE = 0, EHA_LOAD_SINE = 1, EHA_LOAD_CONSTANT = 2, EHA_LOAD_ARM2DOF = 3 } eha_load_kind_t;
@@ -83,6 +86,15 @@ void eha_plant_set_u(eha_plant_t *plant, size_t i, double u_V);
 /* Advances all nodes by dt_s using `substeps` classic RK4 steps (substeps >= 1), u held.
  * arm2dof: one RK4 step of the coupled state (q, q', x3_0, x3_1) per sub-step. */
 void eha_plant_advance(eha_plant_t *plant, double dt_s, unsigned substeps);
+
+/* One control period with the commands taking effect within it: node i's u_new_V[i] replaces its
+ * held command latency_s[i] after the start (each segment between two switching instants is
+ * integrated with `substeps` RK4 steps). latency_s == NULL, or every latency 0, is exactly
+ * eha_plant_set_u for each node followed by eha_plant_advance(plant, dt_s, substeps); a latency
+ * >= dt_s sets the command at the end of the period. SIL and the emulator both call this, so a
+ * compute latency keeps SIL == HIL bit for bit. */
+void eha_plant_advance_latency(eha_plant_t *plant, double dt_s, unsigned substeps, const double *latency_s,
+                               const double *u_new_V);
 
 /* External load force F_L of node i at time t_s [N]. arm2dof: the force the arm exerted on the
  * piston at the plant's current time (t_s is ignored). */

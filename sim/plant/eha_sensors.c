@@ -40,12 +40,13 @@ void eha_sensors_init(eha_sensors_t *s, const double quantum[3], const double no
     s->piston_area_m2 = plant->piston_area_m2;
     s->pressure_sum_Pa = plant->supply_pressure_Pa + plant->return_pressure_Pa;
     s->rng = 0x9E3779B97F4A7C15ull ^ (uint64_t)seed;
+    s->velocity_absent = 0;
 }
 
 int eha_sensors_ideal(const eha_sensors_t *s)
 {
     int ch;
-    if (s->force_from_pressures) return 0;
+    if (s->force_from_pressures || s->velocity_absent) return 0;
     for (ch = 0; ch < 3; ch++) {
         if (s->quantum[ch] > 0.0 || s->noise[ch] > 0.0) return 0;
     }
@@ -56,6 +57,7 @@ void eha_sensors_measure(eha_sensors_t *s, const double x[3], double meas[3])
 {
     meas[0] = transducer(s, x[0], s->noise[0], s->quantum[0]);
     meas[1] = transducer(s, x[1], s->noise[1], s->quantum[1]);
+    if (s->velocity_absent) meas[1] = 0.0;
     if (!s->force_from_pressures) {
         meas[2] = transducer(s, x[2], s->noise[2], s->quantum[2]);
     } else {

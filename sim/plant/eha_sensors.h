@@ -25,6 +25,8 @@ typedef struct {
     double piston_area_m2;
     double pressure_sum_Pa;   /* ps + pr */
     uint64_t rng;
+    int velocity_absent;      /* set after init: no velocity transducer, channel 1 reads 0 (the node
+                               * estimates velocity from position, [sensors] velocity = "estimated") */
 } eha_sensors_t;
 
 void eha_sensors_init(eha_sensors_t *s, const double quantum[3], const double noise[3], unsigned long seed,
@@ -34,7 +36,7 @@ void eha_sensors_init(eha_sensors_t *s, const double quantum[3], const double no
 /* 1 when every measurement equals the plant's state (no noise, no quantization, x3 direct). */
 int eha_sensors_ideal(const eha_sensors_t *s);
 
-/* One sample of node state x: meas = what the transducers report. */
+/* One sample of node state x: meas = what the transducers report (meas[1] = 0 with velocity_absent). */
 void eha_sensors_measure(eha_sensors_t *s, const double x[3], double meas[3]);
 
 #endif /* EHA_SENSORS_H */

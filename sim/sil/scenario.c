@@ -299,7 +299,7 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
 static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
                                       "valve_limit_V", "end_stops_m", "substeps", "valve_dac_bits",
-                                      "spool_time_constant_s", NULL};
+                                      "spool_time_constant_s", "relief_pressure_Pa", NULL};
 static const char *const k_load[] = {"kind", "amplitude_N", "omega_rad_s", "link_length_m", "link_mass_kg",
                                      "link_com_m", "link_inertia_kg_m2", "gravity_m_s2", "crank_radius_m",
                                      "crank_anchor_m", "crank_angle_rad", "balance_q_rad", NULL};
@@ -307,13 +307,14 @@ static const char *const k_topology[] = {"adjacency", NULL};
 static const char *const k_control[] = {"rate_hz", "consensus_rate_hz", "Kp", "poles", "P", "c", "observer", "Qd",
                                         "Md", "local_observer_gain_per_s", "linearization", "valve_limit_V",
                                         "sqrt_margin_Pa", "neighbour_delay_periods", "neighbour_timeout_s",
-                                        "delta", "k", "theta_nominal", NULL};
+                                        "delta", "k", "theta_nominal", "compute_latency_us", NULL};
 static const char *const k_initial[] = {"x", NULL};
 static const char *const k_run[] = {"duration_s", NULL};
 static const char *const k_safety[] = {"on_neighbour_loss", NULL};
 static const char *const k_sensors[] = {"position_quantum_m", "velocity_quantum_m_s", "force_quantum_N",
                                         "position_noise_m", "velocity_noise_m_s", "force_noise_N", "seed",
-                                        "force_from", "pressure_quantum_Pa", "pressure_noise_Pa", NULL};
+                                        "force_from", "pressure_quantum_Pa", "pressure_noise_Pa", "velocity",
+                                        "velocity_bandwidth_rad_s", "velocity_zeta", NULL};
 
 static int load_plant(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
 {
@@ -363,6 +364,15 @@ static int load_plant(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     if (opt_number(c, t, S, "spool_time_constant_s", 0.0, &p->spool_time_constant_s, NULL) != 0) return -1;
     if (!(p->spool_time_constant_s >= 0.0))
         return scn_fail(c, S, "spool_time_constant_s", "must be >= 0 (0 = ideal), got %g", p->spool_time_constant_s);
+    /* the relief valve: caps each chamber's pressure (0 = none, the default; docs/arm.md) */
+    if (opt_number(c, t, S, "relief_pressure_Pa", 0.0, &p->relief_pressure_Pa, NULL) != 0) return -1;
+    if (p->relief_pressure_Pa != 0.0 &&
+        !(p->relief_pressure_Pa > 0.5 * (p->supply_pressure_Pa + p->return_pressure_Pa) &&
+          p->relief_pressure_Pa <= p->supply_pressure_Pa))
+        return scn_fail(c, S, "relief_pressure_Pa",
+                        "must be 0 (none) or in ((supply + return)/2, supply] = (%g, %g] Pa (the chambers' mean pressure is "
+                        "(supply + return)/2), got %g",
+                        0.5 * (p->supply_pressure_Pa + p->return_pressure_Pa), p->supply_pressure_Pa, p->relief_pressure_Pa);
     return opt_uint(c, t, S, "substeps", 4u, 1u, SCN_MAX_SUBSTEPS, &s->plant_substeps);
 }
 
@@ -689,6 +699,11 @@ static int load_control(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     if (!(s->sqrt_margin_Pa < s->plant.supply_pressure_Pa))
         return scn_fail(c, S, "sqrt_margin_Pa", "must be < plant.supply_pressure_Pa (%g), got %g",
                         s->plant.supply_pressure_Pa, s->sqrt_margin_Pa);
+    /* the command takes effect this long after the period's start (SIL and the emulator in lockstep) */
+    if (opt_number(c, t, S, "compute_latency_us", 0.0, &s->compute_latency_us, NULL) != 0) return -1;
+    if (!(s->compute_latency_us >= 0.0 && s->compute_latency_us < 1e6 / s->rate_hz))
+        return scn_fail(c, S, "compute_latency_us", "must be >= 0 and less than the period 1e6/rate_hz = %g us, got %g",
+                        1e6 / s->rate_hz, s->compute_latency_us);
     if (opt_uint(c, t, S, "neighbour_delay_periods", 1u, 1u, SCN_MAX_DELAY_PERIODS, &s->neighbour_delay_periods) != 0)
         return -1;
     if (opt_positive(c, t, S, "neighbour_timeout_s", 0.05, &s->neighbour_timeout_s) != 0) return -1;
@@ -781,6 +796,20 @@ static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
                                             "set pressure_quantum_Pa / pressure_noise_Pa, not force_quantum_N / force_noise_N");
     if (!s->sensor_force_from_pressures && (s->sensor_pressure_quantum_Pa > 0.0 || s->sensor_pressure_noise_Pa > 0.0))
         return scn_fail(c, S, "force_from", "pressure_quantum_Pa / pressure_noise_Pa need force_from = \"pressures\"");
+    {
+        /* velocity: measured (the sensor's x2), or estimated by the node from position */
+        static const char *const vels[] = {"measured", "estimated"};
+        size_t vel = 0;
+        if (opt_choice(c, t, S, "velocity", vels, 2, 0, &vel) != 0) return -1;
+        s->velocity_estimated = vel == 1;
+    }
+    if (opt_number(c, t, S, "velocity_bandwidth_rad_s", 300.0, &s->velocity_bandwidth_rad_s, NULL) != 0) return -1;
+    if (!(s->velocity_bandwidth_rad_s >= 1.0 && s->velocity_bandwidth_rad_s <= 100000.0) ||
+        s->velocity_bandwidth_rad_s != floor(s->velocity_bandwidth_rad_s))
+        return scn_fail(c, S, "velocity_bandwidth_rad_s", "must be an integer 1..100000, got %g", s->velocity_bandwidth_rad_s);
+    if (opt_number(c, t, S, "velocity_zeta", 1.0, &s->velocity_zeta, NULL) != 0) return -1;
+    if (!(s->velocity_zeta >= 0.1 && s->velocity_zeta <= 4.0))
+        return scn_fail(c, S, "velocity_zeta", "must be in [0.1, 4], got %g", s->velocity_zeta);
     return 0;
 }
 

@@ -54,6 +54,7 @@ typedef struct {
     double delta, k;                      /* LMI (14) constants, default 0.1 and 1 (design only) */
     double theta_nominal[SCN_MAX_NODES][6]; /* per node: the controller's theta (model mismatch), default = plant.theta */
     int theta_nominal_given;
+    double compute_latency_us;            /* the command takes effect this long into its period, default 0 */
 
     /* [initial] */
     double x0[SCN_MAX_NODES][3];          /* per node: m, m/s, N */
@@ -68,6 +69,9 @@ typedef struct {
     int sensor_force_from_pressures;      /* force_from = "pressures": x3 = Ap (p1 - p2); default "direct" */
     double sensor_pressure_quantum_Pa;    /* each pressure transducer's step (0 = none) */
     double sensor_pressure_noise_Pa;      /* each pressure transducer's noise std dev (0 = none) */
+    int velocity_estimated;               /* velocity = "estimated": the node estimates x2 from x1; default "measured" */
+    double velocity_bandwidth_rad_s;      /* the estimator's bandwidth, integer, default 300 */
+    double velocity_zeta;                 /* its damping, default 1 */
 
     /* [safety] */
     scn_nbr_loss_t on_neighbour_loss;     /* default "fault" */

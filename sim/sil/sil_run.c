@@ -89,6 +89,9 @@ int sil_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, char *er
     ITEM(MEHAS_PARAM_VALVE_LIMIT_V, 0, scn->valve_limit_V, "control.valve_limit_V");
     ITEM(MEHAS_PARAM_SQRT_MARGIN_PA, 0, scn->sqrt_margin_Pa, "control.sqrt_margin_Pa");
     ITEM(MEHAS_PARAM_NBR_TIMEOUT_US, 0, floor(scn->neighbour_timeout_s * 1e6 + 0.5), "control.neighbour_timeout_s");
+    ITEM(MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, scn->velocity_estimated ? scn->velocity_bandwidth_rad_s : 0.0,
+         "sensors.velocity_bandwidth_rad_s");
+    ITEM(MEHAS_PARAM_VEL_EST_ZETA, 0, scn->velocity_zeta, "sensors.velocity_zeta");
     for (j = 0; j < scn->n_nodes; j++) {
         if (j == i || scn->adjacency[i][j] <= 0.0) {
             continue;
@@ -132,7 +135,7 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     int sens_ideal;
     unsigned char *ctl = NULL;
     pending_t *pend = NULL; /* [ring][n] */
-    double u[EHA_MAX_NODES], dh[EHA_MAX_NODES];
+    double u[EHA_MAX_NODES], dh[EHA_MAX_NODES], lat_s[EHA_MAX_NODES];
     uint32_t flags[EHA_MAX_NODES];
     size_t i, j;
     uint64_t k;
@@ -154,7 +157,11 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     }
     eha_sensors_init(&sens, scn->sensor_quantum, scn->sensor_noise, scn->sensor_seed, scn->sensor_force_from_pressures,
                      scn->sensor_pressure_quantum_Pa, scn->sensor_pressure_noise_Pa, &scn->plant);
+    sens.velocity_absent = scn->velocity_estimated; /* the node estimates it: the bench sends none */
     sens_ideal = eha_sensors_ideal(&sens);
+    for (i = 0; i < n; i++) {
+        lat_s[i] = scn->compute_latency_us * 1e-6;
+    }
     for (i = 0; i < n; i++) {
         mehas_params_t p;
         void *c = ctl + i * core->ctl_size;
@@ -242,10 +249,8 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
         if (row_fn != NULL && row_fn(user, &row) != 0) {
             break;
         }
-        for (i = 0; i < n; i++) {
-            eha_plant_set_u(plant, i, u[i]);
-        }
-        eha_plant_advance(plant, T, scn->plant_substeps);
+        /* the commands take effect control.compute_latency_us into the period (0: at its start) */
+        eha_plant_advance_latency(plant, T, scn->plant_substeps, lat_s, u);
     }
     result = 0;
 done:

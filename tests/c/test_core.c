@@ -68,6 +68,7 @@ static void test_param_table(void)
         {MEHAS_PARAM_LOCAL_GAIN_PER_S, 1e-2, 1e4, 50}, {MEHAS_PARAM_VALVE_LIMIT_V, 1e-2, 100, 10},
         {MEHAS_PARAM_SQRT_MARGIN_PA, 1, 1e9, 1e4},  {MEHAS_PARAM_NBR_TIMEOUT_US, 0, 1e7, 50000},
         {MEHAS_PARAM_NBR_ID, 0, 255, 255},          {MEHAS_PARAM_NBR_WEIGHT, 0, 1e4, 0},
+        {MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, 1e5, 0},  {MEHAS_PARAM_VEL_EST_ZETA, 0.1, 4, 1},
     };
     size_t i;
     CHECK(sizeof expect / sizeof expect[0] == (size_t)MEHAS_PARAM_COUNT);
@@ -109,12 +110,23 @@ static void test_param_set(void)
     CHECK(mehas_params_get(&p, MEHAS_PARAM_KP0, 0, &v) == MEHAS_OK && v == 0u);
     CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, mtest_f32(127.0)) == MEHAS_OK);
     CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_ID, 3, mtest_f32(255.0)) == MEHAS_OK);
+    /* the velocity estimator's parameters, appended after the indexed ones */
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, mtest_f32(300.5)) == MEHAS_ERR_NOT_INTEGER);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_VEL_EST_BW_RAD_S, 1, mtest_f32(300.0)) == MEHAS_ERR_PARAM_ID);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_VEL_EST_ZETA, 0, mtest_f32(0.05)) == MEHAS_ERR_RANGE);
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, mtest_f32(300.0)) == MEHAS_OK);
+    CHECK(mehas_params_get(&p, MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, &v) == MEHAS_OK && v == mtest_f32(300.0));
+    CHECK(mehas_params_set(&p, MEHAS_PARAM_VEL_EST_ZETA, 0, mtest_f32(0.7)) == MEHAS_OK);
+    CHECK(mehas_params_get(&p, MEHAS_PARAM_VEL_EST_ZETA, 0, &v) == MEHAS_OK && v == mtest_f32(0.7));
+    CHECK(mehas_params_get(&p, MEHAS_PARAM_NBR_WEIGHT, 0, &v) == MEHAS_OK && v == 0u); /* untouched */
 }
 
 /* ---- helpers to build a configured node ------------------------------------------------------ */
 typedef struct {
     double theta[6], ps, area, kp[3], kv[3], c, qd, md, l, umax, margin;
     unsigned period_us, divider, lin, obs, timeout_us;
+    unsigned vel_bw;   /* velocity estimator bandwidth [rad/s], 0 = velocity measured */
+    double vel_zeta;
     unsigned n_nbrs;
     unsigned nbr_id[MEHAS_MAX_NEIGHBOURS];
     double nbr_w[MEHAS_MAX_NEIGHBOURS];
@@ -132,6 +144,7 @@ static void cfg_paper(cfg_t *c)
     c->c = 0.5; c->qd = 10; c->md = 4; c->l = 50; c->umax = 10; c->margin = 1e4;
     c->period_us = 100; c->divider = 1; c->lin = 0; c->obs = 1; c->timeout_us = 50000;
     c->n_nbrs = 1; c->nbr_id[0] = 2; c->nbr_w[0] = 1.0;
+    c->vel_bw = 0; c->vel_zeta = 1.0;
 }
 
 static int cfg_params(const cfg_t *c, mehas_params_t *p)
@@ -158,6 +171,8 @@ static int cfg_params(const cfg_t *c, mehas_params_t *p)
     rc |= mehas_params_set(p, MEHAS_PARAM_VALVE_LIMIT_V, 0, mtest_f32(c->umax));
     rc |= mehas_params_set(p, MEHAS_PARAM_SQRT_MARGIN_PA, 0, mtest_f32(c->margin));
     rc |= mehas_params_set(p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, mtest_f32(c->timeout_us));
+    rc |= mehas_params_set(p, MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, mtest_f32(c->vel_bw));
+    rc |= mehas_params_set(p, MEHAS_PARAM_VEL_EST_ZETA, 0, mtest_f32(c->vel_zeta));
     for (k = 0; k < c->n_nbrs; k++) {
         rc |= mehas_params_set(p, MEHAS_PARAM_NBR_ID, k, mtest_f32(c->nbr_id[k]));
         rc |= mehas_params_set(p, MEHAS_PARAM_NBR_WEIGHT, k, mtest_f32(c->nbr_w[k]));
@@ -205,6 +220,10 @@ static void test_configure(void)
         cfg_paper(&c); c.md = 1e4; c.period_us = 200; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
         cfg_paper(&c); c.n_nbrs = 2; c.nbr_id[1] = 2; c.nbr_w[1] = 1; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
         cfg_paper(&c); c.nbr_id[0] = 1; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG); /* self */
+        /* velocity estimator: k1 = 2 zeta w T = 0.6 > 0.5 is refused, 0.5 accepted */
+        cfg_paper(&c); c.vel_bw = 3000; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
+        cfg_paper(&c); c.vel_bw = 2500; CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+        cfg_paper(&c); c.vel_bw = 1000; c.vel_zeta = 4.0; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
         /* step before configure */
         CHECK(vts[b]->init(ctl_mem[b]) == MEHAS_OK);
         CHECK(vts[b]->step(ctl_mem[b], 0, &s, &o, &m) == MEHAS_ERR_STATE);
@@ -397,13 +416,18 @@ static void test_step_vs_reference(void)
 static void test_multistep(void)
 {
     const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
-    unsigned obs;
-    for (obs = 0; obs < 3; obs++) {
+    unsigned run;
+    for (run = 0; run < 6; run++) {
+        /* runs 3..5: the same with the velocity estimated from position (300 rad/s); the sensor's
+         * x2 is then ignored, and both builds must see the same estimate (integer-only unit) */
+        const unsigned obs = run % 3u, vel_bw = run >= 3u ? 300u : 0u;
         cfg_t c;
         int k, b;
         double worst_du = 0, worst_dd = 0;
+        long z2_diff = 0;
         cfg_paper(&c);
         c.obs = obs;
+        c.vel_bw = vel_bw;
         for (b = 0; b < 2; b++) CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
         for (k = 0; k < 20000; k++) {
             /* a smooth synthetic trajectory and neighbour, including a d-like mismatch */
@@ -411,6 +435,7 @@ static void test_multistep(void)
             mehas_sensors_t s;
             mehas_state_msg_t m;
             double u[2], d[2];
+            int32_t z2[2];
             m.tick = (uint32_t)(k > 0 ? k - 1 : 0);
             m.node_id = 2;
             m.z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
@@ -427,14 +452,71 @@ static void test_multistep(void)
                 CHECK(vts[b]->step(ctl_mem[b], (uint32_t)k, &s, &o, &st) == MEHAS_OK);
                 u[b] = unq(o.u_V_q24, MEHAS_Q_U);
                 d[b] = unq(o.dhat_m_s2_q16, MEHAS_Q_Z3);
+                z2[b] = st.z2_m_s_q24;
             }
             if (fabs(u[0] - u[1]) > worst_du) worst_du = fabs(u[0] - u[1]);
             if (fabs(d[0] - d[1]) > worst_dd) worst_dd = fabs(d[0] - d[1]);
+            if (z2[0] != z2[1]) z2_diff++;
+            if (vel_bw == 0u) CHECK(z2[0] == s.x2_m_s_q24); /* measured: the sample as it came in */
         }
-        printf("test_core: 20000 steps, observer %u: worst |u_fixed - u_float| %.3g V, |dhat_fixed - dhat_float| %.3g m/s^2\n",
-               obs, worst_du, worst_dd);
+        printf("test_core: 20000 steps, observer %u, velocity %s: worst |u_fixed - u_float| %.3g V, "
+               "|dhat_fixed - dhat_float| %.3g m/s^2\n",
+               obs, vel_bw ? "estimated (300 rad/s)" : "measured", worst_du, worst_dd);
+        CHECK_MSG(z2_diff == 0, "velocity %s: the builds' x2 differ in %ld steps", vel_bw ? "estimated" : "measured", z2_diff);
         CHECK(worst_du <= 1e-5);
         CHECK(worst_dd <= 2e-3);
+    }
+}
+
+/* ---- 4b. velocity estimated in the loop: error bound on a known trajectory ----------------------
+ * x1 = A sin(W t) through the core with vel_est_bw_rad_s = w (zeta 1), the sensor's x2 set to a
+ * wrong constant (it must be ignored). The estimate is the core's z2 (its state message). The
+ * estimator's V^/V = w^2 / (s^2 + 2 zeta w s + w^2) (docs/arm.md), so once settled the error is at
+ * most |1 - H(jW)| A W (the lag), plus the Euler recursion's offset 1.5 T A W^2 (the estimate is
+ * the one after the sample) and the fixed-point bound 2 w + 2 LSB (test_vel_est): asserted. */
+static void test_vel_est_in_loop(void)
+{
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    const double A = 0.02, W = 6.0, w = 300.0, T = 1e-4;
+    double lag, bound;
+    int b;
+    {
+        /* |1 - H(jW)| = |(jW)^2 + 2 zeta w jW| / |w^2 - W^2 + 2 zeta w jW|, zeta = 1 */
+        const double re_n = -W * W, im_n = 2.0 * w * W, re_d = w * w - W * W, im_d = 2.0 * w * W;
+        lag = sqrt(re_n * re_n + im_n * im_n) / sqrt(re_d * re_d + im_d * im_d);
+    }
+    bound = lag * A * W + 1.5 * T * A * W * W + (2.0 * w + 2.0) / 16777216.0;
+    for (b = 0; b < 2; b++) {
+        cfg_t c;
+        int k;
+        double worst = 0.0;
+        cfg_paper(&c);
+        c.vel_bw = 300u;
+        CHECK(make_node(vts[b], b, &c) == MEHAS_OK);
+        for (k = 0; k < 20000; k++) {
+            const double t = k * T;
+            mehas_sensors_t s;
+            mehas_output_t o;
+            mehas_state_msg_t st;
+            double v_est;
+            s.x1_m_q24 = toq(A * sin(W * t), MEHAS_Q_X1);
+            s.x2_m_s_q24 = toq(1.0, MEHAS_Q_X2); /* wrong on purpose */
+            s.x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+            CHECK(vts[b]->step(ctl_mem[b], (uint32_t)k, &s, &o, &st) == MEHAS_OK);
+            v_est = unq(st.z2_m_s_q24, MEHAS_Q_X2);
+            if (t > 0.1) {
+                const double err = fabs(v_est - A * W * cos(W * t));
+                if (err > worst) worst = err;
+            }
+            CHECK((o.limit_flags & MEHAS_LIMIT_NUMERIC) == 0u);
+        }
+        CHECK_MSG(worst <= bound, "%s: estimate error %.3g m/s > bound %.3g m/s", vts[b]->name, worst, bound);
+        /* and it is the lag, not something smaller by luck: at least half the predicted lag shows */
+        CHECK_MSG(worst >= 0.5 * lag * A * W, "%s: estimate error %.3g m/s, expected about %.3g m/s", vts[b]->name, worst,
+                  lag * A * W);
+        printf("test_core: velocity estimated in the step (%s, w = 300 rad/s): x1 = %.0f mm sin(%.0f t): "
+               "error <= %.3g m/s, bound %.3g m/s (lag %.3g)\n",
+               vts[b]->name, A * 1e3, W, worst, bound, lag * A * W);
     }
 }
 
@@ -523,6 +605,7 @@ int main(void)
     test_configure();
     test_step_vs_reference();
     test_multistep();
+    test_vel_est_in_loop();
     test_extremes();
     test_stale();
     return MTEST_SUMMARY("test_core");

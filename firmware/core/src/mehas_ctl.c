@@ -15,6 +15,7 @@
  */
 #include "mehas_num.h"
 #include "mehas_params_internal.h"
+#include "mehas/mehas_vel_est.h"
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
 enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
@@ -83,6 +84,53 @@ static int gain_gt(mehas_gain_t a, mehas_gain_t b)
     return mh_gain_sign(mh_gain_add(a, mh_gain_neg(b))) > 0;
 }
 
+/* ---- velocity from position (docs/arm.md, "The velocity estimator") ---------------------------
+ * With MEHAS_PARAM_VEL_EST_BW_RAD_S > 0 the node does not use the sensor's velocity: the step
+ * replaces x2 by the estimate from x1 before anything reads it. The estimator is integer only in
+ * both numeric builds (mehas_vel_est.c), so both see the same x2. */
+
+/* A validated binary32 pattern in [2^-16, 2^8) as Q16, rounded to nearest: integer only. */
+static uint32_t f32_to_q16(uint32_t bits)
+{
+    const int32_t e = (int32_t)((bits >> 23) & 0xFFu) - 127;
+    const uint32_t m = (bits & 0x7FFFFFu) | 0x800000u; /* value = m 2^(e-23), Q16 = m 2^(e-7) */
+    if ((bits & 0x7FFFFFFFu) == 0u || e < -16) {
+        return 0u;
+    }
+    if (e >= 7) {
+        return m << (uint32_t)(e - 7); /* e <= 7 inside the parameter's range */
+    }
+    return (m + (1u << (uint32_t)(6 - e))) >> (uint32_t)(7 - e);
+}
+
+/* Configures c->vel from the parameter set (c->period_us set). MEHAS_ERR_CONFIG when the
+ * estimator's discrete loop would leave its stability region (mehas_vel_est_configure). */
+static int vel_est_configure(mehas_ctl_t *c, const mehas_params_t *p)
+{
+    const int32_t bw = mehas_f32_to_int(p->ext_f32[MEHAS_PARAM_VEL_EST_BW_RAD_S - MEHAS_PARAM_EXT_FIRST]);
+    const uint32_t zeta_q16 = f32_to_q16(p->ext_f32[MEHAS_PARAM_VEL_EST_ZETA - MEHAS_PARAM_EXT_FIRST]);
+    c->vel_est_on = 0u;
+    if (bw <= 0) {
+        return MEHAS_OK;
+    }
+    if (mehas_vel_est_configure(&c->vel, (uint32_t)bw, zeta_q16, c->period_us) != MEHAS_OK) {
+        return MEHAS_ERR_CONFIG;
+    }
+    c->vel_est_on = 1u;
+    return MEHAS_OK;
+}
+
+/* The samples the step uses: *in, or a copy with x2 = the estimate from x1. */
+static const mehas_sensors_t *vel_est_input(mehas_ctl_t *c, const mehas_sensors_t *in, mehas_sensors_t *buf)
+{
+    if (c->vel_est_on == 0u) {
+        return in;
+    }
+    *buf = *in;
+    buf->x2_m_s_q24 = mehas_vel_est_step(&c->vel, in->x1_m_q24);
+    return buf;
+}
+
 int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
 {
     mehas_ctl_t c;
@@ -108,6 +156,12 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
             return rc;
         }
     }
+    for (i = (uint32_t)MEHAS_PARAM_EXT_FIRST; i < (uint32_t)MEHAS_PARAM_COUNT; i++) {
+        rc = mehas_param_check((mehas_param_id_t)i, p->ext_f32[i - (uint32_t)MEHAS_PARAM_EXT_FIRST]);
+        if (rc != MEHAS_OK) {
+            return rc;
+        }
+    }
     bytes_zero(&c, (uint32_t)sizeof c);
     c.node_id = (uint8_t)int_param(p, MEHAS_PARAM_NODE_ID);
     c.period_us = (uint32_t)int_param(p, MEHAS_PARAM_PERIOD_US);
@@ -119,6 +173,9 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
      * exchange periods it would drop every neighbour between two broadcasts, and 0 (once "never")
      * would extrapolate a silent neighbour without bound: both are configuration errors. */
     if (c.timeout_ticks < 2u * (uint32_t)c.consensus_divider) {
+        return MEHAS_ERR_CONFIG;
+    }
+    if (vel_est_configure(&c, p) != MEHAS_OK) {
         return MEHAS_ERR_CONFIG;
     }
 
@@ -239,6 +296,7 @@ int mehas_ctl_reset(mehas_ctl_t *ctl)
     ctl->dhat = mh_zero();
     ctl->z3_prev = mh_zero();
     ctl->s_prev = mh_zero();
+    mehas_vel_est_reset(&ctl->vel);
     for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
         ctl->nbr[k].valid = 0u;
     }
@@ -477,6 +535,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
                    mehas_state_msg_t *state_out)
 {
     mehas_ctl_t *c = ctl;
+    mehas_sensors_t in_est;
     node_point_t pt;
     cons_t cs;
     mehas_num_t z3, dhat, comp, v, u;
@@ -488,6 +547,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     if (c->configured == 0u) {
         return MEHAS_ERR_STATE;
     }
+    in = vel_est_input(c, in, &in_est);
     pt.x1 = mh_from_raw(in->x1_m_q24, Q_X1);
     pt.x2 = mh_from_raw(in->x2_m_s_q24, Q_X2);
     pt.x3 = mh_from_raw(in->x3_N_q11, Q_X3);
@@ -607,6 +667,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
     out->u_V_q24 = mh_to_raw(u, Q_U);
     out->dhat_m_s2_q16 = mh_to_raw(dhat, Q_Z3);
     out->v_m_s3_q8 = mh_to_raw(v, Q_V);
+    if (c->vel_est_on != 0u && c->vel.saturated != 0) {
+        flags |= MEHAS_LIMIT_NUMERIC;
+    }
     out->limit_flags = flags;
     out->broadcast_due = (uint8_t)((tick % (uint32_t)c->consensus_divider) == 0u);
 

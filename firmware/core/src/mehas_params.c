@@ -38,6 +38,8 @@ static const mehas_param_info_t param_table[MEHAS_PARAM_COUNT] = {
     [MEHAS_PARAM_NBR_TIMEOUT_US] = {"nbr_timeout_us", "us", 1, 1, 0x00000000u, 0x4B189680u, 0x47435000u}, /* [0, 1e+07], default 50000 */
     [MEHAS_PARAM_NBR_ID] = {"nbr_id", "", MEHAS_MAX_NEIGHBOURS, 1, 0x00000000u, 0x437F0000u, 0x437F0000u}, /* [0, 255], default 255 */
     [MEHAS_PARAM_NBR_WEIGHT] = {"nbr_weight", "", MEHAS_MAX_NEIGHBOURS, 0, 0x00000000u, 0x461C4000u, 0x00000000u}, /* [0, 10000], default 0 */
+    [MEHAS_PARAM_VEL_EST_BW_RAD_S] = {"vel_est_bw_rad_s", "rad/s", 1, 1, 0x00000000u, 0x47C35000u, 0x00000000u}, /* [0, 100000], default 0 (measured) */
+    [MEHAS_PARAM_VEL_EST_ZETA] = {"vel_est_zeta", "", 1, 0, 0x3DCCCCCDu, 0x40800000u, 0x3F800000u}, /* [0.1, 4], default 1 */
 };
 
 const mehas_param_info_t *mehas_param_info(mehas_param_id_t id)
@@ -132,6 +134,9 @@ void mehas_params_default(mehas_params_t *p)
         p->nbr_id_f32[i] = param_table[MEHAS_PARAM_NBR_ID].default_f32;
         p->nbr_weight_f32[i] = param_table[MEHAS_PARAM_NBR_WEIGHT].default_f32;
     }
+    for (i = (uint32_t)MEHAS_PARAM_EXT_FIRST; i < (uint32_t)MEHAS_PARAM_COUNT; i++) {
+        p->ext_f32[i - (uint32_t)MEHAS_PARAM_EXT_FIRST] = param_table[i].default_f32;
+    }
 }
 
 static uint32_t *param_slot(mehas_params_t *p, mehas_param_id_t id, uint32_t index)
@@ -144,6 +149,9 @@ static uint32_t *param_slot(mehas_params_t *p, mehas_param_id_t id, uint32_t ind
             return 0;
         }
         return (id == MEHAS_PARAM_NBR_ID) ? &p->nbr_id_f32[index] : &p->nbr_weight_f32[index];
+    }
+    if ((uint32_t)id >= (uint32_t)MEHAS_PARAM_EXT_FIRST) {
+        return (index == 0u) ? &p->ext_f32[(uint32_t)id - (uint32_t)MEHAS_PARAM_EXT_FIRST] : 0;
     }
     return (index == 0u) ? &p->scalar_f32[id] : 0;
 }

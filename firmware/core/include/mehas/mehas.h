@@ -93,6 +93,10 @@ typedef enum {
     MEHAS_PARAM_NBR_TIMEOUT_US,         /* int, 0..1e7: older neighbour data leaves the sum */
     MEHAS_PARAM_NBR_ID,                 /* indexed 0..MAX-1: int 0..127, or 255 = slot unused */
     MEHAS_PARAM_NBR_WEIGHT,             /* indexed 0..MAX-1: a_ij >= 0, 0..1e4 */
+    /* appended after the indexed ones, so every earlier id (wire, parameter files) is unchanged */
+    MEHAS_PARAM_VEL_EST_BW_RAD_S,       /* int, 0..100000: 0 = velocity measured (x2 from the sensor);
+                                         * > 0 = estimated from position (mehas_vel_est.h), bandwidth [rad/s] */
+    MEHAS_PARAM_VEL_EST_ZETA,           /* velocity estimator damping, 0.1..4 */
     MEHAS_PARAM_COUNT
 } mehas_param_id_t;
 
@@ -100,10 +104,12 @@ typedef enum {
 
 /* Raw, validated parameter values (IEEE-754 binary32 bit patterns). Fill it with
  * mehas_params_default() and mehas_params_set(); it is plain data and may be stored as is. */
+#define MEHAS_PARAM_EXT_FIRST MEHAS_PARAM_VEL_EST_BW_RAD_S /* the scalars after the indexed ones */
 typedef struct {
     uint32_t scalar_f32[MEHAS_PARAM_NBR_ID];
     uint32_t nbr_id_f32[MEHAS_MAX_NEIGHBOURS];
     uint32_t nbr_weight_f32[MEHAS_MAX_NEIGHBOURS];
+    uint32_t ext_f32[MEHAS_PARAM_COUNT - MEHAS_PARAM_EXT_FIRST]; /* ids MEHAS_PARAM_EXT_FIRST.. */
 } mehas_params_t;
 
 /* Describes one parameter (for tools and ports): name, unit, count, bounds as f32 bits. */
@@ -169,6 +175,18 @@ typedef float mehas_num_t;
 typedef float mehas_gain_t;
 #endif
 
+/* The velocity estimator's state (firmware/core/include/mehas/mehas_vel_est.h has its contract):
+ * integer only in both builds. */
+typedef struct {
+    int64_t xh_q40;      /* estimated position */
+    int64_t vh_q40;      /* estimated velocity */
+    int32_t k1_q31;
+    int32_t k2_q16;
+    int64_t t_q32;
+    int primed;          /* 0 until the first sample: it sets xh = x, vh = 0 */
+    int saturated;       /* sticky: a saturation happened since the last reset */
+} mehas_vel_est_t;
+
 typedef struct {
     uint8_t id;
     uint8_t valid;            /* a message has been received since reset */
@@ -209,6 +227,9 @@ typedef struct {
     /* run-time state */
     mehas_num_t xi, dhat, z3_prev, s_prev;
     mehas_nbr_t nbr[MEHAS_MAX_NEIGHBOURS];
+    /* velocity from position (MEHAS_PARAM_VEL_EST_BW_RAD_S > 0): replaces the sensor's x2 */
+    uint8_t vel_est_on;
+    mehas_vel_est_t vel;
 } mehas_ctl_t;
 
 /* Zeroes the instance (not configured). */

@@ -4,8 +4,9 @@
  *
  * Continuous model (bandwidth w [rad/s], damping zeta):
  *     e = x - xh,   xh' = vh + 2 zeta w e,   vh' = w^2 e
- * so Vh(s)/V(s) = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2): a ramp is tracked without error,
- * a constant acceleration a with a velocity error 2 zeta a / w. Discretised (forward Euler) at the
+ * so Vh(s)/V(s) = w^2 / (s^2 + 2 zeta w s + w^2) (a second-order low-pass; Xh/X has the numerator
+ * 2 zeta w s + w^2): a position ramp is tracked without error, a constant acceleration a with a
+ * velocity lag 2 zeta a / w; a sine of frequency W lags by about 2 zeta W / w rad. Discretised (forward Euler) at the
  * control period T, once per sample x_k:
  *     e_k = x_k - xh_k;   xh_{k+1} = xh_k + T vh_k + k1 e_k;   vh_{k+1} = vh_k + k2 e_k
  * with k1 = 2 zeta w T and k2 = w^2 T.
@@ -39,15 +40,7 @@
 extern "C" {
 #endif
 
-typedef struct {
-    int64_t xh_q40;      /* estimated position */
-    int64_t vh_q40;      /* estimated velocity */
-    int32_t k1_q31;
-    int32_t k2_q16;
-    int64_t t_q32;
-    int primed;          /* 0 until the first sample: it sets xh = x, vh = 0 */
-    int saturated;       /* sticky: a saturation happened since the last reset */
-} mehas_vel_est_t;
+/* mehas_vel_est_t is defined in mehas/mehas.h (the controller instance holds one). */
 
 /* Configures from integers: bandwidth w in rad/s (1 .. 100000), zeta in Q16 (0 < zeta <= 4.0,
  * i.e. 1 .. 262144) and the control period in microseconds (1 .. 500000). MEHAS_ERR_ARG on NULL or
