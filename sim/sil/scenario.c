@@ -810,6 +810,13 @@ static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     if (opt_number(c, t, S, "velocity_zeta", 1.0, &s->velocity_zeta, NULL) != 0) return -1;
     if (!(s->velocity_zeta >= 0.1 && s->velocity_zeta <= 4.0))
         return scn_fail(c, S, "velocity_zeta", "must be in [0.1, 4], got %g", s->velocity_zeta);
+    /* the discrete estimator's stability region, as the core checks it (mehas_vel_est_configure) */
+    if (s->velocity_estimated && (2.0 * s->velocity_zeta * s->velocity_bandwidth_rad_s / s->rate_hz > 0.5 ||
+                                  s->velocity_bandwidth_rad_s / s->rate_hz > 0.5))
+        return scn_fail(c, S, "velocity_bandwidth_rad_s",
+                        "%g rad/s is too fast for control.rate_hz = %g: need 2 zeta w T <= 0.5 and w T <= 0.5 (w <= %g rad/s here)",
+                        s->velocity_bandwidth_rad_s, s->rate_hz,
+                        floor(0.5 * s->rate_hz / (s->velocity_zeta > 0.5 ? 2.0 * s->velocity_zeta : 1.0)));
     return 0;
 }
 

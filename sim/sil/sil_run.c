@@ -179,7 +179,7 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
         if (rc != MEHAS_OK) {
             snprintf(err, err_len, "control: node %zu: parameter set rejected by the controller core: %s%s", i + 1,
                      mehas_err_str(rc),
-                     rc == MEHAS_ERR_CONFIG ? " (Kp not Hurwitz, observer gain * period too large, sqrt margin >= ps,"
+                     rc == MEHAS_ERR_CONFIG ? " (Kp not Hurwitz, observer gain * period too large, velocity estimator 2 zeta w T or w T > 0.5, sqrt margin >= ps,"
                                               " or a repeated neighbour)"
                                             : "");
             goto done;

@@ -24,6 +24,15 @@ from .logdata import NODE_STATES, STATUS_FAULTS, RunData, RunLogError, load_run
 
 CONSENSUS_FRAC = 0.05
 
+# Section 5 (the 2-DOF arm, docs/arm.md): the paper's own criteria. Consensus is when
+# |x11 - x21| last exceeds the paper's 2 mm; the steady error is max |x11 - x21| from 5 s on (the
+# paper's Figs 10-12 settle within 2 s); the balance point is x1 = 0 for both cylinders (the pose
+# balance_q_rad), reached when both stay within 1 mm of it.
+SEC5_SYNC_M = 2e-3
+SEC5_STEADY_FROM_S = 5.0
+SEC5_BALANCE_M = 1e-3
+SEC5_GOAL_M = 0.2e-3
+
 
 # ------------------------------------------------------------------------------------------------
 # metrics
@@ -54,6 +63,58 @@ def steady_window(run: RunData) -> tuple[float, float, str]:
     if run.complete and dur > 0:
         return t0 + dur / 2, t0 + dur, "last half of the planned duration"
     return t0 + (t1 - t0) / 2, t1, "last half of the truth present"
+
+
+def _last_above(t: np.ndarray, v: np.ndarray, level: float) -> float:
+    """The last t at which v > level (t[0] if never): the settling time to within level."""
+    k = np.nonzero(~(v <= level))[0]
+    return float(t[k[-1]]) if k.size else float(t[0])
+
+
+def sec5_figures(t: np.ndarray, x: np.ndarray, ps_pa: float | None = None, pr_pa: float | None = None,
+                 area_m2: float | None = None) -> dict[str, Any]:
+    """Section 5's figures of a 2-node run (t (K,), x (K, 2, 3) SI): consensus time (|x11 - x21|
+    last above 2 mm; t[-1] means never settled), steady max |x11 - x21| from 5 s on (None if the
+    run is shorter), the drift to the balance point (both |x1| last above 1 mm), the final
+    positions, the force error |x13 - x23| (max over the run, max from 5 s on) and, with ps, pr and
+    Ap, the highest chamber pressure (ps + pr + |x3|/Ap)/2 (the chambers of eq. 1's symmetric valve,
+    as the pressure transducers read them)."""
+    e = np.abs(x[:, 0, 0] - x[:, 1, 0])
+    late = t >= t[0] + SEC5_STEADY_FROM_S
+    fe = np.abs(x[:, 0, 2] - x[:, 1, 2])
+    out: dict[str, Any] = {
+        "sync_threshold_m": SEC5_SYNC_M, "steady_from_s": SEC5_STEADY_FROM_S, "balance_m": SEC5_BALANCE_M,
+        "goal_m": SEC5_GOAL_M,
+        "consensus_time_s": _last_above(t, e, SEC5_SYNC_M),
+        "consensus_reached": bool(e[-1] <= SEC5_SYNC_M and _last_above(t, e, SEC5_SYNC_M) < t[-1]),
+        "steady_sync_m": float(e[late].max()) if late.any() else None,
+        "steady_sync_rms_m": float(np.sqrt(np.mean(e[late] ** 2))) if late.any() else None,
+        "balance_time_s": _last_above(t, np.abs(x[:, :, 0]).max(axis=1), SEC5_BALANCE_M),
+        "balance_reached": bool(np.abs(x[-1, :, 0]).max() <= SEC5_BALANCE_M),
+        "final_x1_m": [float(x[-1, 0, 0]), float(x[-1, 1, 0])],
+        "force_error_max_N": float(fe.max()),
+        "force_error_steady_N": float(fe[late].max()) if late.any() else None,
+        "chamber_pressure_max_Pa": None,
+    }
+    if ps_pa and area_m2:
+        out["chamber_pressure_max_Pa"] = float((ps_pa + (pr_pa or 0.0) + np.abs(x[:, :, 2]).max() / area_m2) / 2)
+    return out
+
+
+def _sec5_of_run(run: RunData) -> dict[str, Any] | None:
+    """sec5_figures of an arm2dof run with two nodes (None otherwise), with the bench's settings."""
+    scn = run.meta.get("scenario") or {}
+    if not isinstance(scn, dict) or (scn.get("load") or {}).get("kind") != "arm2dof" or run.n_nodes != 2 or run.K == 0:
+        return None
+    plant, sens, ctl = scn.get("plant") or {}, scn.get("sensors") or {}, scn.get("control") or {}
+    m = sec5_figures(run.t, run.x, plant.get("supply_pressure_Pa"), plant.get("return_pressure_Pa"),
+                     plant.get("piston_area_m2"))
+    m["bench"] = {"valve_dac_bits": plant.get("valve_dac_bits", 0), "spool_time_constant_s": plant.get("spool_time_constant_s", 0),
+                  "relief_pressure_Pa": plant.get("relief_pressure_Pa", 0), "velocity": sens.get("velocity", "measured"),
+                  "velocity_bandwidth_rad_s": sens.get("velocity_bandwidth_rad_s", 300) if sens.get("velocity") == "estimated" else None,
+                  "position_noise_m": sens.get("position_noise_m", 0), "force_from": sens.get("force_from", "direct"),
+                  "theta_nominal_given": "theta_nominal" in ctl, "compute_latency_us": ctl.get("compute_latency_us", 0)}
+    return m
 
 
 def _f(v: Any) -> Any:
@@ -162,6 +223,7 @@ def metrics(run: RunData) -> dict[str, Any]:
                 m["observer_rms_overall_m_s2"] = float(np.sqrt(np.mean(ea ** 2)))
                 m["observer_max_overall_m_s2"] = float(ea.max())
 
+    m["sec5"] = _sec5_of_run(run)
     m["frames"] = _frames(run)
     m["faults"] = [_fault(run, f) for f in run.faults]
     m["node_status"] = _node_status(run)
@@ -287,6 +349,10 @@ def format_text(m: dict[str, Any]) -> str:
     for k, v in rows:
         add(f"  {k:<18} {v}")
 
+    if m.get("sec5"):
+        add("")
+        L.extend(format_sec5_block(m["sec5"]))
+
     fr = m["frames"]
     n = m["n_nodes"]
     add("")
@@ -352,6 +418,53 @@ def format_text(m: dict[str, Any]) -> str:
         add("Notes")
         for note in m["notes"]:
             add(f"  - {note}")
+    return "\n".join(L) + "\n"
+
+
+def format_sec5_block(s: dict[str, Any]) -> list[str]:
+    """The Section 5 lines of one run's report (docs/report.md)."""
+    b = s.get("bench") or {}
+    ct = s["consensus_time_s"]
+    bal = s["balance_time_s"]
+    steady = s["steady_sync_m"]
+    lines = ["Section 5  (2-DOF arm; the paper's criteria, docs/arm.md)"]
+    rows = [
+        ("consensus time", (f"{ct:.2f} s" if s["consensus_reached"] else "never (|x11 - x21| > 2 mm at the end)") +
+         "  (|x11 - x21| last above 2 mm)"),
+        ("steady |x11-x21|", (f"{steady * 1e3:.4f} mm max, {s['steady_sync_rms_m'] * 1e3:.4f} mm rms" if steady is not None
+                              else "- (run shorter than 5 s)") + f"  (from {s['steady_from_s']:g} s on; goal "
+                              f"{s['goal_m'] * 1e3:g} mm: {'met' if steady is not None and steady <= s['goal_m'] else 'NOT met'})"),
+        ("balance point", (f"both |x1| within 1 mm of x1 = 0 from {bal:.2f} s on" if s["balance_reached"] else
+                           "not reached") + f"  (final x1 = {s['final_x1_m'][0] * 1e3:.2f}, {s['final_x1_m'][1] * 1e3:.2f} mm)"),
+        ("|x13 - x23|", f"{s['force_error_max_N']:.0f} N max" +
+         (f", {s['force_error_steady_N']:.0f} N from 5 s on" if s["force_error_steady_N"] is not None else "")),
+        ("chamber pressure", "-" if s["chamber_pressure_max_Pa"] is None else f"{s['chamber_pressure_max_Pa'] / 1e5:.1f} bar max"
+         + (f"  (relief {b.get('relief_pressure_Pa') / 1e5:g} bar)" if b.get("relief_pressure_Pa") else "  (no relief valve)")),
+        ("bench", f"DAC {b.get('valve_dac_bits') or 'ideal'} bits, spool {b.get('spool_time_constant_s') or 0:g} s, "
+                  f"velocity {b.get('velocity')}"
+                  + (f" ({b.get('velocity_bandwidth_rad_s')} rad/s)" if b.get("velocity_bandwidth_rad_s") else "")
+                  + f", force from {b.get('force_from')}, position noise {float(b.get('position_noise_m') or 0) * 1e6:g} um,"
+                  f" compute latency {b.get('compute_latency_us') or 0:g} us"),
+    ]
+    for k, v in rows:
+        lines.append(f"  {k:<18} {v}")
+    return lines
+
+
+def format_sec5_summary(rows: Sequence[tuple[str, str, dict[str, Any]]]) -> str:
+    """One table over several Section 5 runs: rows of (label, observer, sec5 figures)."""
+    L = [f"  {'run':<30} {'observer':<8} {'consensus':>10} {'steady |x11-x21|':>17} {'rms':>10} {'balance':>9}"
+         f" {'|x13-x23| max':>14} {'p max':>8}  goal 0.2 mm"]
+    for label, obs, s in rows:
+        st, rms = s["steady_sync_m"], s["steady_sync_rms_m"]
+        cons = f"{s['consensus_time_s']:.2f} s" if s["consensus_reached"] else "never"
+        bal = f"{s['balance_time_s']:.2f} s" if s["balance_reached"] else "never"
+        steady = "-" if st is None else f"{st * 1e3:.4f} mm"
+        rms_t = "-" if rms is None else f"{rms * 1e3:.4f} mm"
+        pmax = "-" if s["chamber_pressure_max_Pa"] is None else f"{s['chamber_pressure_max_Pa'] / 1e5:.1f} bar"
+        goal = "met" if st is not None and st <= SEC5_GOAL_M else "NOT met"
+        L.append(f"  {label:<30} {obs:<8} {cons:>10} {steady:>17} {rms_t:>10} {bal:>9}"
+                 f" {s['force_error_max_N']:>12.0f} N {pmax:>8}  {goal}")
     return "\n".join(L) + "\n"
 
 
