@@ -302,6 +302,85 @@ static void test_pressure_bound(void)
     CHECK(pl.x[0][2] < 0.9 * bound);
 }
 
+/* The relief valve: each chamber, p1,2 = (ps + pr +- x3/Ap)/2, is capped at pv, so |x3| <= Ap (2 pv - ps - pr);
+ * relief 0 is the plain model bit for bit; an out-of-range setting is refused. */
+static void test_relief_valve(void)
+{
+    eha_plant_params_t p = paper_params();
+    eha_load_t l = no_load();
+    eha_plant_t pl, ref;
+    const double pv = 3.0e6, bound = 4.91e-4 * (2.0 * pv - 4e6 - 2e5); /* 883.8 N */
+    double p_high = 0.0;
+    int n;
+    p.relief_pressure_Pa = pv;
+    CHECK(eha_plant_init(&pl, 2, &p, &l, NULL) == 0);
+    eha_plant_set_u(&pl, 0, 10.0);
+    eha_plant_set_u(&pl, 1, -10.0);
+    for (n = 0; n < 1000; ++n) {
+        size_t i;
+        eha_plant_advance(&pl, 1e-3, 10u);
+        for (i = 0; i < 2u; ++i) {
+            const double ph = 0.5 * (4e6 + 2e5 + fabs(pl.x[i][2]) / 4.91e-4);
+            if (ph > p_high) p_high = ph;
+        }
+    }
+    CHECK_MSG(p_high <= pv * (1.0 + 1e-12), "highest chamber pressure %.6g Pa > relief %.6g Pa", p_high, pv);
+    CHECK_NEAR(pl.x[0][2], bound, 1e-9 * bound); /* held open against the spring: the relief sets the force */
+    CHECK_NEAR(pl.x[1][2], -bound, 1e-9 * bound);
+    CHECK(pl.pressure_limit_hits[0] > 100u);
+    /* relief at the supply pressure is the plain bound; relief 0 is the plain model exactly */
+    p = paper_params();
+    CHECK(eha_plant_init(&ref, 1, &p, &l, NULL) == 0);
+    p.relief_pressure_Pa = 0.0;
+    CHECK(eha_plant_init(&pl, 1, &p, &l, NULL) == 0);
+    eha_plant_set_u(&ref, 0, 7.0);
+    eha_plant_set_u(&pl, 0, 7.0);
+    eha_plant_advance(&ref, 0.5, 500u);
+    eha_plant_advance(&pl, 0.5, 500u);
+    CHECK(memcmp(ref.x, pl.x, sizeof ref.x) == 0);
+    p.relief_pressure_Pa = 2.0e6; /* below the chambers' mean (ps + pr)/2 = 2.1e6 */
+    CHECK(eha_plant_init(&pl, 1, &p, &l, NULL) != 0);
+    p.relief_pressure_Pa = 4.5e6; /* above supply */
+    CHECK(eha_plant_init(&pl, 1, &p, &l, NULL) != 0);
+}
+
+/* eha_plant_advance_latency: latency 0 is set_u + advance bit for bit; latency L is the old
+ * command over [0, L) and the new over [L, T), per node; L >= T sets it at the end. */
+static void test_advance_latency(void)
+{
+    eha_plant_params_t p = paper_params();
+    eha_load_t l = no_load();
+    eha_plant_t a, b;
+    const double u0[2] = {1.0, -2.0}, u1[2] = {-3.0, 4.0}, zero[2] = {0.0, 0.0};
+    const double lat[2] = {3e-5, 7e-5}, late[2] = {1e-4, 2e-4};
+    size_t i;
+    p.spool_time_constant_s = 0.002;
+    CHECK(eha_plant_init(&a, 2, &p, &l, NULL) == 0);
+    b = a;
+    for (i = 0; i < 2u; ++i) eha_plant_set_u(&a, i, u0[i]);
+    eha_plant_advance(&a, 1e-4, 4u);
+    eha_plant_advance_latency(&b, 1e-4, 4u, zero, u0);
+    CHECK(memcmp(&a, &b, sizeof a) == 0);
+    eha_plant_advance_latency(&b, 1e-4, 4u, NULL, u0);
+    for (i = 0; i < 2u; ++i) eha_plant_set_u(&a, i, u0[i]);
+    eha_plant_advance(&a, 1e-4, 4u);
+    CHECK(memcmp(&a, &b, sizeof a) == 0);
+    /* per-node switching instants: node 0 at 30 us, node 1 at 70 us */
+    eha_plant_advance_latency(&b, 1e-4, 4u, lat, u1);
+    eha_plant_advance(&a, lat[0], 4u);
+    eha_plant_set_u(&a, 0, u1[0]);
+    eha_plant_advance(&a, lat[1] - lat[0], 4u);
+    eha_plant_set_u(&a, 1, u1[1]);
+    eha_plant_advance(&a, 1e-4 - lat[1], 4u);
+    CHECK(memcmp(a.x, b.x, sizeof a.x) == 0 && memcmp(a.u_V, b.u_V, sizeof a.u_V) == 0);
+    CHECK(a.u_V[0] == -3.0 && a.u_V[1] == 4.0);
+    /* a latency of a period or more: the whole period on the old command, the new one set at its end */
+    eha_plant_advance_latency(&b, 1e-4, 4u, late, u0);
+    eha_plant_advance(&a, 1e-4, 4u);
+    for (i = 0; i < 2u; ++i) eha_plant_set_u(&a, i, u0[i]);
+    CHECK(memcmp(a.x, b.x, sizeof a.x) == 0 && memcmp(a.u_V, b.u_V, sizeof a.u_V) == 0);
+}
+
 static void test_end_stops(void)
 {
     eha_plant_params_t p = paper_params();
@@ -456,6 +535,8 @@ int main(void)
     test_linear_exact();
     test_valve_clamp();
     test_pressure_bound();
+    test_relief_valve();
+    test_advance_latency();
     test_end_stops();
     test_init_rejects();
     test_nodes_independent();
