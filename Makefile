@@ -215,8 +215,9 @@ bench: bins venv ## print measured figures (not a test): core step, SIL, HIL on 
 	@tools/vm/vm-run.sh build/vm/bench -- python3 tools/bench/hil_bench.py --bus socketcan:vcan0 --nodes 2 8 \
 	  | grep -v '^vm-run: guest' || echo "bench: vcan figures not measured (micro-VM unavailable, see above)"
 
-demo: all ## the paper's Section 4 experiment end to end on the default bus; results in out/demo
+demo: all ## the paper's Section 4 and Section 5 experiments end to end on the default bus; results in out/demo
 	@bash tools/demo.sh
+	@bash tools/demo_sec5.sh
 
 clean: ## remove build products
 	rm -rf $(BUILD)

@@ -3,6 +3,10 @@
 One log:       fig3_states.png, fig4_sync_errors.png, fig5_observer.png
 Several logs:  the same three per log (named fig3_states_<log>.png, ...) and the overlays
                fig6_positions_overlay.png, fig7_velocities_overlay.png, fig8_pressures_overlay.png
+Section 5 logs (every log with the 2-DOF arm load, two nodes), in addition (Figs 10-14):
+               sec5_fig10_states<_log>.png, sec5_fig11_errors<_log>.png per log, and with several
+               logs sec5_fig12_positions.png, sec5_fig13_velocities.png, sec5_fig14_pressures.png;
+               sec5_sync_error.png (|x11 - x21| of every log on a log scale, goal 0.2 mm)
 
 OUTDIR defaults to the first log's directory. The paths written are printed, one per line.
 Exit 2 (one line on stderr) for a missing/unreadable file, a file that is not a mehas run log, or a
@@ -236,6 +240,110 @@ def fig_overlay(runs: Sequence[RunData], state: int, path: Path, what: str) -> P
 
 
 # ------------------------------------------------------------------------------------------------
+# Section 5 (the 2-DOF arm, Figs 10-14): added when every run has the arm load and two nodes
+# ------------------------------------------------------------------------------------------------
+def is_sec5(run: RunData) -> bool:
+    scn = run.meta.get("scenario") or {}
+    return isinstance(scn, dict) and (scn.get("load") or {}).get("kind") == "arm2dof" and run.n_nodes == 2
+
+
+def _sec5_label(run: RunData) -> str:
+    scn = run.meta.get("scenario") or {}
+    obs = ((scn.get("control") or {}).get("observer")) or "?"
+    return f"{run.label}, {obs} observer"
+
+
+def fig10_sec5_states(run: RunData, path: Path) -> Path:
+    """Fig. 10: positions, velocities, forces, valve voltages and the disturbance estimate."""
+    plt = _plt()
+    t = run.t
+    fig, axes = plt.subplots(5, 1, sharex=True, figsize=(10.0, 9.0), layout="constrained")
+    cols = _node_colors(2)
+    names = ["upper arm (node 1)", "forearm (node 2)"]
+    for s, (lab, scale) in enumerate(STATE_LABELS):
+        for i in range(2):
+            axes[s].plot(t, run.x[:, i, s] * scale, color=cols[i], lw=1.2, label=names[i])
+        axes[s].set_ylabel(lab.replace("position", "pos.").replace("velocity", "vel."))
+    for i in range(2):
+        axes[3].plot(t, run.u[:, i] * 1e3, color=cols[i], lw=1.0)
+        # the estimate only: it lives in the controller's model (theta_nominal), the truth's
+        # d = -theta3 F_L in the plant's, so the two are not comparable with the arm's inertia
+        axes[4].plot(t, run.dhat[:, i], color=cols[i], lw=1.0, label=f"$\\hat d_{i + 1}$")
+    axes[3].set_ylabel("$u_i$ valve [mV]")
+    axes[4].set_ylabel("$\\hat d_i$ [m/s$^2$]\n(controller's model)")
+    axes[4].legend(loc="best", fontsize=8, ncol=2)
+    axes[0].axhline(0.0, color="0.5", lw=0.6, ls=":")
+    axes[-1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    fig.suptitle(_title(run, f"Fig. 10 — Section 5 state responses ({_sec5_label(run)}); x1 = 0 is the balance pose"),
+                 fontsize=11)
+    return _save(fig, path)
+
+
+def fig11_sec5_errors(run: RunData, path: Path) -> Path:
+    """Fig. 11: the state errors x1j - x2j, and |x11 - x21| on a log scale against 0.2 mm and 2 mm."""
+    from .report import SEC5_GOAL_M, SEC5_SYNC_M
+    plt = _plt()
+    t = run.t
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(10.0, 8.0), layout="constrained")
+    colors = ["red", "hotpink", "blue"]     # as the paper's Fig. 11
+    units = ["mm", "mm/s", "N"]
+    for s, (_, scale) in enumerate(STATE_LABELS):
+        axes[s].plot(t, (run.x[:, 0, s] - run.x[:, 1, s]) * scale, color=colors[s], lw=1.1)
+        axes[s].set_ylabel(f"$x_{{1{s + 1}}} - x_{{2{s + 1}}}$ [{units[s]}]")
+        axes[s].axhline(0.0, color="0.6", lw=0.6)
+    e = np.abs(run.x[:, 0, 0] - run.x[:, 1, 0]) * 1e3
+    axes[3].semilogy(t, np.maximum(e, 1e-6), color="red", lw=1.0)
+    axes[3].axhline(SEC5_GOAL_M * 1e3, color="green", ls="--", lw=1.0, label="goal 0.2 mm")
+    axes[3].axhline(SEC5_SYNC_M * 1e3, color="0.3", ls=":", lw=1.0, label="paper: 2 mm")
+    axes[3].set_ylabel("$|x_{11} - x_{21}|$ [mm]")
+    axes[3].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(_title(run, f"Fig. 11 — Section 5 state errors ({_sec5_label(run)})"), fontsize=11)
+    return _save(fig, path)
+
+
+def fig_sec5_sync_overlay(runs: Sequence[RunData], path: Path) -> Path:
+    """|x11 - x21| of every run on one log axis, with the 0.2 mm goal and the paper's 2 mm."""
+    from .report import SEC5_GOAL_M, SEC5_SYNC_M
+    plt = _plt()
+    fig, ax = plt.subplots(1, 1, figsize=FIGSIZE, layout="constrained")
+    colors = [plt.get_cmap("tab10")(k % 10) for k in range(len(runs))]
+    for k, r in enumerate(runs):
+        e = np.abs(r.x[:, 0, 0] - r.x[:, 1, 0]) * 1e3
+        ax.semilogy(r.t, np.maximum(e, 1e-6), color=colors[k], lw=1.0, label=_sec5_label(r))
+    ax.axhline(SEC5_GOAL_M * 1e3, color="green", ls="--", lw=1.2, label="goal 0.2 mm")
+    ax.axhline(SEC5_SYNC_M * 1e3, color="0.3", ls=":", lw=1.2, label="paper: 2 mm")
+    ax.set_ylabel("$|x_{11} - x_{21}|$ [mm]")
+    ax.set_xlabel("t [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.suptitle(f"Section 5 — synchronization error of every run (log scale) — {len(runs)} runs", fontsize=11)
+    return _save(fig, path)
+
+
+def plot_sec5(runs: Sequence[RunData], outdir: Path, suffixes: Sequence[str]) -> list[Path]:
+    """Figs 10-11 per run, Figs 12-14 (positions, velocities, forces) and the sync error over all runs."""
+    written: list[Path] = []
+    for r, sfx in zip(runs, suffixes):
+        written.append(fig10_sec5_states(r, outdir / f"sec5_fig10_states{sfx}.png"))
+        written.append(fig11_sec5_errors(r, outdir / f"sec5_fig11_errors{sfx}.png"))
+    if len(runs) > 1:
+        written.append(fig_overlay(runs, 0, outdir / "sec5_fig12_positions.png",
+                                   "Fig. 12 — Section 5 position responses $x_{i1}$ compared"))
+        written.append(fig_overlay(runs, 1, outdir / "sec5_fig13_velocities.png",
+                                   "Fig. 13 — Section 5 velocity responses $x_{i2}$ compared"))
+        written.append(fig_overlay(runs, 2, outdir / "sec5_fig14_pressures.png",
+                                   "Fig. 14 — Section 5 load force / pressure $x_{i3} = A_p p_L$ compared"))
+    written.append(fig_sec5_sync_overlay(runs, outdir / "sec5_sync_error.png"))
+    return written
+
+
+# ------------------------------------------------------------------------------------------------
 # CLI
 # ------------------------------------------------------------------------------------------------
 def plot_runs(runs: Sequence[RunData], outdir: Path) -> list[Path]:
@@ -257,6 +365,8 @@ def plot_runs(runs: Sequence[RunData], outdir: Path) -> list[Path]:
                                    "Fig. 7 — velocity responses $x_{i2}$ compared"))
         written.append(fig_overlay(runs, 2, outdir / "fig8_pressures_overlay.png",
                                    "Fig. 8 — load force / pressure responses $x_{i3} = A_p p_L$ compared"))
+    if runs and all(is_sec5(r) for r in runs):
+        written += plot_sec5(runs, outdir, suffixes)
     return written
 
 
