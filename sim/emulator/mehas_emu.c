@@ -473,7 +473,8 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
 /* Real time: period k starts at t0 + k T (absolute clock_nanosleep). The sensor pair of period k
  * goes out at its start; the nodes compute half a period later (their phase, docs/node.md) and
  * answer. A command that arrives within 90 % of the period takes effect in that period at the
- * instant its frame arrived (measured on the emulator's clock from the period's start); a late one
+ * instant its frame arrived (measured on the emulator's clock from the sending of the period's
+ * sensor pair, which is the period's start unless the emulator itself runs late); a late one
  * leaves the previous command held and the period is counted late, per node. */
 static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
 {
@@ -483,7 +484,7 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
     static double u[MAXN], dh[MAXN], lat_s[MAXN], arr_s[MAXN];
     static uint8_t st[MAXN];
     uint64_t k = 0, start = (uint64_t)e->t0_tick * period_us, late = 0, overruns = 0;
-    uint64_t lat_sum_us = 0, lat_n = 0, lat_max_us = 0; /* measured command latency from the period's start */
+    uint64_t lat_sum_us = 0, lat_n = 0, lat_max_us = 0, t_sent; /* measured command latency */
     size_t i;
     while (k < n_periods && !g_stop) {
         struct timespec ts;
@@ -499,6 +500,8 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
             got[i] = 0;
             send_sensors(e, i, ctr);
         }
+        /* latency is measured from the sensor pair's send (= t_k unless the emulator itself is late) */
+        t_sent = mehas_mono_us();
         while (answered < n && !g_stop) {
             uint64_t now = mehas_mono_us();
             int who;
@@ -506,7 +509,7 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
             who = recv_valve(e, (int)((deadline - now + 999u) / 1000u), ctr, u, dh, st);
             if (who >= 0 && !got[who]) {
                 const uint64_t at = mehas_mono_us();
-                const uint64_t lat_us = at > t_k ? at - t_k : 0u;
+                const uint64_t lat_us = at > t_sent ? at - t_sent : 0u;
                 got[who] = 1;
                 answered++;
                 arr_s[who] = (double)lat_us * 1e-6;
@@ -527,7 +530,7 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
     }
     if (!e->quiet)
         fprintf(stderr, "mehas-emu: real time: %llu node-periods late (command held), %llu emulator overruns; "
-                        "command latency from the period's start: mean %.0f us, max %llu us (applied as measured)\n",
+                        "command latency from the sensor samples: mean %.0f us, max %llu us (applied as measured)\n",
                 (unsigned long long)late, (unsigned long long)overruns,
                 lat_n ? (double)lat_sum_us / (double)lat_n : 0.0, (unsigned long long)lat_max_us);
     return (int)k;
