@@ -97,8 +97,11 @@ static uint32_t f32_to_q16(uint32_t bits)
     if ((bits & 0x7FFFFFFFu) == 0u || e < -16) {
         return 0u;
     }
-    if (e >= 7) {
-        return m << (uint32_t)(e - 7); /* e <= 7 inside the parameter's range */
+    if (e > 7) {
+        return 0xFFFFFFFFu; /* >= 256: outside the domain (vel_est_zeta <= 4 is validated before) */
+    }
+    if (e == 7) {
+        return m;
     }
     return (m + (1u << (uint32_t)(6 - e))) >> (uint32_t)(7 - e);
 }
