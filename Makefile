@@ -19,7 +19,7 @@ SAN     := -fsanitize=undefined -fno-sanitize-recover=all
 FW_INC  := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux -Iconfig
 INC     := $(FW_INC) -Isim/plant -Isim/sil -Isim/bus -Isim/load -Itests/c
 
-CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c
+CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c firmware/core/src/mehas_vel_est.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
 PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
 # config/: scenario files -> plant and node parameters (no sim/ code; the node links it)
@@ -222,8 +222,9 @@ bench: bins venv ## print measured figures (not a test): core step, SIL, HIL on 
 	@tools/vm/vm-run.sh build/vm/bench -- python3 tools/bench/hil_bench.py --bus socketcan:vcan0 --nodes 2 8 \
 	  | grep -v '^vm-run: guest' || echo "bench: vcan figures not measured (micro-VM unavailable, see above)"
 
-demo: all ## the paper's Section 4 experiment end to end on the default bus; results in out/demo
+demo: all ## the paper's Section 4 and Section 5 experiments end to end on the default bus; results in out/demo
 	@bash tools/demo.sh
+	@bash tools/demo_sec5.sh
 
 clean: ## remove build products
 	rm -rf $(BUILD)

@@ -63,6 +63,9 @@ int scenario_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, cha
     ITEM(MEHAS_PARAM_VALVE_LIMIT_V, 0, scn->valve_limit_V, "control.valve_limit_V");
     ITEM(MEHAS_PARAM_SQRT_MARGIN_PA, 0, scn->sqrt_margin_Pa, "control.sqrt_margin_Pa");
     ITEM(MEHAS_PARAM_NBR_TIMEOUT_US, 0, floor(scn->neighbour_timeout_s * 1e6 + 0.5), "control.neighbour_timeout_s");
+    ITEM(MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, scn->velocity_estimated ? scn->velocity_bandwidth_rad_s : 0.0,
+         "sensors.velocity_bandwidth_rad_s");
+    ITEM(MEHAS_PARAM_VEL_EST_ZETA, 0, scn->velocity_zeta, "sensors.velocity_zeta");
     for (j = 0; j < scn->n_nodes; j++) {
         if (j == i || scn->adjacency[i][j] <= 0.0) {
             continue;
