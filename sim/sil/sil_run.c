@@ -43,7 +43,7 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     int sens_ideal;
     unsigned char *ctl = NULL;
     pending_t *pend = NULL; /* [ring][n] */
-    double u[EHA_MAX_NODES], dh[EHA_MAX_NODES];
+    double u[EHA_MAX_NODES], dh[EHA_MAX_NODES], lat_s[EHA_MAX_NODES];
     uint32_t flags[EHA_MAX_NODES];
     size_t i, j;
     uint64_t k;
@@ -65,7 +65,11 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     }
     eha_sensors_init(&sens, scn->sensor_quantum, scn->sensor_noise, scn->sensor_seed, scn->sensor_force_from_pressures,
                      scn->sensor_pressure_quantum_Pa, scn->sensor_pressure_noise_Pa, &scn->plant);
+    sens.velocity_absent = scn->velocity_estimated; /* the node estimates it: the bench sends none */
     sens_ideal = eha_sensors_ideal(&sens);
+    for (i = 0; i < n; i++) {
+        lat_s[i] = scn->compute_latency_us * 1e-6;
+    }
     for (i = 0; i < n; i++) {
         mehas_params_t p;
         void *c = ctl + i * core->ctl_size;
@@ -83,7 +87,7 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
         if (rc != MEHAS_OK) {
             snprintf(err, err_len, "control: node %zu: parameter set rejected by the controller core: %s%s", i + 1,
                      mehas_err_str(rc),
-                     rc == MEHAS_ERR_CONFIG ? " (Kp not Hurwitz, observer gain * period too large, sqrt margin >= ps,"
+                     rc == MEHAS_ERR_CONFIG ? " (Kp not Hurwitz, observer gain * period too large, velocity estimator 2 zeta w T or w T > 0.5, sqrt margin >= ps,"
                                               " or a repeated neighbour)"
                                             : "");
             goto done;
@@ -153,10 +157,8 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
         if (row_fn != NULL && row_fn(user, &row) != 0) {
             break;
         }
-        for (i = 0; i < n; i++) {
-            eha_plant_set_u(plant, i, u[i]);
-        }
-        eha_plant_advance(plant, T, scn->plant_substeps);
+        /* the commands take effect control.compute_latency_us into the period (0: at its start) */
+        eha_plant_advance_latency(plant, T, scn->plant_substeps, lat_s, u);
     }
     result = 0;
 done:

@@ -200,26 +200,37 @@ def symbols(path: Path) -> dict[str, tuple[int, int]]:
 # bench_io_t layout (tools/bench/target/bench_port.c); every member is 4-byte aligned
 MAX_NBR = 16
 N_SCALAR = 26  # MEHAS_PARAM_NBR_ID
-PARAMS_WORDS = N_SCALAR + 2 * MAX_NBR
+
+
+def set_params_words(n: int) -> None:
+    """The bench_io_t offsets for a mehas_params_t of n 32-bit words: the image's size of
+    bench_io gives n (Target), so the layout follows the core's parameter table instead of a copy
+    of its size; the tracer's parameter set must then have n words too."""
+    global PARAMS_WORDS, OFF_NODE_ID, OFF_TICK, OFF_SENS, OFF_NMSG, OFF_MSGS, OFF_RUN_CMD, OFF_RUN_T0
+    global OFF_PAPER, OFF_DIV, OFF_RC, OFF_OUT, OFF_ST, OFF_LOOP_U, OFF_NODE_STATE, OFF_FRAMES, IO_SIZE
+    PARAMS_WORDS = n
+    OFF_NODE_ID = PARAMS_WORDS * 4
+    OFF_TICK = OFF_NODE_ID + 4
+    OFF_SENS = OFF_TICK + 4
+    OFF_NMSG = OFF_SENS + 12
+    OFF_MSGS = OFF_NMSG + 4
+    OFF_RUN_CMD = OFF_MSGS + MAX_MSGS * MSG_SIZE
+    OFF_RUN_T0 = OFF_RUN_CMD + 4
+    OFF_PAPER = OFF_RUN_T0 + 4
+    OFF_DIV = OFF_PAPER + 4
+    OFF_RC = OFF_DIV + 4
+    OFF_OUT = OFF_RC + 4          # mehas_output_t: u, dhat, v, flags, stale, n_active(u8), due(u8) -> 24 bytes
+    OFF_ST = OFF_OUT + 24
+    OFF_LOOP_U = OFF_ST + MSG_SIZE
+    OFF_NODE_STATE = OFF_LOOP_U + 4
+    OFF_FRAMES = OFF_NODE_STATE + 4
+    IO_SIZE = OFF_FRAMES + 4
+
+
 MSG_SIZE = 24  # tick, node_id (+pad), z1, z2, z3, s
 MAX_MSGS = 32
 OFF_PARAMS = 0
-OFF_NODE_ID = PARAMS_WORDS * 4
-OFF_TICK = OFF_NODE_ID + 4
-OFF_SENS = OFF_TICK + 4
-OFF_NMSG = OFF_SENS + 12
-OFF_MSGS = OFF_NMSG + 4
-OFF_RUN_CMD = OFF_MSGS + MAX_MSGS * MSG_SIZE
-OFF_RUN_T0 = OFF_RUN_CMD + 4
-OFF_PAPER = OFF_RUN_T0 + 4
-OFF_DIV = OFF_PAPER + 4
-OFF_RC = OFF_DIV + 4
-OFF_OUT = OFF_RC + 4          # mehas_output_t: u, dhat, v, flags, stale, n_active(u8), due(u8) -> 24 bytes
-OFF_ST = OFF_OUT + 24
-OFF_LOOP_U = OFF_ST + MSG_SIZE
-OFF_NODE_STATE = OFF_LOOP_U + 4
-OFF_FRAMES = OFF_NODE_STATE + 4
-IO_SIZE = OFF_FRAMES + 4
+set_params_words(N_SCALAR + 2 * MAX_NBR)   # until a trace gives the real size
 
 RET = 0x00000100  # a `b .` the host plants; entry points return there
 STACK_TOP = 0x20100000
@@ -239,6 +250,10 @@ class Target:
         mu.mem_write(RET, b"\xfe\xe7")  # b .
         self.mu = mu
         sz = self.syms["bench_io"][1]
+        # the parameter set's size is the image's (its mehas.h); the rest of bench_io is fixed
+        rest = IO_SIZE - PARAMS_WORDS * 4
+        if sz > rest and (sz - rest) % 4 == 0:
+            set_params_words((sz - rest) // 4)
         if sz != IO_SIZE:
             raise SystemExit(f"target_bench: bench_io is {sz} bytes in {elf}, the host expects {IO_SIZE}: "
                              "tools/bench/target/bench_port.c and target_bench.py disagree")
@@ -381,8 +396,11 @@ def record(tmp: Path, name: str, scn_text: str, node: int, numeric: str, periods
         elif f[0] == "S":
             periods_l.append((msgs, [int(v) for v in f[1:]]))
             msgs = []
-    if params is None or len(params) != PARAMS_WORDS or not periods_l:
+    if params is None or not periods_l:
         raise SystemExit(f"target_bench: {tr}: no parameter set or no steps recorded")
+    if len(params) != PARAMS_WORDS:
+        raise SystemExit(f"target_bench: {tr}: the tracer's parameter set has {len(params)} words, the image's "
+                         f"{PARAMS_WORDS}: tools/bench/target_trace.c and mehas_params_t disagree")
     return params, periods_l
 
 
