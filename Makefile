@@ -19,7 +19,7 @@ SAN     := -fsanitize=undefined -fno-sanitize-recover=all
 FW_INC  := -Ifirmware/core/include -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app -Ifirmware/port/linux -Iconfig
 INC     := $(FW_INC) -Isim/plant -Isim/sil -Isim/bus -Isim/load -Itests/c
 
-CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c firmware/core/src/mehas_vel_est.c
+CORE_SRC := firmware/core/src/mehas_ctl.c firmware/core/src/mehas_gain.c firmware/core/src/mehas_params.c firmware/core/src/mehas_vel_est.c firmware/core/src/mehas_traj.c
 CORE_HDR := $(wildcard firmware/core/include/mehas/*.h firmware/core/src/*.h)
 PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o # the arm load: C++/Eigen object, no C++ runtime (mk/arm.mk)
 # config/: scenario files -> plant and node parameters (no sim/ code; the node links it)

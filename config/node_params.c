@@ -16,7 +16,7 @@ typedef struct {
 
 int scenario_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, char *err, size_t err_len)
 {
-    param_item_t items[32 + 2 * MEHAS_MAX_NEIGHBOURS];
+    param_item_t items[48 + 2 * MEHAS_MAX_NEIGHBOURS]; /* every scalar once, two per neighbour */
     size_t n = 0, k, j, nb = 0;
     double period_us = 1e6 / scn->rate_hz;
     int obs = scn->observer == SCN_OBSERVER_PAPER ? 0 : (scn->observer == SCN_OBSERVER_LOCAL ? 1 : 2);
@@ -66,6 +66,17 @@ int scenario_node_params(const scenario_t *scn, size_t i, mehas_params_t *p, cha
     ITEM(MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, scn->velocity_estimated ? scn->velocity_bandwidth_rad_s : 0.0,
          "sensors.velocity_bandwidth_rad_s");
     ITEM(MEHAS_PARAM_VEL_EST_ZETA, 0, scn->velocity_zeta, "sensors.velocity_zeta");
+    /* [leader]: the leader tracks the reference; every other node follows its in-neighbours */
+    ITEM(MEHAS_PARAM_ROLE, 0, !scn->has_leader ? 0.0 : (i == scn->leader ? 1.0 : 2.0), "leader.node");
+    if (scn->has_leader && i == scn->leader) {
+        static const char *const keys[2][4] = {{"leader.amplitude_m", "leader.frequency_hz", "leader.offset_m", "leader"},
+                                               {"leader.position_m", "leader.velocity_m_s", "leader.acceleration_m_s2",
+                                                "leader.dwell_s"}};
+        ITEM(MEHAS_PARAM_REF_KIND, 0, (double)scn->ref_kind, "leader.reference");
+        for (k = 0; k < 4; k++) {
+            ITEM((mehas_param_id_t)(MEHAS_PARAM_REF_P0 + k), 0, scn->ref_p[k], keys[scn->ref_kind == 2u][k]);
+        }
+    }
     for (j = 0; j < scn->n_nodes; j++) {
         if (j == i || scn->adjacency[i][j] <= 0.0) {
             continue;

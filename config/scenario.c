@@ -547,7 +547,9 @@ static int load_topology_directed(scn_ctx_t *c, scenario_t *s)
 
 /* ------------------------------------------------------------------ sections */
 
-static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", NULL};
+static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", "leader", NULL};
+static const char *const k_leader[] = {"node", "reference", "amplitude_m", "frequency_hz", "offset_m", "position_m",
+                                       "velocity_m_s", "acceleration_m_s2", "dwell_s", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
                                       "valve_limit_V", "end_stops_m", "substeps", "valve_dac_bits",
                                       "spool_time_constant_s", "relief_pressure_Pa", NULL};
@@ -1101,12 +1103,83 @@ static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
+/* [leader] (optional, docs/scenario.md): one node tracks a reference trajectory, every other node
+ * follows its in-neighbours. The leader hears nobody and is a spanning-tree root; the reference
+ * is realized by the core (firmware/core/include/mehas/mehas_traj.h), whose limits are checked
+ * here so that the message names the key. */
+static int load_leader(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
+{
+    static const char *const S = "leader";
+    static const char *const refs[] = {"sine", "trapezoid"};
+    static const char *const sine_keys[] = {"amplitude_m", "frequency_hz", "offset_m"};
+    static const char *const trap_keys[] = {"position_m", "velocity_m_s", "acceleration_m_s2", "dwell_s"};
+    const tl_value_t *v;
+    unsigned node;
+    size_t i, j, choice;
+    int seen[SCN_MAX_NODES];
+    double *p = s->ref_p;
+    s->has_leader = t != NULL;
+    if (t == NULL) return 0;
+    v = tl_get(t, "node");
+    if (v == NULL) return scn_missing(c, t, S, "node");
+    if (read_uint(c, S, "node", v, 0u, (unsigned)(s->n_nodes - 1u), &node) != 0) return -1;
+    s->leader = node;
+    for (j = 0; j < s->n_nodes; j++) {
+        if (s->adjacency[node][j] > 0.0)
+            return scn_fail(c, S, "node", "node %u has in-neighbours (it hears node %zu: a[%u][%zu] = %g); a leader hears "
+                            "nobody", node, j, node, j, s->adjacency[node][j]);
+    }
+    (void)reach_from(s->n_nodes, s->adjacency, node, seen);
+    for (i = 0; i < s->n_nodes; i++) {
+        if (!seen[i])
+            return scn_fail(c, S, "node", "node %u is not a spanning-tree root: node %zu is not reached from it", node, i);
+    }
+    if (tl_get(t, "reference") == NULL) return scn_missing(c, t, S, "reference");
+    if (opt_choice(c, t, S, "reference", refs, 2, 0, &choice) != 0) return -1;
+    s->ref_kind = (unsigned)choice + 1u;
+    for (i = 0; i < 4; i++) {
+        const char *other = choice == 0 ? trap_keys[i] : (i < 3 ? sine_keys[i] : NULL);
+        if (other != NULL && tl_get(t, other) != NULL)
+            return scn_fail(c, S, other, "belongs to reference = \"%s\", not \"%s\"", choice == 0 ? "trapezoid" : "sine",
+                            refs[choice]);
+        p[i] = 0.0;
+    }
+    if (choice == 0) {
+        if (req_number(c, t, S, "amplitude_m", &p[0]) != 0) return -1;
+        if (req_number(c, t, S, "frequency_hz", &p[1]) != 0) return -1;
+        if (opt_number(c, t, S, "offset_m", 0.0, &p[2], NULL) != 0) return -1;
+        if (!(p[0] >= 0.0)) return scn_fail(c, S, "amplitude_m", "must be >= 0, got %g", p[0]);
+        if (!(p[1] > 0.0 && p[1] <= 0.25 * s->rate_hz))
+            return scn_fail(c, S, "frequency_hz", "must be > 0 and at most control.rate_hz / 4 = %g, got %g",
+                            0.25 * s->rate_hz, p[1]);
+        if (!(fabs(p[2]) + p[0] <= 100.0))
+            return scn_fail(c, S, "offset_m", "|offset_m| + amplitude_m must be at most 100 m, got %g", fabs(p[2]) + p[0]);
+    } else {
+        if (req_number(c, t, S, "position_m", &p[0]) != 0) return -1;
+        if (req_number(c, t, S, "velocity_m_s", &p[1]) != 0) return -1;
+        if (req_number(c, t, S, "acceleration_m_s2", &p[2]) != 0) return -1;
+        if (opt_number(c, t, S, "dwell_s", 0.0, &p[3], NULL) != 0) return -1;
+        if (!(p[0] != 0.0 && fabs(p[0]) <= 100.0))
+            return scn_fail(c, S, "position_m", "must be nonzero and within +-100 m, got %g", p[0]);
+        if (!(p[1] > 0.0 && p[1] <= 100.0)) return scn_fail(c, S, "velocity_m_s", "must be in (0, 100], got %g", p[1]);
+        if (!(p[2] > 0.0 && p[2] <= 100.0))
+            return scn_fail(c, S, "acceleration_m_s2", "must be in (0, 100], got %g", p[2]);
+        if (!(p[3] >= 0.0 && p[3] <= 1e4)) return scn_fail(c, S, "dwell_s", "must be in [0, 1e4], got %g", p[3]);
+        if (fabs(p[0]) < p[1] * p[1] / p[2])
+            return scn_fail(c, S, "position_m", "|position_m| = %g is shorter than velocity_m_s^2 / acceleration_m_s2 "
+                            "= %g (the cruise velocity is never reached; no triangular profile)",
+                            fabs(p[0]), p[1] * p[1] / p[2]);
+    }
+    return 0;
+}
+
 static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenario_t *out)
 {
     char terr[256];
     tl_value_t *root;
-    const tl_value_t *sec[8];
-    const char *const *sec_keys[8] = {k_plant, k_load, k_topology, k_control, k_initial, k_run, k_sensors, k_safety};
+    const tl_value_t *sec[9];
+    const char *const *sec_keys[9] = {k_plant, k_load, k_topology, k_control, k_initial, k_run, k_sensors, k_safety,
+                                      k_leader};
     size_t i;
     int rc = -1;
 
@@ -1134,7 +1207,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
             goto done;
         }
     }
-    for (i = 0; i < 8; i++) {
+    for (i = 0; i < 9; i++) {
         sec[i] = tl_get(root, k_root[i]);
         if (check_keys(c, sec[i], k_root[i], sec_keys[i]) != 0) goto done;
     }
@@ -1146,6 +1219,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
     if (load_run(c, sec[5], out) != 0) goto done;
     if (load_sensors(c, sec[6], out) != 0) goto done;
     if (load_safety(c, sec[7], out) != 0) goto done;
+    if (load_leader(c, sec[8], out) != 0) goto done;
     rc = 0;
 done:
     tl_free(root);

@@ -80,6 +80,13 @@ typedef struct {
 
     /* [safety] */
     scn_nbr_loss_t on_neighbour_loss;     /* default "fault" */
+
+    /* [leader] (optional) */
+    int has_leader;
+    size_t leader;                        /* the leader's node index (adjacency row) */
+    unsigned ref_kind;                    /* 1 sine, 2 trapezoid (MEHAS_TRAJ_*) */
+    double ref_p[4];                      /* sine: amplitude_m, frequency_hz, offset_m, 0;
+                                           * trapezoid: position_m, velocity_m_s, acceleration_m_s2, dwell_s */
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to

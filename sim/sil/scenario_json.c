@@ -131,6 +131,14 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
     fprintf(f, ",\n \"directed\": %s,\n \"spanning_tree_roots\": [", s->directed ? "true" : "false");
     for (i = 0; i < s->n_roots; i++) fprintf(f, "%s%zu", i ? ", " : "", s->roots[i]);
     fputs("]", f);
+    if (s->has_leader) { /* [leader] */
+        fprintf(f, ",\n \"leader\": {\"node\": %zu, \"reference\": \"%s\", \"p\": ", s->leader,
+                s->ref_kind == 2u ? "trapezoid" : "sine");
+        jvec(f, s->ref_p, 4);
+        fputs("}", f);
+    } else {
+        fputs(",\n \"leader\": null", f);
+    }
     /* [control] */
     fputs(",\n \"rate_hz\": ", f);
     jnum(f, s->rate_hz);

@@ -17,6 +17,7 @@
 #include "mehas_params_internal.h"
 #include "mehas/mehas_vel_est.h"
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
+#include "mehas/mehas_traj.h"
 
 enum { LIN_PREDICTIVE = 0, LIN_NAIVE = 1 };
 enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
@@ -148,6 +149,53 @@ static const mehas_sensors_t *vel_est_input(mehas_ctl_t *c, const mehas_sensors_
     *buf = *in;
     buf->x2_m_s_q24 = mehas_vel_est_step(&c->vel, in->x1_m_q24);
     return buf;
+}
+
+/* ---- leader and followers (docs/core.md, "Leader and followers") ------------------------------
+ * role 0 (consensus): nothing changes, and the step does no extra arithmetic.
+ * role 1 (leader):   v = Kp (zc - zref) + r''' + c Kv e + comp, zref = [r, r', r''] of the
+ *                    reference (mehas_traj.h); a leader has no neighbours (e = 0).
+ * role 2 (follower): v = Kp (zc - zbar) + c Kv e + comp, zbar = sum_j a_ij z_j / sum_j a_ij over
+ *                    the active neighbours; zbar = zc - e / W needs no second sum. With no active
+ *                    neighbour the Kp term acts on zc, as in role 0.
+ * Either is today's v plus the term role_term() returns: -Kp zref + r''' or -Kp zbar. */
+enum { ROLE_CONSENSUS = 0, ROLE_LEADER = 1, ROLE_FOLLOWER = 2 };
+
+static uint32_t ext_param(const mehas_params_t *p, mehas_param_id_t id)
+{
+    return p->ext_f32[(uint32_t)id - (uint32_t)MEHAS_PARAM_EXT_FIRST];
+}
+
+/* After the neighbour table and Kp are set. MEHAS_ERR_CONFIG: a leader with neighbours, a follower
+ * without, a reference on a node that is not the leader, or a reference mehas_traj_configure
+ * refuses. */
+static int role_configure(mehas_ctl_t *c, const mehas_params_t *p, mehas_gain_t period)
+{
+    const uint32_t role = (uint32_t)mehas_f32_to_int(ext_param(p, MEHAS_PARAM_ROLE));
+    const uint32_t kind = (uint32_t)mehas_f32_to_int(ext_param(p, MEHAS_PARAM_REF_KIND));
+    const mehas_gain_t half = mh_gain_inv(mh_gain_from_int(2));
+    const mehas_gain_t h = mh_gain_mul(period, half), h2h = mh_gain_mul(mh_gain_mul(h, h), half);
+    uint32_t rp[4], i;
+    c->role = (uint8_t)role;
+    if ((role == ROLE_LEADER && c->n_nbrs != 0u) || (role == ROLE_FOLLOWER && c->n_nbrs == 0u) ||
+        (role != ROLE_LEADER && kind != (uint32_t)MEHAS_TRAJ_NONE)) {
+        return MEHAS_ERR_CONFIG;
+    }
+    for (i = 0; i < 4u; i++) {
+        rp[i] = ext_param(p, (mehas_param_id_t)((uint32_t)MEHAS_PARAM_REF_P0 + i));
+    }
+    if (mehas_traj_configure(&c->traj, kind, rp, c->period_us) != MEHAS_OK) {
+        return MEHAS_ERR_CONFIG;
+    }
+    for (i = 0; i < 3u; i++) {
+        c->kpn[i] = mh_gain_neg(c->kp[i]);
+    }
+    /* -Kp zbar' with zbar' = zbar moved on over h along the chain of integrators, as the
+     * neighbours are (v_cons_mid): the gains folded here */
+    c->kpmn1 = mh_gain_neg(mh_gain_add(c->kp[1], mh_gain_mul(h, c->kp[0])));
+    c->kpmn2 = mh_gain_neg(mh_gain_add(mh_gain_add(c->kp[2], mh_gain_mul(h, c->kp[1])), mh_gain_mul(h2h, c->kp[0])));
+    c->inv_lii = (c->n_nbrs != 0u) ? mh_gain_inv(c->lii) : mh_gain_from_int(0);
+    return MEHAS_OK;
 }
 
 int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
@@ -299,6 +347,9 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     c.m1 = mh_gain_add(c.n1, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th1)));
     c.m2 = mh_gain_add(c.n2, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th2)));
     c.m3 = mh_gain_add(c.n3, mh_gain_mul(c.ckv2_l, c.th3));
+    if (role_configure(&c, p, period) != MEHAS_OK) {
+        return MEHAS_ERR_CONFIG;
+    }
     c.configured = 1u;
     *ctl = c;
     return MEHAS_OK;
@@ -563,6 +614,38 @@ CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt
     return f;
 }
 
+/* The role's term of v (Q_V) at t_k (half = 0) or at the predicted mid-period t_k + T/2
+ * (half = 1). Leader: -Kp zref + r''' from the reference at 2 tick + half half periods. Follower:
+ * -Kp zbar with zbar = zc - e / W at t_k (W the active weights; 1/W from configure with every
+ * neighbour active), moved on over T/2 for half = 1. Saturating, like every signal operation. */
+static mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t half, const node_point_t *pt,
+                             const cons_t *cs)
+{
+    mh_acc_t a;
+    if (c->role == (uint8_t)ROLE_LEADER) {
+        mehas_ref_t r;
+        mehas_traj_eval(&c->traj, tick, half, &r);
+        a = mh_acc_gmul(c->kpn[0], mh_from_raw(r.r_m_q24, Q_X1), Q_X1, Q_V);
+        a = mh_acc_gmac(a, c->kpn[1], mh_from_raw(r.rd_m_s_q24, Q_X2), Q_X2, Q_V);
+        a = mh_acc_gmac(a, c->kpn[2], mh_from_raw(r.rdd_m_s2_q16, Q_Z3), Q_Z3, Q_V);
+        a = mh_acc_add(a, mh_from_raw(r.rddd_m_s3_q8, Q_V), Q_V, Q_V);
+        return mh_acc_out(a, Q_V);
+    }
+    if (cs->n_active == 0u) {
+        return mh_zero();
+    }
+    {
+        const mehas_gain_t winv = (cs->stale_mask == 0u) ? c->inv_lii : mh_gain_inv(cs->lii);
+        const mehas_num_t zb1 = mh_sub(pt->x1, mh_gmul(winv, cs->e1, Q_X1, Q_X1));
+        const mehas_num_t zb2 = mh_sub(pt->x2, mh_gmul(winv, cs->e2, Q_X2, Q_X2));
+        const mehas_num_t zb3 = mh_sub(pt->zc3, mh_gmul(winv, cs->e3, Q_Z3, Q_Z3));
+        a = mh_acc_gmul(c->kpn[0], zb1, Q_X1, Q_V);
+        a = mh_acc_gmac(a, (half != 0u) ? c->kpmn1 : c->kpn[1], zb2, Q_X2, Q_V);
+        a = mh_acc_gmac(a, (half != 0u) ? c->kpmn2 : c->kpn[2], zb3, Q_Z3, Q_V);
+        return mh_acc_out(a, Q_V);
+    }
+}
+
 int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, mehas_output_t *out,
                    mehas_state_msg_t *state_out)
 {
@@ -647,6 +730,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         if (c->observer == OBS_LOCAL) {
             comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
         }
+        if (c->role != (uint8_t)ROLE_CONSENSUS) {
+            comp = mh_add(comp, role_term(c, tick, 0u, &pt, &cs));
+        }
         v = v_of(c, &pt, cs.v_cons, comp);
         u = linearize(c, &pt, v, &flags);
     } else {
@@ -656,7 +742,10 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
         const mehas_num_t dterm = (c->observer == OBS_LOCAL) ? mh_gmul(c->kdl, dhat, Q_Z3, Q_V) : comp;
-        const mehas_num_t flow = predict_flow(c, &pt, cs.v_cons, dterm, &flags);
+        const int led = c->role != (uint8_t)ROLE_CONSENSUS; /* leader/follower: role_term() at t_k and T/2 */
+        const mehas_num_t flow =
+            predict_flow(c, &pt, cs.v_cons, led ? mh_add(dterm, role_term(c, tick, 0u, &pt, &cs)) : dterm, &flags);
+        const mehas_num_t role_mid = led ? role_term(c, tick, 1u, &pt, &cs) : mh_zero();
         /* x3 += h x3dot, x3dot = -th4 x2 - th5 x3 + th6 F (h folded into the gains) */
         mh_acc_t a = mh_acc_gmul(c->hth4n, pt.x2, Q_X2, Q_X3);
         mehas_num_t dx3, z3m;
@@ -683,7 +772,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             b = mh_acc_gmac(b, c->ckv[0], cs.e1, Q_X1, Q_V);
             b = mh_acc_gmac(b, c->vm1, cs.e2, Q_X2, Q_V);
             b = mh_acc_gmac(b, c->vm2, cs.e3, Q_Z3, Q_V);
-            b = mh_acc_add(b, dterm, Q_V, Q_V);
+            b = mh_acc_add(b, led ? mh_add(dterm, role_mid) : dterm, Q_V, Q_V);
             num = mh_acc_out(b, Q_V);
             b = mh_acc_from(num, Q_V, Q_V);
             b = mh_acc_gmac(b, c->lf1, mid.x1, Q_X1, Q_V);
@@ -697,7 +786,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             if (c->observer == OBS_LOCAL) {
                 comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
             }
-            v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), comp);
+            v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), led ? mh_add(comp, role_mid) : comp);
             u = linearize(c, &mid, v, &flags);
         }
         if (mh_at_rail(dx3)) {

@@ -40,6 +40,12 @@ static const mehas_param_info_t param_table[MEHAS_PARAM_COUNT] = {
     [MEHAS_PARAM_NBR_WEIGHT] = {"nbr_weight", "", MEHAS_MAX_NEIGHBOURS, 0, 0x00000000u, 0x461C4000u, 0x00000000u}, /* [0, 10000], default 0 */
     [MEHAS_PARAM_VEL_EST_BW_RAD_S] = {"vel_est_bw_rad_s", "rad/s", 1, 1, 0x00000000u, 0x47C35000u, 0x00000000u}, /* [0, 100000], default 0 (measured) */
     [MEHAS_PARAM_VEL_EST_ZETA] = {"vel_est_zeta", "", 1, 0, 0x3DCCCCCDu, 0x40800000u, 0x3F800000u}, /* [0.1, 4], default 1 */
+    [MEHAS_PARAM_ROLE] = {"role", "", 1, 1, 0x00000000u, 0x40000000u, 0x00000000u}, /* [0, 2], default 0 (consensus) */
+    [MEHAS_PARAM_REF_KIND] = {"ref_kind", "", 1, 1, 0x00000000u, 0x40000000u, 0x00000000u}, /* [0, 2], default 0 (none) */
+    [MEHAS_PARAM_REF_P0] = {"ref_p0", "m", 1, 0, 0xC2C80000u, 0x42C80000u, 0x00000000u}, /* [-100, 100], default 0 */
+    [MEHAS_PARAM_REF_P1] = {"ref_p1", "", 1, 0, 0x00000000u, 0x47C35000u, 0x00000000u}, /* [0, 1e5], default 0 */
+    [MEHAS_PARAM_REF_P2] = {"ref_p2", "", 1, 0, 0xC2C80000u, 0x42C80000u, 0x00000000u}, /* [-100, 100], default 0 */
+    [MEHAS_PARAM_REF_P3] = {"ref_p3", "s", 1, 0, 0x00000000u, 0x47C35000u, 0x00000000u}, /* [0, 1e5], default 0 */
 };
 
 const mehas_param_info_t *mehas_param_info(mehas_param_id_t id)

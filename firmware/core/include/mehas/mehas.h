@@ -24,6 +24,8 @@
 
 #include <stdint.h>
 
+#include "mehas_traj.h" /* mehas_traj_t: the leader's reference (integer only) */
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -97,6 +99,15 @@ typedef enum {
     MEHAS_PARAM_VEL_EST_BW_RAD_S,       /* int, 0..100000: 0 = velocity measured (x2 from the sensor);
                                          * > 0 = estimated from position (mehas_vel_est.h), bandwidth [rad/s] */
     MEHAS_PARAM_VEL_EST_ZETA,           /* velocity estimator damping, 0.1..4 */
+    /* leader and followers (docs/core.md "Leader and followers"; mehas_traj.h) */
+    MEHAS_PARAM_ROLE,                   /* int: 0 = consensus (default), 1 = leader (no neighbours; tracks
+                                         * the reference), 2 = follower (Kp on zc - weighted mean of its
+                                         * neighbours) */
+    MEHAS_PARAM_REF_KIND,               /* int: 0 = none (default), 1 = sine, 2 = trapezoid (leader only) */
+    MEHAS_PARAM_REF_P0,                 /* sine: amplitude [m] >= 0; trapezoid: position [m] != 0; -100..100 */
+    MEHAS_PARAM_REF_P1,                 /* sine: frequency [Hz] > 0; trapezoid: velocity [m/s] > 0; 0..1e5 */
+    MEHAS_PARAM_REF_P2,                 /* sine: offset [m]; trapezoid: acceleration [m/s^2] > 0; -100..100 */
+    MEHAS_PARAM_REF_P3,                 /* trapezoid: dwell [s] >= 0; 0..1e5 */
     MEHAS_PARAM_COUNT
 } mehas_param_id_t;
 
@@ -232,6 +243,11 @@ typedef struct {
     /* velocity from position (MEHAS_PARAM_VEL_EST_BW_RAD_S > 0): replaces the sensor's x2 */
     uint8_t vel_est_on;
     mehas_vel_est_t vel;
+    /* leader and followers (MEHAS_PARAM_ROLE != 0) */
+    uint8_t role;
+    mehas_traj_t traj;                   /* the leader's reference */
+    mehas_gain_t kpn[3], kpmn1, kpmn2;   /* -Kp; -(Kp1 + h Kp0), -(Kp2 + h Kp1 + h^2/2 Kp0) (mid-period) */
+    mehas_gain_t inv_lii;                /* 1 / l_ii (follower, every neighbour active) */
 } mehas_ctl_t;
 
 /* Zeroes the instance (not configured). */
