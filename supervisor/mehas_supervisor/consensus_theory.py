@@ -286,3 +286,45 @@ def _table() -> None:
 
 if __name__ == "__main__":
     _table()
+
+
+# ------------------------------------------------------------------------------------------------
+# A leader with a reference trajectory (docs/core.md "Leader and followers")
+# ------------------------------------------------------------------------------------------------
+def leader_follower_loop(adj: Sequence[Sequence[float]], leader: int, kp: Sequence[float], kv: Sequence[float],
+                         c: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(M, b)`` of the leader-follower loop ``zeta' = M zeta + b w(t)``, ``w = r''' - Kp zeta_ref``.
+
+    Leader ``l`` (no in-neighbours): ``v_l = Kp (zeta_l - zeta_ref) + r'''``. Follower ``i``:
+    ``v_i = Kp (zeta_i - zbar_i) + c Kv e_i`` with ``e_i = (L zeta)_i`` and
+    ``zbar_i = zeta_i - e_i / d_i`` (the a_ij-weighted mean of its in-neighbours), so
+    ``Kp (zeta_i - zbar_i) = Kp (L zeta)_i / d_i``. Stacked (``E_l = e_l e_l^T``,
+    ``Df = diag(1/d_i)`` over the followers, 0 for the leader):
+
+        M = I (x) Ac + E_l (x) Bc Kp + (Df L) (x) Bc Kp + L (x) c Bc Kv,   b = e_l (x) Bc.
+
+    The tracking errors ``eps_i = zeta_i - zeta_ref`` obey ``eps' = M eps - (1 (x) Bc) r''' + b r'''``
+    (L 1 = 0), so the loop tracks iff M is Hurwitz: the leader's block is Abar, and the followers'
+    block ``M_ff`` must be Hurwitz."""
+    a = _adjacency(adj)
+    n = a.shape[0]
+    if np.any(a[leader] > 0.0):
+        raise ValueError(f"the leader {leader} has in-neighbours")
+    lap = np.diag(a.sum(axis=1)) - a
+    d = a.sum(axis=1)
+    df = np.diag([0.0 if i == leader else 1.0 / d[i] for i in range(n)])
+    el = np.zeros((n, n))
+    el[leader, leader] = 1.0
+    bkp = BC @ np.asarray([kp], dtype=float)
+    bkv = BC @ np.asarray([kv], dtype=float)
+    M = np.kron(np.eye(n), AC) + np.kron(el, bkp) + np.kron(df @ lap, bkp) + np.kron(lap, float(c) * bkv)
+    e = np.zeros((n, 1))
+    e[leader, 0] = 1.0
+    return M, np.kron(e, BC)
+
+
+def leader_follower_abscissa(adj: Sequence[Sequence[float]], leader: int, kp: Sequence[float],
+                             kv: Sequence[float], c: float) -> float:
+    """Largest real part of eig(M) (:func:`leader_follower_loop`): < 0 iff the followers track."""
+    M, _ = leader_follower_loop(adj, leader, kp, kv, c)
+    return float(np.max(np.linalg.eigvals(M).real))

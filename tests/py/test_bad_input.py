@@ -104,6 +104,8 @@ BAD_SCENARIOS = {
     # directed graphs (docs/scenario.md [topology]): node 1 of the chain no longer hears node 0
     "no_spanning_tree": _edit_file("chain4_directed", "    [1.0, 0.0, 0.0, 0.0],", "    [0.0, 0.0, 0.0, 0.0],"),
     "paper_observer_directed": _edit_file("chain4_directed", 'observer = "local"', 'observer = "paper"'),
+    # [leader]: node 1 hears node 0, so it cannot lead
+    "leader_with_in_neighbours": _edit_file("leader3_sine", "node = 0", "node = 1"),
 }
 
 
@@ -161,7 +163,8 @@ def test_loader_messages_name_the_problem(bad_scenarios):
             "wrong_type": "supply_pressure_Pa", "missing_table": "topology", "missing_file": "no such file",
             "directory": "directory", "empty_file": "missing", "binary_file": "line",
             "no_spanning_tree": "no spanning tree: node 0 is not reached from any node",
-            "paper_observer_directed": "needs an undirected graph"}
+            "paper_observer_directed": "needs an undirected graph",
+            "leader_with_in_neighbours": "node 1 has in-neighbours"}
     for case, (_, msg) in bad_scenarios.items():
         problem = msg.removeprefix(f"{bad_scenarios[case][0]}: ")
         assert want[case].lower() in problem.lower(), f"{case}: {msg}"

@@ -56,6 +56,8 @@ CASES = {
     # directed graphs (issue 13): each node hears only its in-neighbours
     "chain4_directed": lambda: scenario_file("chain4_directed"),
     "ring4_directed": lambda: scenario_file("ring4_directed"),
+    # a leader tracking a sine, three followers (docs/core.md "Leader and followers")
+    "leader3_sine": lambda: scenario_file("leader3_sine"),
 }
 
 
@@ -68,11 +70,13 @@ def test_hil_matches_sil_and_oracle(case, numeric, sil, tmp_path, metric):
     assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
     assert "0 nodes dropped" in res.emu_log and " 0 crc" in res.emu_log, res.emu_log
     ref = sil.run(scn, numeric=numeric, extra_args=EXACT)
-    fid = harness.fidelity(scn, res.run)
     metric(f"{case}/{numeric} HIL vs SIL", int((res.run.data != ref.data).sum()), "values differing")
-    metric(f"{case}/{numeric} HIL vs oracle", 100 * fid.value, "% of spread")
     metric(f"{case}/{numeric} lockstep rate", res.run.t.size / res.wall_s, "periods/s (incl. start-up)")
     assert_identical(res.run, ref)
+    if "leader" in scn:  # the consensus oracle does not model a leader: tests/py/test_leader.py has its own
+        return
+    fid = harness.fidelity(scn, res.run)
+    metric(f"{case}/{numeric} HIL vs oracle", 100 * fid.value, "% of spread")
     assert fid.value <= BOUND[numeric]
 
 
