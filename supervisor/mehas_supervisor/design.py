@@ -321,7 +321,16 @@ def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | 
             warnings.append(f"the directed closed loop is NOT stable (Fax & Murray 2004, Theorem 3): "
                             f"Abar + c lambda_k Bc Kv for lambda_k = {_fmt_complex(complex(*m['lambda']))} has an "
                             f"eigenvalue with real part {m['abscissa']:+.4g} >= 0 (c = {s['c']:g})")
-    elif s["c"] * s["lambda2"] < 1.0 - 1e-12:
+    ld = s.get("leader")
+    res["leader_design"] = None
+    if ld is not None:  # docs/core.md "Leader and followers": the loop with the reference is linear
+        M, _ = CT.leader_follower_loop(s["adjacency"], ld["node"], s["Kp"], s["Kv"], s["c"])
+        ab = float(np.max(np.linalg.eigvals(M).real))
+        res["leader_design"] = {"node": ld["node"], "reference": ld["reference"], "abscissa": ab, "tracks": ab < 0.0}
+        if ab >= 0.0:
+            warnings.append(f"the leader-follower loop does not track: its matrix M (docs/core.md) has an eigenvalue "
+                            f"with real part {ab:+.4g} >= 0")
+    if not directed and s["c"] * s["lambda2"] < 1.0 - 1e-12:
         warnings.append(f"control.c = {s['c']:g} gives c*lambda2 = {s['c'] * s['lambda2']:.4g} < 1: the paper's "
                         "proof (eqs. 21-22) needs c*lambda2 >= 1; LMI (14) does not cover this c "
                         f"(default c = 1/lambda2 = {1.0 / s['lambda2']:.6g})")
@@ -488,6 +497,11 @@ def summary_text(res: dict, source: str = "") -> str:
         L.append(f"  eig(L)    = {_vec(res['laplacian_eigenvalues'])};  lambda2 = {res['lambda2']:.9g}")
         L.append(f"  c         = {res['c']:.9g} ({'control.c' if res['c_given'] else 'default 1/lambda2'}); "
                  f"c*lambda2 = {res['c_lambda2']:.6g}")
+    lds = res.get("leader_design")
+    if lds is not None:
+        L.append(f"  leader: node {lds['node']} tracks a {lds['reference']}; the followers apply Kp to zeta_i - "
+                 f"(weighted mean of their in-neighbours): max Re eig(M) = {lds['abscissa']:+.6g} -> "
+                 f"{'tracks' if lds['tracks'] else 'does NOT track'} (the transient below ignores the reference)")
     g = res["given"] if dd is None else None
     if g is not None:
         L.append(f"  P (control.P) = {_mat(g['P'])}")

@@ -10,7 +10,8 @@ CORE = ["node_id", "period_us", "consensus_divider", "linearization", "observer"
         "theta1", "theta2", "theta3", "theta4", "theta5", "theta6",
         "supply_pressure_Pa", "piston_area_m2", "kp0", "kp1", "kp2", "kv0", "kv1", "kv2",
         "c", "qd", "md", "local_gain_per_s", "valve_limit_V", "sqrt_margin_Pa", "nbr_timeout_us",
-        "nbr_id", "nbr_weight", "vel_est_bw_rad_s", "vel_est_zeta"]
+        "nbr_id", "nbr_weight", "vel_est_bw_rad_s", "vel_est_zeta",
+        "role", "ref_kind", "ref_p0", "ref_p1", "ref_p2", "ref_p3"]
 INDEXED = {"nbr_id", "nbr_weight"}
 NODE = {"heartbeat_period_ms": 64, "sup_timeout_ms": 65, "sensor_timeout_ms": 66, "lockstep_wait_ms": 67,
         "on_neighbour_loss": 68, "nv_status": 96}

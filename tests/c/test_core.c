@@ -69,6 +69,9 @@ static void test_param_table(void)
         {MEHAS_PARAM_SQRT_MARGIN_PA, 1, 1e9, 1e4},  {MEHAS_PARAM_NBR_TIMEOUT_US, 0, 1e7, 50000},
         {MEHAS_PARAM_NBR_ID, 0, 255, 255},          {MEHAS_PARAM_NBR_WEIGHT, 0, 1e4, 0},
         {MEHAS_PARAM_VEL_EST_BW_RAD_S, 0, 1e5, 0},  {MEHAS_PARAM_VEL_EST_ZETA, 0.1, 4, 1},
+        {MEHAS_PARAM_ROLE, 0, 2, 0},                {MEHAS_PARAM_REF_KIND, 0, 2, 0},
+        {MEHAS_PARAM_REF_P0, -100, 100, 0},         {MEHAS_PARAM_REF_P1, 0, 1e5, 0},
+        {MEHAS_PARAM_REF_P2, -100, 100, 0},         {MEHAS_PARAM_REF_P3, 0, 1e5, 0},
     };
     size_t i;
     CHECK(sizeof expect / sizeof expect[0] == (size_t)MEHAS_PARAM_COUNT);
@@ -596,6 +599,127 @@ static void test_stale(void)
     }
 }
 
+/* ---- leader and followers (docs/core.md "Leader and followers") ------------------------------ */
+static int set_role(unsigned which, const mehas_core_vt_t *vt, const cfg_t *c, unsigned role, unsigned kind,
+                    const double rp[4])
+{
+    mehas_params_t p;
+    unsigned k;
+    int rc = cfg_params(c, &p);
+    rc |= mehas_params_set(&p, MEHAS_PARAM_ROLE, 0, mtest_f32(role));
+    rc |= mehas_params_set(&p, MEHAS_PARAM_REF_KIND, 0, mtest_f32(kind));
+    for (k = 0; k < 4; k++) rc |= mehas_params_set(&p, (mehas_param_id_t)(MEHAS_PARAM_REF_P0 + k), 0, mtest_f32(rp[k]));
+    if (rc != 0) return -101;
+    if (vt->init(ctl_mem[which]) != MEHAS_OK) return -102;
+    rc = vt->configure(ctl_mem[which], &p);
+    return rc != MEHAS_OK ? rc : vt->reset(ctl_mem[which]);
+}
+
+/* Configure's rules; the role term against its definition in double (naive linearization, so v is
+ * formed at t_k with unextrapolated neighbours: v_role - v_consensus = -Kp zref + r''' for the
+ * leader, -Kp zbar for a follower); the fixed build against the float build over 20000 steps of
+ * both roles (the same 1e-5 V bound as test_multistep). */
+static void test_roles(void)
+{
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    static const double sine[4] = {0.02, 0.5, 0.003, 0.0}, none[4] = {0, 0, 0, 0};
+    const double A = 0.02, w = 3.14159265358979, off = 0.003;
+    cfg_t c, lone;
+    int b, k;
+    unsigned role;
+    cfg_paper(&c);
+    lone = c;
+    lone.n_nbrs = 0;
+    for (b = 0; b < 2; b++) {
+        CHECK(set_role(0, vts[b], &c, 1u, 1u, sine) == MEHAS_ERR_CONFIG);    /* a leader with a neighbour */
+        CHECK(set_role(0, vts[b], &lone, 2u, 0u, none) == MEHAS_ERR_CONFIG); /* a follower without */
+        CHECK(set_role(0, vts[b], &c, 2u, 1u, sine) == MEHAS_ERR_CONFIG);    /* a reference on a follower */
+        CHECK(set_role(0, vts[b], &lone, 1u, 1u, none) == MEHAS_ERR_CONFIG); /* f = 0: not realizable */
+        CHECK(set_role(0, vts[b], &lone, 1u, 1u, sine) == MEHAS_OK);
+        CHECK(set_role(0, vts[b], &c, 2u, 0u, none) == MEHAS_OK);
+    }
+    for (role = 1; role <= 2; role++) {
+        cfg_t cc = role == 1 ? lone : c;
+        double worst_def[2] = {0, 0}, worst_du = 0;
+        cc.lin = 1; /* naive for the definition check */
+        for (b = 0; b < 2; b++) {
+            for (k = 0; k < 2000; k++) {
+                const double t = k * 1e-4;
+                mehas_sensors_t s;
+                mehas_state_msg_t m, st;
+                mehas_output_t o1, o0;
+                double expect, zr[3];
+                m.tick = (uint32_t)k;
+                m.node_id = 2;
+                m.z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
+                m.z2_m_s_q24 = toq(-0.03 * sin(3 * t), MEHAS_Q_X2);
+                m.z3_m_s2_q16 = toq(-0.09 * cos(3 * t), MEHAS_Q_Z3);
+                m.s_m_s3_q8 = 0;
+                s.x1_m_q24 = toq(0.02 * sin(2 * t), MEHAS_Q_X1);
+                s.x2_m_s_q24 = toq(0.04 * cos(2 * t), MEHAS_Q_X2);
+                s.x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+                /* the role node in ctl_mem[0], the same node in role 0 in ctl_mem[1] */
+                if (k == 0) {
+                    CHECK(set_role(0, vts[b], &cc, role, role == 1 ? 1u : 0u, role == 1 ? sine : none) == MEHAS_OK);
+                    CHECK(set_role(1, vts[b], &cc, 0u, 0u, none) == MEHAS_OK);
+                }
+                if (role == 2) {
+                    CHECK(vts[b]->nbr_update(ctl_mem[0], &m) == MEHAS_OK);
+                    CHECK(vts[b]->nbr_update(ctl_mem[1], &m) == MEHAS_OK);
+                }
+                CHECK(vts[b]->step(ctl_mem[0], (uint32_t)k, &s, &o1, &st) == MEHAS_OK);
+                CHECK(vts[b]->step(ctl_mem[1], (uint32_t)k, &s, &o0, &st) == MEHAS_OK);
+                if (role == 1) {
+                    zr[0] = fr(off) + fr(A) * sin(w * t);
+                    zr[1] = fr(A) * w * cos(w * t);
+                    zr[2] = -fr(A) * w * w * sin(w * t);
+                    expect = -(c.kp[0] * zr[0] + c.kp[1] * zr[1] + c.kp[2] * zr[2]) - fr(A) * w * w * w * cos(w * t);
+                } else {
+                    expect = -(c.kp[0] * unq(m.z1_m_q24, MEHAS_Q_X1) + c.kp[1] * unq(m.z2_m_s_q24, MEHAS_Q_X2) +
+                               c.kp[2] * unq(m.z3_m_s2_q16, MEHAS_Q_Z3));
+                }
+                {
+                    const double got = unq(o1.v_m_s3_q8, MEHAS_Q_S) - unq(o0.v_m_s3_q8, MEHAS_Q_S);
+                    if (fabs(got - expect) > worst_def[b]) worst_def[b] = fabs(got - expect);
+                }
+            }
+        }
+        printf("test_core: role %u: worst |(v_role - v_consensus) - definition| float %.3g, fixed %.3g m/s^3\n", role,
+               worst_def[0], worst_def[1]);
+        /* 2 LSB of Q8 from the two outputs' rounding, plus the gains' relative rounding (float32) */
+        CHECK(worst_def[0] <= 2.0 / 256 + 1e-6 * 60);
+        CHECK(worst_def[1] <= 2.0 / 256 + 1e-6 * 60);
+        /* fixed against float, predictive linearization, 20000 steps */
+        cc.lin = 0;
+        for (b = 0; b < 2; b++)
+            CHECK(set_role((unsigned)b, vts[b], &cc, role, role == 1 ? 1u : 0u, role == 1 ? sine : none) == MEHAS_OK);
+        for (k = 0; k < 20000; k++) {
+            const double t = k * 1e-4;
+            mehas_sensors_t s;
+            mehas_state_msg_t m, st;
+            double u[2];
+            m.tick = (uint32_t)(k > 0 ? k - 1 : 0);
+            m.node_id = 2;
+            m.z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
+            m.z2_m_s_q24 = toq(-0.03 * sin(3 * t), MEHAS_Q_X2);
+            m.z3_m_s2_q16 = toq(-0.09 * cos(3 * t), MEHAS_Q_Z3);
+            m.s_m_s3_q8 = toq(5 * sin(2 * t), MEHAS_Q_S);
+            s.x1_m_q24 = toq(0.02 * sin(2 * t), MEHAS_Q_X1);
+            s.x2_m_s_q24 = toq(0.04 * cos(2 * t) + 0.001 * t, MEHAS_Q_X2);
+            s.x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+            for (b = 0; b < 2; b++) {
+                mehas_output_t o;
+                if (role == 2 && k > 0) CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
+                CHECK(vts[b]->step(ctl_mem[b], (uint32_t)k, &s, &o, &st) == MEHAS_OK);
+                u[b] = unq(o.u_V_q24, MEHAS_Q_U);
+            }
+            if (fabs(u[0] - u[1]) > worst_du) worst_du = fabs(u[0] - u[1]);
+        }
+        printf("test_core: role %u, 20000 steps: worst |u_fixed - u_float| %.3g V\n", role, worst_du);
+        CHECK(worst_du <= 1e-5);
+    }
+}
+
 int main(void)
 {
     CHECK(strcmp(mehas_core_float.name, "float") == 0);
@@ -608,5 +732,6 @@ int main(void)
     test_vel_est_in_loop();
     test_extremes();
     test_stale();
+    test_roles();
     return MTEST_SUMMARY("test_core");
 }
