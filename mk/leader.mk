@@ -26,3 +26,15 @@ test-traj-cross: $(BUILD)/arm/traj/m0plus_traj.o $(BUILD)/arm/traj/m4f_traj.o ##
 	done
 	@echo "test-traj-cross: 2 passed, 0 failed (no floating-point code in mehas_traj.o, M0+ and M4F)"
 test-cross: test-traj-cross
+
+# role 0 against a core with the role hooks compiled out (MEHAS_CTL_ROLES=0): bit for bit
+$(eval $(call core_bundle,noroles,float_noroles,-DMEHAS_CTL_ROLES=0,))
+$(eval $(call core_bundle,noroles,fixed_noroles,-DMEHAS_NUMERIC_FIXED -DMEHAS_CTL_ROLES=0,))
+$(BIN)/test_roles_off: tests/c/test_roles_off.c $(CORES_REL) $(OBJ)/noroles/core_float_noroles.o $(OBJ)/noroles/core_fixed_noroles.o tests/c/mtest.h
+	@mkdir -p $(BIN)
+	$(CC) $(WARN) $(OPT) $(INC) tests/c/test_roles_off.c $(HOST_SRC) $(CORES_REL) \
+	  $(OBJ)/noroles/core_float_noroles.o $(OBJ)/noroles/core_fixed_noroles.o -lm -o $@
+.PHONY: test-roles-off
+test-roles-off: $(BIN)/test_roles_off ## role 0 steps bit for bit as the core without the leader/follower hooks
+	$(BIN)/test_roles_off
+test-c: test-roles-off

@@ -161,6 +161,12 @@ static const mehas_sensors_t *vel_est_input(mehas_ctl_t *c, const mehas_sensors_
  * Either is today's v plus the term role_term() returns: -Kp zref + r''' or -Kp zbar. */
 enum { ROLE_CONSENSUS = 0, ROLE_LEADER = 1, ROLE_FOLLOWER = 2 };
 
+/* 0: the role hooks compiled out, for tests/c/test_roles_off.c, which checks that role 0 steps
+ * bit for bit as a core without them does. */
+#ifndef MEHAS_CTL_ROLES
+#define MEHAS_CTL_ROLES 1
+#endif
+
 static uint32_t ext_param(const mehas_params_t *p, mehas_param_id_t id)
 {
     return p->ext_f32[(uint32_t)id - (uint32_t)MEHAS_PARAM_EXT_FIRST];
@@ -347,7 +353,7 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     c.m1 = mh_gain_add(c.n1, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th1)));
     c.m2 = mh_gain_add(c.n2, mh_gain_neg(mh_gain_mul(c.ckv2_l, c.th2)));
     c.m3 = mh_gain_add(c.n3, mh_gain_mul(c.ckv2_l, c.th3));
-    if (role_configure(&c, p, period) != MEHAS_OK) {
+    if (MEHAS_CTL_ROLES && role_configure(&c, p, period) != MEHAS_OK) {
         return MEHAS_ERR_CONFIG;
     }
     c.configured = 1u;
@@ -730,7 +736,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         if (c->observer == OBS_LOCAL) {
             comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
         }
-        if (c->role != (uint8_t)ROLE_CONSENSUS) {
+        if (MEHAS_CTL_ROLES && c->role != (uint8_t)ROLE_CONSENSUS) {
             comp = mh_add(comp, role_term(c, tick, 0u, &pt, &cs));
         }
         v = v_of(c, &pt, cs.v_cons, comp);
@@ -742,7 +748,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
         const mehas_num_t dterm = (c->observer == OBS_LOCAL) ? mh_gmul(c->kdl, dhat, Q_Z3, Q_V) : comp;
-        const int led = c->role != (uint8_t)ROLE_CONSENSUS; /* leader/follower: role_term() at t_k and T/2 */
+        const int led = MEHAS_CTL_ROLES && c->role != (uint8_t)ROLE_CONSENSUS; /* leader/follower: role_term() at t_k and T/2 */
         const mehas_num_t flow =
             predict_flow(c, &pt, cs.v_cons, led ? mh_add(dterm, role_term(c, tick, 0u, &pt, &cs)) : dterm, &flags);
         const mehas_num_t role_mid = led ? role_term(c, tick, 1u, &pt, &cs) : mh_zero();
