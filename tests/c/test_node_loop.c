@@ -501,7 +501,11 @@ static void test_power_cuts(const mehas_core_vt_t *core)
         const float v = 601.0f + (float)t;
         int32_t cut;
         rng = rng * 1103515245u + 12345u;
-        cut = (int32_t)((rng >> 8) % (MEHAS_PORT_NV_SLOT_BYTES + 300u)); /* erase 512 + record bytes */
+        /* erase 512 + the record's bytes (header, every core and node value, CRC: mehas_node_loop.c)
+         * + 20, so that cuts fall before and after the commit point */
+        cut = (int32_t)((rng >> 8) % (MEHAS_PORT_NV_SLOT_BYTES + 4u * (4u + (uint32_t)MEHAS_PARAM_COUNT +
+                                                                       2u * MEHAS_MAX_NEIGHBOURS +
+                                                                       ((uint32_t)MEHAS_NPARAM_END - (uint32_t)MEHAS_NPARAM_HEARTBEAT_PERIOD_MS)) + 20u));
         new_v = mtest_f32(v);
         /* the new set changes two parameters: a mix would show */
         {
