@@ -296,7 +296,7 @@ static double laplacian_lambda2(size_t n, double adj[SCN_MAX_NODES][SCN_MAX_NODE
 
 /* ------------------------------------------------------------------ sections */
 
-static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", NULL};
+static const char *const k_root[] = {"plant", "load", "topology", "control", "initial", "run", "sensors", "safety", "bus", NULL};
 static const char *const k_plant[] = {"theta", "supply_pressure_Pa", "return_pressure_Pa", "piston_area_m2",
                                       "valve_limit_V", "end_stops_m", "substeps", "valve_dac_bits",
                                       "spool_time_constant_s", "relief_pressure_Pa", NULL};
@@ -836,6 +836,87 @@ static int load_sensors(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
     return 0;
 }
 
+/* [bus] (optional; SIL): kind, bitrates, per-link delay, jitter, loss, Gilbert-Elliott bursts. */
+static const char *const k_bus[] = {"kind", "bitrate_bps", "data_bitrate_bps", "delay_s", "jitter_s", "loss",
+                                    "burst_enter", "burst_exit", "burst_loss", "seed", NULL};
+
+static int bus_probability(scn_ctx_t *c, const tl_value_t *t, const char *key, double def, double *out)
+{
+    if (opt_number(c, t, "bus", key, def, out, NULL) != 0) return -1;
+    if (!(*out >= 0.0 && *out <= 1.0)) return scn_fail(c, "bus", key, "a probability: must be in [0, 1], got %g", *out);
+    return 0;
+}
+
+static int load_bus(scn_ctx_t *c, const tl_value_t *t, scenario_t *s)
+{
+    static const char *const B = "bus";
+    static const char *const kinds[] = {"ideal", "classic", "fd"};
+    const size_t n = s->n_nodes;
+    const tl_value_t *v;
+    size_t kind = 0, i, j;
+    double seed;
+    scn_bus_t *b = &s->bus;
+    memset(b, 0, sizeof *b);
+    b->kind = SCN_BUS_ABSENT;
+    b->bitrate_bps = 1e6;
+    b->data_bitrate_bps = 5e6;
+    b->burst_loss = 1.0;
+    b->seed = 1u;
+    if (t == NULL) return 0;
+    if (check_keys(c, t, B, k_bus) != 0) return -1;
+    if (opt_choice(c, t, B, "kind", kinds, 3, 0, &kind) != 0) return -1;
+    b->kind = kind == 0 ? SCN_BUS_IDEAL : kind == 1 ? SCN_BUS_CLASSIC : SCN_BUS_FD;
+    if (b->kind == SCN_BUS_IDEAL && tl_get(t, "bitrate_bps") != NULL)
+        return scn_fail(c, B, "bitrate_bps", "kind \"ideal\" (the default) has no bitrate: set kind = \"classic\" or \"fd\"");
+    if (b->kind != SCN_BUS_FD && tl_get(t, "data_bitrate_bps") != NULL)
+        return scn_fail(c, B, "data_bitrate_bps", "only with kind = \"fd\"");
+    if (opt_number(c, t, B, "bitrate_bps", 1e6, &b->bitrate_bps, NULL) != 0) return -1;
+    if (!(b->bitrate_bps >= 1e4 && b->bitrate_bps <= 1e6))
+        return scn_fail(c, B, "bitrate_bps", "must be in [1e4, 1e6] bit/s (ISO 11898 nominal rates), got %g", b->bitrate_bps);
+    if (opt_number(c, t, B, "data_bitrate_bps", 5e6, &b->data_bitrate_bps, NULL) != 0) return -1;
+    if (!(b->data_bitrate_bps >= b->bitrate_bps && b->data_bitrate_bps <= 1e7))
+        return scn_fail(c, B, "data_bitrate_bps", "must be in [bitrate_bps = %g, 1e7] bit/s, got %g", b->bitrate_bps,
+                        b->data_bitrate_bps);
+    v = tl_get(t, "delay_s");
+    if (v != NULL && v->type == TL_ARRAY) {
+        /* per link: an N x N matrix, row i = what node i receives, [i][j] the link j -> i */
+        if (v->n_items != n)
+            return scn_fail(c, B, "delay_s", "wrong number of rows: expected %zu (one per node), got %zu", n, v->n_items);
+        for (i = 0; i < n; i++) {
+            if (read_row(c, B, "delay_s", "delay_s", &v->items[i], i, n, "one per node", b->delay_s[i]) != 0) return -1;
+            for (j = 0; j < n; j++) {
+                if (!(b->delay_s[i][j] >= 0.0 && b->delay_s[i][j] <= 10.0))
+                    return scn_fail(c, B, "delay_s", "delay_s[%zu][%zu]: must be in [0, 10] s, got %g", i, j, b->delay_s[i][j]);
+                if (i == j && b->delay_s[i][j] != 0.0)
+                    return scn_fail(c, B, "delay_s", "delay_s[%zu][%zu]: the diagonal (a node to itself) must be 0, got %g", i, j,
+                                    b->delay_s[i][j]);
+            }
+        }
+    } else if (v != NULL) {
+        double d;
+        if (read_number(c, B, "delay_s", "", v, &d) != 0) return -1;
+        if (!(d >= 0.0 && d <= 10.0)) return scn_fail(c, B, "delay_s", "must be in [0, 10] s, got %g", d);
+        for (i = 0; i < n; i++)
+            for (j = 0; j < n; j++) b->delay_s[i][j] = i == j ? 0.0 : d;
+    }
+    if (opt_number(c, t, B, "jitter_s", 0.0, &b->jitter_s, NULL) != 0) return -1;
+    if (!(b->jitter_s >= 0.0 && b->jitter_s <= 10.0)) return scn_fail(c, B, "jitter_s", "must be in [0, 10] s, got %g", b->jitter_s);
+    if (bus_probability(c, t, "loss", 0.0, &b->loss) != 0) return -1;
+    if (bus_probability(c, t, "burst_enter", 0.0, &b->burst_enter) != 0) return -1;
+    if (bus_probability(c, t, "burst_exit", 1.0, &b->burst_exit) != 0) return -1;
+    if (bus_probability(c, t, "burst_loss", 1.0, &b->burst_loss) != 0) return -1;
+    if (b->burst_enter > 0.0 && !(b->burst_exit > 0.0))
+        return scn_fail(c, B, "burst_exit", "must be > 0 when burst_enter > 0 (a burst would never end)");
+    if (b->burst_enter == 0.0 && (tl_get(t, "burst_exit") != NULL || tl_get(t, "burst_loss") != NULL))
+        return scn_fail(c, B, tl_get(t, "burst_exit") != NULL ? "burst_exit" : "burst_loss",
+                        "needs burst_enter > 0 (the Gilbert-Elliott bad state is never entered)");
+    if (opt_number(c, t, B, "seed", 1.0, &seed, NULL) != 0) return -1;
+    if (seed < 0.0 || seed > 4294967295.0 || seed != floor(seed))
+        return scn_fail(c, B, "seed", "must be an integer 0..4294967295, got %g", seed);
+    b->seed = (unsigned long)seed;
+    return 0;
+}
+
 static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenario_t *out)
 {
     char terr[256];
@@ -881,6 +962,7 @@ static int scenario_from_text(scn_ctx_t *c, const char *text, size_t len, scenar
     if (load_run(c, sec[5], out) != 0) goto done;
     if (load_sensors(c, sec[6], out) != 0) goto done;
     if (load_safety(c, sec[7], out) != 0) goto done;
+    if (load_bus(c, tl_get(root, "bus"), out) != 0) goto done;
     rc = 0;
 done:
     tl_free(root);

@@ -17,6 +17,22 @@ typedef enum { SCN_LIN_PREDICTIVE = 0, SCN_LIN_NAIVE = 1 } scn_linearization_t;
 /* [safety] on_neighbour_loss: the node's policy (MEHAS_NBR_LOSS_*, firmware/app/mehas_node.h). */
 typedef enum { SCN_NBR_LOSS_FAULT = 0, SCN_NBR_LOSS_CONTINUE = 1 } scn_nbr_loss_t;
 
+/* [bus] (optional; SIL): the field bus between the nodes (sim/bus, docs/bus.md). Absent: the
+ * ideal delivery (every state message at the next period, neighbour_delay_periods). */
+typedef enum { SCN_BUS_ABSENT = 0, SCN_BUS_IDEAL = 1, SCN_BUS_CLASSIC = 2, SCN_BUS_FD = 3 } scn_bus_kind_t;
+
+typedef struct {
+    scn_bus_kind_t kind;                  /* default SCN_BUS_ABSENT (no [bus] table) */
+    double bitrate_bps;                   /* classic, FD arbitration: default 1e6 */
+    double data_bitrate_bps;              /* FD data phase: default 5e6 */
+    double delay_s[EHA_MAX_NODES][EHA_MAX_NODES]; /* [i][j]: the link j -> i (what i receives from j) */
+    double jitter_s;                      /* uniform 0..jitter_s added per frame and link */
+    double loss;                          /* independent loss probability per frame and link */
+    double burst_enter, burst_exit;       /* Gilbert-Elliott per link: good -> bad, bad -> good per frame */
+    double burst_loss;                    /* loss probability in the bad state, default 1 */
+    unsigned long seed;                   /* the bus's PRNG seed, default 1 */
+} scn_bus_t;
+
 typedef struct {
     size_t n_nodes;                       /* from [initial] x (rows) == adjacency size */
 
@@ -75,6 +91,9 @@ typedef struct {
 
     /* [safety] */
     scn_nbr_loss_t on_neighbour_loss;     /* default "fault" */
+
+    /* [bus] */
+    scn_bus_t bus;
 } scenario_t;
 
 /* Loads and validates `path`. On error returns -1 and writes exactly one line (no newline) to

@@ -36,7 +36,7 @@ unsigned canbus_fd_bits(unsigned payload_bytes, int ext_id, int worst, unsigned 
 double canbus_frame_time_s(const canbus_cfg_t *c, unsigned payload_bytes, int ext_id, int worst);
 
 /* ---- arbitration and queueing in virtual time ------------------------------------------- */
-#define CANBUS_MAX_NODES 64u
+#define CANBUS_MAX_NODES 65u /* queue 0: the supervisor; 1..64: the nodes */
 #define CANBUS_QUEUE_LEN 32u
 
 typedef struct {
@@ -73,8 +73,6 @@ int canbus_sim_submit(canbus_sim_t *s, const canbus_msg_t *m);
  * whose transmission starts before t_until_s completes even past it (no preemption on CAN). */
 void canbus_sim_run(canbus_sim_t *s, double t_until_s, canbus_done_fn done, void *user);
 
-#endif
-
 /* ---- the bench's planned traffic -------------------------------------------------------- */
 typedef enum { CANBUS_CLASS_STATE = 0, CANBUS_CLASS_STATE_S = 1, CANBUS_CLASS_STATUS = 2, CANBUS_CLASS_SUP_HB = 3,
                CANBUS_CLASSES = 4 } canbus_class_t;
@@ -99,3 +97,5 @@ typedef struct {
  * broadcasting at the same instant: the worst phasing, which a common START gives) and reports
  * load and per-class latency (queued to end of frame; percentiles at 1 us resolution). */
 void canbus_plan(const canbus_cfg_t *c, const canbus_traffic_t *t, double duration_s, canbus_report_t *r);
+
+#endif

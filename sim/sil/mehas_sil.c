@@ -29,6 +29,8 @@ static const char *const usage =
     "  --every N     write every N-th period only (default 1)\n"
     "  --digits D    significant digits per CSV value, 6..17 (default 10; 17 round-trips every double exactly)\n"
     "  --quiet       no summary line on stderr\n"
+    "  --bus-report FILE.json  with a [bus] table: write the bus's figures (load, latency percentiles,\n"
+    "                losses; docs/bus.md) to FILE.json ('-' for stdout)\n"
     "  --print-params  print each node's core parameter set (parameter-file format, docs/node.md) and exit\n"
     "  --check       validate only: the loader, then every node's parameter set through both core builds'\n"
     "                parameter path and configure; exit 0 (valid) or 2 with one line naming the key\n"
@@ -79,7 +81,8 @@ static int bad_input(const char *msg)
 
 int main(int argc, char **argv)
 {
-    const char *scn_path = NULL, *out_path = "sil.csv", *numeric = "float";
+    const char *scn_path = NULL, *out_path = "sil.csv", *numeric = "float", *bus_report_path = NULL;
+    static busnet_report_t bus_rep;
     double duration_override = -1.0;
     unsigned every = 1;
     int digits = 10;
@@ -123,6 +126,8 @@ int main(int argc, char **argv)
                 return bad_input("--digits: must be an integer from 6 to 17");
             }
             digits = (int)v;
+        } else if (strcmp(s, "--bus-report") == 0 && a + 1 < argc) {
+            bus_report_path = argv[++a];
         } else if (strcmp(s, "--quiet") == 0) {
             quiet = 1;
         } else if (strcmp(s, "--print-params") == 0) {
@@ -167,6 +172,10 @@ int main(int argc, char **argv)
     }
     if (duration_override > 0.0) {
         scn.duration_s = duration_override;
+    }
+    if (bus_report_path != NULL && scn.bus.kind == SCN_BUS_ABSENT) {
+        snprintf(err, sizeof err, "--bus-report: %s has no [bus] table (the ideal delivery has no bus to report on)", scn_path);
+        return bad_input(err);
     }
     if ((json || have_P) && !check) {
         return bad_input("--json and --P go with --check");
@@ -230,7 +239,7 @@ int main(int argc, char **argv)
     }
     periods = (uint64_t)llround(scn.duration_s * scn.rate_hz);
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    if (sil_run(&scn, core, periods, csv_row, &csv, err, sizeof err) != 0 || csv.io_error ||
+    if (sil_run_bus(&scn, core, periods, csv_row, &csv, &bus_rep, err, sizeof err) != 0 || csv.io_error ||
         (csv.f != stdout && fclose(csv.f) != 0)) {
         if (csv.f != stdout && tmp_path[0] != '\0') {
             remove(tmp_path);
@@ -252,6 +261,31 @@ int main(int argc, char **argv)
         fprintf(stderr, "mehas-sil: %zu nodes, %llu periods (%.3f s simulated) with the %s core in %.3f s wall (%.1fx real time) -> %s\n",
                 scn.n_nodes, (unsigned long long)periods, (double)periods / scn.rate_hz, core->name, wall,
                 wall > 0 ? ((double)periods / scn.rate_hz) / wall : 0.0, out_path);
+    }
+    if (scn.bus.kind != SCN_BUS_ABSENT) {
+        static const char *const kinds[] = {"none", "ideal", "classic", "fd"};
+        const char *kind = kinds[scn.bus.kind];
+        if (!quiet) {
+            char line[640];
+            busnet_report_line(line, sizeof line, &bus_rep, kind);
+            fprintf(stderr, "mehas-sil: %s\n", line);
+        }
+        if (bus_report_path != NULL) {
+            FILE *bf = strcmp(bus_report_path, "-") == 0 ? stdout : fopen(bus_report_path, "w");
+            if (bf == NULL) {
+                fprintf(stderr, "mehas-sil: --bus-report %s: cannot create: %s\n", bus_report_path, strerror(errno));
+                return 1;
+            }
+            busnet_report_json(bf, &bus_rep, kind, scn.bus.bitrate_bps, scn.bus.data_bitrate_bps);
+            if ((bf != stdout && fclose(bf) != 0) || (bf == stdout && fflush(stdout) != 0)) {
+                fprintf(stderr, "mehas-sil: --bus-report %s: write failed\n", bus_report_path);
+                return 1;
+            }
+        }
+        if (bus_rep.out_of_memory) {
+            fprintf(stderr, "mehas-sil: the bus's figures are incomplete (out of memory)\n");
+            return 1;
+        }
     }
     return 0;
 }

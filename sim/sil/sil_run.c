@@ -31,8 +31,66 @@ typedef struct {
     int valid;
 } pending_t;
 
+/* ---- the [bus] delivery (sim/bus/bus_net.h) ------------------------------------------------ */
+typedef char sil_state_msg_fits_the_bus[sizeof(mehas_state_msg_t) <= BUSNET_PAYLOAD_MAX ? 1 : -1];
+
+typedef struct {
+    const mehas_core_vt_t *core;
+    unsigned char *ctl;
+} bus_deliver_ctx_t;
+
+static void bus_deliver(void *user, size_t receiver, size_t sender, const void *payload)
+{
+    const bus_deliver_ctx_t *d = (const bus_deliver_ctx_t *)user;
+    mehas_state_msg_t msg;
+    (void)sender;
+    memcpy(&msg, payload, sizeof msg);
+    (void)d->core->nbr_update(d->ctl + receiver * d->core->ctl_size, &msg);
+}
+
+/* The bus for the scenario's [bus] table; NULL without one (or out of memory: *oom set). */
+static busnet_t *bus_create(const scenario_t *scn, int *oom)
+{
+    static busnet_cfg_t cfg; /* large (per-link tables): not on the stack */
+    size_t i, j;
+    busnet_t *b;
+    *oom = 0;
+    if (scn->bus.kind == SCN_BUS_ABSENT) return NULL;
+    memset(&cfg, 0, sizeof cfg);
+    cfg.kind = scn->bus.kind == SCN_BUS_IDEAL ? BUSNET_IDEAL : scn->bus.kind == SCN_BUS_FD ? BUSNET_FD : BUSNET_CLASSIC;
+    cfg.nominal_bps = scn->bus.bitrate_bps;
+    cfg.data_bps = scn->bus.data_bitrate_bps;
+    cfg.n_nodes = scn->n_nodes;
+    cfg.period_s = 1.0 / scn->rate_hz;
+    cfg.min_delay_periods = scn->neighbour_delay_periods;
+    cfg.frames_per_msg = scn->observer == SCN_OBSERVER_PAPER ? 2u : 1u; /* STATE_S + STATE (docs/protocol.md) */
+    cfg.heartbeat_hz = 10.0;      /* each node's STATUS (docs/protocol.md) */
+    cfg.sup_heartbeat_hz = 20.0;  /* the supervisor's heartbeat */
+    for (i = 0; i < scn->n_nodes; i++) {
+        for (j = 0; j < scn->n_nodes; j++) {
+            cfg.delay_s[i][j] = scn->bus.delay_s[i][j];
+            cfg.link[i][j] = (uint8_t)(i != j && scn->adjacency[i][j] > 0.0);
+        }
+    }
+    cfg.jitter_s = scn->bus.jitter_s;
+    cfg.loss = scn->bus.loss;
+    cfg.burst_enter = scn->bus.burst_enter;
+    cfg.burst_exit = scn->bus.burst_exit;
+    cfg.burst_loss = scn->bus.burst_loss;
+    cfg.seed = (uint64_t)scn->bus.seed;
+    b = busnet_create(&cfg);
+    if (b == NULL) *oom = 1;
+    return b;
+}
+
 int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_periods, sil_row_fn row_fn, void *user,
             char *err, size_t err_len)
+{
+    return sil_run_bus(scn, core, n_periods, row_fn, user, NULL, err, err_len);
+}
+
+int sil_run_bus(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_periods, sil_row_fn row_fn,
+                void *user, busnet_report_t *bus_report, char *err, size_t err_len)
 {
     const size_t n = scn->n_nodes;
     const unsigned delay = scn->neighbour_delay_periods;
@@ -48,6 +106,9 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     size_t i, j;
     uint64_t k;
     int result = -1;
+    busnet_t *bus = NULL;
+    bus_deliver_ctx_t bus_ctx;
+    int bus_oom = 0;
 
     if (n_periods == 0) {
         n_periods = (uint64_t)llround(scn->duration_s * scn->rate_hz);
@@ -55,7 +116,11 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     plant = calloc(1, sizeof *plant);
     ctl = calloc(n, core->ctl_size);
     pend = calloc(ring * n, sizeof *pend);
-    if (plant == NULL || ctl == NULL || pend == NULL) {
+    bus = bus_create(scn, &bus_oom);
+    bus_ctx.core = core;
+    bus_ctx.ctl = ctl;
+    if (bus_report != NULL) memset(bus_report, 0, sizeof *bus_report);
+    if (plant == NULL || ctl == NULL || pend == NULL || bus_oom) {
         snprintf(err, err_len, "out of memory");
         goto done;
     }
@@ -97,8 +162,10 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     for (k = 0; k < n_periods; k++) {
         const uint32_t tick = (uint32_t)k;
         sil_row_t row;
-        /* deliver what was broadcast `delay` periods ago */
-        if (k >= delay) {
+        /* deliver what was broadcast `delay` periods ago, or what the bus delivers now */
+        if (bus != NULL) {
+            busnet_period(bus, k, bus_deliver, &bus_ctx);
+        } else if (k >= delay) {
             pending_t *slot = &pend[(size_t)((k - delay) % ring) * n];
             for (j = 0; j < n; j++) {
                 if (!slot[j].valid) {
@@ -137,6 +204,10 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
             mehas_state_msg_quantize(&msg); /* exactly what the field bus carries */
             slot->msg = msg;
             slot->valid = out.broadcast_due != 0u;
+            if (bus != NULL && out.broadcast_due != 0u) {
+                /* queued when the node has its output: compute_latency_us into the period */
+                busnet_send(bus, i, k, (double)k * T + lat_s[i], &msg, sizeof msg);
+            }
             {
                 mehas_valve_wire_t vw;
                 vw.u_V_q24 = out.u_V_q24;
@@ -162,6 +233,8 @@ int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_perio
     }
     result = 0;
 done:
+    if (bus != NULL && bus_report != NULL) busnet_report(bus, bus_report);
+    busnet_free(bus);
     free(plant);
     free(ctl);
     free(pend);

@@ -17,6 +17,7 @@
 #include "mehas_core_vt.h"
 #include "node_params.h" /* scenario_node_params: the parameter set of each node */
 #include "scenario.h"
+#include "bus_net.h"      /* the [bus] field bus between the nodes (sim/bus) */
 
 typedef struct {
     double t_s;
@@ -34,6 +35,15 @@ typedef int (*sil_row_fn)(void *user, const sil_row_t *row);
  * message in err (parameter or configuration rejected by the core). */
 int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_periods, sil_row_fn row_fn,
             void *user, char *err, size_t err_len);
+
+/* sil_run, and with the scenario's [bus] table (scn->bus.kind != SCN_BUS_ABSENT) the state
+ * messages cross the bus model (sim/bus/bus_net.h): each broadcast is queued at t_k +
+ * compute_latency_us, arbitrates, then takes its link's delay, jitter and loss, and reaches the
+ * receiver at the start of the first period at or after its arrival, and no earlier than
+ * neighbour_delay_periods after it was sent. bus_report (may be NULL) receives the bus's figures;
+ * without [bus] it is zeroed. */
+int sil_run_bus(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_periods, sil_row_fn row_fn,
+                void *user, busnet_report_t *bus_report, char *err, size_t err_len);
 
 /* Converts SI to the API's Q formats: rounds, saturates. */
 int32_t sil_q(double v, int q);
