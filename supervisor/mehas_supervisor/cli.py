@@ -13,6 +13,7 @@
     mehas report LOG [--json]
     mehas monitor --bus BUS
     mehas sim SCENARIO [--numeric float|fixed] [--log FILE]
+    mehas delay-sweep SCENARIO --delays 0,0.05,... [-o sweep.csv]   (SIL, docs/bus.md)
 """
 from __future__ import annotations
 
@@ -312,6 +313,7 @@ COMMANDS = {
     "report": lambda argv: __import__("mehas_supervisor.report", fromlist=["main"]).main(argv),
     "monitor": lambda argv: __import__("mehas_supervisor.monitor", fromlist=["main"]).main(argv),
     "sim": lambda argv: __import__("mehas_supervisor.sim", fromlist=["main"]).main(argv),
+    "delay-sweep": lambda argv: __import__("mehas_supervisor.delay_sweep", fromlist=["main"]).main(argv),
 }
 
 

@@ -370,6 +370,40 @@ def plot_runs(runs: Sequence[RunData], outdir: Path) -> list[Path]:
     return written
 
 
+def fig_delay_sweep(sweep_csv: Path, path: Path) -> Path:
+    """Steady sync error against the link delay (`mehas delay-sweep`), diverged runs marked, with
+    consensus_theory's margin as a vertical line (docs/bus.md, "Delays")."""
+    from .delay_sweep import read_csv
+    d = read_csv(sweep_csv)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ms = 1e3 * d["delay_s"]
+    ok = d["diverged"] == 0
+    ax.semilogy(ms, d["sync_error_m"], "-", color="0.6", lw=1)
+    ax.semilogy(ms[ok], d["sync_error_m"][ok], "o", color="tab:blue", label="stable")
+    ax.semilogy(ms[~ok], d["sync_error_m"][~ok], "x", color="tab:red", ms=8, label="diverged / not decaying")
+    th = d.get("theory_margin_s")
+    if th is not None and len(th) and np.isfinite(th[0]):
+        ax.axvline(1e3 * th[0], color="k", ls="--", lw=1, label=f"theory margin {1e3 * th[0]:.1f} ms")
+    ax.set_xlabel("link delay [ms]")
+    ax.set_ylabel(r"steady sync error max$_{ij}|x_{i1}-x_{j1}|$ [m]")
+    ax.set_title(f"sync error vs delay: {Path(sweep_csv).name}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _is_sweep_csv(p: str) -> bool:
+    if not p.endswith(".csv"):
+        return False
+    try:
+        with open(p, encoding="utf-8") as f:
+            head = f.readline().strip().split(",")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return "delay_s" in head and "sync_error_m" in head
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -377,13 +411,22 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _Parser(prog="mehas plot", description="The paper's figures (Figs 3-8) from mehas run logs.")
-    ap.add_argument("logs", nargs="+", metavar="LOG", help="run logs written by `mehas run`")
+    ap.add_argument("logs", nargs="+", metavar="LOG", help="run logs written by `mehas run`, or sweep CSVs written by `mehas delay-sweep`")
     ap.add_argument("-o", "--outdir", type=Path, default=None,
                     help="output directory (default: the first log's directory)")
     try:
         args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:
         return int(exc.code or 0)
+    if all(_is_sweep_csv(p) for p in args.logs):   # `mehas delay-sweep` output: sync error vs delay
+        outdir = args.outdir if args.outdir is not None else Path(args.logs[0]).resolve().parent
+        try:
+            for p in args.logs:
+                print(fig_delay_sweep(Path(p), outdir / (Path(p).stem + "_sync_vs_delay.png")))
+        except (OSError, ValueError) as exc:
+            print(f"mehas plot: {exc}", file=sys.stderr)
+            return 2
+        return 0
     runs = []
     for p in args.logs:
         try:

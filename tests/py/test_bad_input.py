@@ -78,6 +78,12 @@ def _drop_table(name: str):
     return make
 
 
+def _append(extra: str):
+    def make(path: Path) -> None:
+        path.write_text(VALID.read_text(encoding="utf-8") + extra, encoding="utf-8")
+    return make
+
+
 def _mkdir(path: Path) -> None:
     path.mkdir()
 
@@ -92,6 +98,13 @@ BAD_SCENARIOS = {
     "directory": _mkdir,
     "empty_file": lambda p: p.write_bytes(b""),
     "binary_file": lambda p: p.write_bytes(bytes([0x7F, 0x45, 0x4C, 0x46, 2, 1, 1, 0]) + bytes(range(256))),
+    # the [bus] table (docs/scenario.md)
+    "bus_unknown_key": _append('\n[bus]\nkind = "classic"\nlatency_s = 0.001\n'),
+    "bus_bad_kind": _append('\n[bus]\nkind = "can"\n'),
+    "bus_bad_loss": _append('\n[bus]\nkind = "classic"\nloss = 1.5\n'),
+    "bus_delay_rows": _append('\n[bus]\nkind = "classic"\ndelay_s = [[0.0, 0.001]]\n'),
+    "bus_endless_burst": _append('\n[bus]\nkind = "classic"\nburst_enter = 0.1\nburst_exit = 0.0\n'),
+    "bus_ideal_bitrate": _append('\n[bus]\nkind = "ideal"\nbitrate_bps = 5e5\n'),
 }
 
 
@@ -110,6 +123,8 @@ def scenario_readers(f: str, tmp: Path) -> dict[str, tuple[list[str], str]]:
         "mehas sim": (m + ["sim", f, "--log", str(tmp / "sim.lcmlog")], "mehas sim: "),
         "mehas run": (m + ["run", f, "--bus", "udp", "--log", str(tmp / "run.lcmlog")], "mehas run: "),
         "mehas bench up": (m + ["bench", "up", f, "--bus", "udp", "--dir", str(tmp / "bench")], "mehas bench up: "),
+        "mehas delay-sweep": (m + ["delay-sweep", f, "--delays", "0", "-o", str(tmp / "sweep.csv")],
+                              "mehas delay-sweep: "),
     }
 
 
@@ -147,7 +162,9 @@ def test_loader_messages_name_the_problem(bad_scenarios):
     """The authority's own messages say what is wrong (not only that something is)."""
     want = {"malformed_toml": "line", "unknown_key": "mass_kg", "out_of_range": "piston_area_m2",
             "wrong_type": "supply_pressure_Pa", "missing_table": "topology", "missing_file": "no such file",
-            "directory": "directory", "empty_file": "missing", "binary_file": "line"}
+            "directory": "directory", "empty_file": "missing", "binary_file": "line",
+            "bus_unknown_key": "bus.latency_s", "bus_bad_kind": "bus.kind", "bus_bad_loss": "bus.loss",
+            "bus_delay_rows": "bus.delay_s", "bus_endless_burst": "bus.burst_exit", "bus_ideal_bitrate": "bus.bitrate_bps"}
     for case, (_, msg) in bad_scenarios.items():
         problem = msg.removeprefix(f"{bad_scenarios[case][0]}: ")
         assert want[case].lower() in problem.lower(), f"{case}: {msg}"
