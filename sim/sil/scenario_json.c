@@ -182,6 +182,32 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
     fputs(",\n \"sensor_noise\": ", f);
     jvec(f, s->sensor_noise, 3);
     fprintf(f, ",\n \"sensor_seed\": %lu,\n", s->sensor_seed);
+    /* [bus] (null: absent, the ideal delivery) */
+    if (s->bus.kind == SCN_BUS_ABSENT) {
+        fputs(" \"bus\": null,\n", f);
+    } else {
+        static const char *const kinds[] = {"none", "ideal", "classic", "fd"};
+        fprintf(f, " \"bus\": {\"kind\": \"%s\", \"bitrate_bps\": ", kinds[s->bus.kind]);
+        jnum(f, s->bus.bitrate_bps);
+        fputs(", \"data_bitrate_bps\": ", f);
+        jnum(f, s->bus.data_bitrate_bps);
+        fputs(", \"delay_s\": [", f);
+        for (i = 0; i < n; i++) {
+            if (i) fputs(", ", f);
+            jvec(f, s->bus.delay_s[i], n);
+        }
+        fputs("], \"jitter_s\": ", f);
+        jnum(f, s->bus.jitter_s);
+        fputs(", \"loss\": ", f);
+        jnum(f, s->bus.loss);
+        fputs(", \"burst_enter\": ", f);
+        jnum(f, s->bus.burst_enter);
+        fputs(", \"burst_exit\": ", f);
+        jnum(f, s->bus.burst_exit);
+        fputs(", \"burst_loss\": ", f);
+        jnum(f, s->bus.burst_loss);
+        fprintf(f, ", \"seed\": %lu},\n", s->bus.seed);
+    }
     /* the field bus this plan needs: every node's state broadcast at the exchange rate (two
      * frames with the paper observer), 10 Hz node heartbeats, the supervisor's 20 Hz, worst-case
      * stuffing, on classic CAN at 1 Mbit/s and on CAN FD at 1/5 Mbit/s (sim/bus, docs/bus.md) */

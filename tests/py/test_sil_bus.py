@@ -163,3 +163,12 @@ def test_sweep_finds_the_destabilising_delay_near_the_theory(tmp_path):
     # the destabilising delay is in (lo, hi]; the theory's margin within a factor 1.25 of it
     assert lo / 1.25 <= margin <= hi * 1.25, (lo, hi, margin)
     assert not rows[0]["diverged"] and rows[-1]["diverged"]
+    # and `mehas plot` draws the curve from the sweep's CSV
+    from mehas_supervisor import plot
+    csv_path = tmp_path / "sweep.csv"
+    delay_sweep.write_csv(rows, csv_path)
+    back = delay_sweep.read_csv(csv_path)
+    assert list(back["diverged"]) == [r["diverged"] for r in rows]
+    assert plot.main([str(csv_path), "-o", str(tmp_path)]) == 0
+    png = tmp_path / "sweep_sync_vs_delay.png"
+    assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
