@@ -2,6 +2,7 @@
 /* mehas-sil - run a scenario in software-in-the-loop and write the truth as CSV.
  *
  *   mehas-sil SCENARIO.toml [--numeric float|fixed] [-o OUT.csv] [--duration-s S] [--every N] [--quiet]
+ *             [--bus-report FILE.json]   (with a [bus] table: the bus's figures, docs/bus.md)
  *
  * Exit codes: 0 ok, 1 run-time failure, 2 bad input (one line on stderr naming the key; no
  * output file is created, and an existing one is left untouched).

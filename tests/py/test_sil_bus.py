@@ -172,3 +172,11 @@ def test_sweep_finds_the_destabilising_delay_near_the_theory(tmp_path):
     assert plot.main([str(csv_path), "-o", str(tmp_path)]) == 0
     png = tmp_path / "sweep_sync_vs_delay.png"
     assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bus_report_needs_a_bus_table(tmp_path):
+    cp = subprocess.run([str(BIN / "mehas-sil"), str(RING4), "-o", str(tmp_path / "o.csv"), "--bus-report",
+                         str(tmp_path / "b.json")], capture_output=True, text=True, timeout=TIMEOUT_S * harness.time_scale())
+    lines = cp.stderr.strip().splitlines()
+    assert cp.returncode == 2 and len(lines) == 1 and "[bus]" in lines[0], cp.stderr
+    assert not (tmp_path / "o.csv").exists() and not (tmp_path / "b.json").exists()
