@@ -146,6 +146,32 @@ int main(void)
         busnet_free(b);
     }
 
+    /* jitter: delay 2 T plus uniform [0, 3 T): every message reaches the receiver 2..5 periods
+     * after it was sent, and the draws spread over that range */
+    {
+        busnet_cfg_t *c = base_cfg(BUSNET_IDEAL, 2);
+        uint64_t k, seen[8] = {0};
+        int inside = 1;
+        c->delay_s[1][0] = 2.0 * T_S;
+        c->jitter_s = 3.0 * T_S;
+        c->link[0][1] = 0u;
+        b = busnet_create(c);
+        for (k = 0; k < 2000u; k++) {
+            busnet_period(b, k, NULL, NULL);
+            if (k % 10u == 0u) busnet_send(b, 0, k, (double)k * T_S, &tag, sizeof tag);
+        }
+        busnet_period(b, 2000u, NULL, NULL);
+        busnet_report(b, &r);
+        for (i = 0; i < BUSNET_AGE_BINS; i++) {
+            if (r.age_hist[i] == 0u) continue;
+            if (i < 2u || i > 5u) inside = 0;
+            else seen[i] = r.age_hist[i];
+        }
+        CHECK(inside && r.link_delivered == 200u);
+        CHECK(seen[3] > 0u && seen[4] > 0u && seen[5] > 0u);
+        busnet_free(b);
+    }
+
     /* a link that is not in the graph carries nothing */
     {
         busnet_cfg_t *c = base_cfg(BUSNET_IDEAL, 3);
