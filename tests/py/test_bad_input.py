@@ -87,6 +87,12 @@ def _edit_file(name: str, old: str, new: str):
     return make
 
 
+def _append(extra: str):
+    def make(path: Path) -> None:
+        path.write_text(VALID.read_text(encoding="utf-8") + extra, encoding="utf-8")
+    return make
+
+
 def _mkdir(path: Path) -> None:
     path.mkdir()
 
@@ -106,6 +112,13 @@ BAD_SCENARIOS = {
     "paper_observer_directed": _edit_file("chain4_directed", 'observer = "local"', 'observer = "paper"'),
     # [leader]: node 1 hears node 0, so it cannot lead
     "leader_with_in_neighbours": _edit_file("leader3_sine", "node = 0", "node = 1"),
+    # the [bus] table (docs/scenario.md)
+    "bus_unknown_key": _append('\n[bus]\nkind = "classic"\nlatency_s = 0.001\n'),
+    "bus_bad_kind": _append('\n[bus]\nkind = "can"\n'),
+    "bus_bad_loss": _append('\n[bus]\nkind = "classic"\nloss = 1.5\n'),
+    "bus_delay_rows": _append('\n[bus]\nkind = "classic"\ndelay_s = [[0.0, 0.001]]\n'),
+    "bus_endless_burst": _append('\n[bus]\nkind = "classic"\nburst_enter = 0.1\nburst_exit = 0.0\n'),
+    "bus_ideal_bitrate": _append('\n[bus]\nkind = "ideal"\nbitrate_bps = 5e5\n'),
 }
 
 
@@ -124,6 +137,8 @@ def scenario_readers(f: str, tmp: Path) -> dict[str, tuple[list[str], str]]:
         "mehas sim": (m + ["sim", f, "--log", str(tmp / "sim.lcmlog")], "mehas sim: "),
         "mehas run": (m + ["run", f, "--bus", "udp", "--log", str(tmp / "run.lcmlog")], "mehas run: "),
         "mehas bench up": (m + ["bench", "up", f, "--bus", "udp", "--dir", str(tmp / "bench")], "mehas bench up: "),
+        "mehas delay-sweep": (m + ["delay-sweep", f, "--delays", "0", "-o", str(tmp / "sweep.csv")],
+                              "mehas delay-sweep: "),
     }
 
 
@@ -164,7 +179,9 @@ def test_loader_messages_name_the_problem(bad_scenarios):
             "directory": "directory", "empty_file": "missing", "binary_file": "line",
             "no_spanning_tree": "no spanning tree: node 0 is not reached from any node",
             "paper_observer_directed": "needs an undirected graph",
-            "leader_with_in_neighbours": "node 1 has in-neighbours"}
+            "leader_with_in_neighbours": "node 1 has in-neighbours",
+            "bus_unknown_key": "bus.latency_s", "bus_bad_kind": "bus.kind", "bus_bad_loss": "bus.loss",
+            "bus_delay_rows": "bus.delay_s", "bus_endless_burst": "bus.burst_exit", "bus_ideal_bitrate": "bus.bitrate_bps"}
     for case, (_, msg) in bad_scenarios.items():
         problem = msg.removeprefix(f"{bad_scenarios[case][0]}: ")
         assert want[case].lower() in problem.lower(), f"{case}: {msg}"
