@@ -58,6 +58,7 @@ CASES = {
     "ring4_directed": lambda: scenario_file("ring4_directed"),
     # a leader tracking a sine, three followers (docs/core.md "Leader and followers")
     "leader3_sine": lambda: scenario_file("leader3_sine"),
+    "leader3_trapezoid": lambda: scenario_file("leader3_trapezoid"),
 }
 
 
