@@ -5,7 +5,9 @@ Everything follows Qi et al. (Sections 3-5) with the corrections of docs/sources
 - ``Kp`` from ``[control] poles`` (``Kp = -(a0, a1, a2)`` of ``s^3 + a2 s^2 + a1 s + a0``) or the given
   ``Kp``, which must be Hurwitz;
 - the Laplacian ``L = D - A`` of the weighted undirected graph, its eigenvalues, ``lambda2`` and
-  ``c`` (given, or ``1/lambda2``);
+  ``c`` (given, or ``1/lambda2``); for a directed graph (``[topology] directed = true``) instead the
+  spanning-tree roots and the Fax-Murray per-eigenvalue test (:func:`directed_report`), and with a
+  ``[leader]`` the leader-follower loop's abscissa (docs/core.md "Leader and followers");
 - LMI (14) ``M = Abar P + P Abar^T + 2 delta I - 2 Bc Bc^T + k P < 0`` with ``Abar = Ac + Bc Kp``, for the
   given ``P`` and, with ``synthesize=True``, a ``P`` found by a cvxpy SDP;
 - ``Kv = -Bc^T P^-1``;

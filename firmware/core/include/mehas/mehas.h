@@ -1,9 +1,11 @@
 /* mehas.h - the per-node synchronization controller of one electrohydraulic actuator (EHA).
  *
  * Qi et al., "Control Synchronization Design of a Multiple Electrohydraulic Actuator System":
- * feedback linearization (eq. 5-6), pole placement Kp, a consensus term over an undirected
- * weighted graph (eq. 13) and a disturbance observer (eq. 12, or a local one). See
- * docs/core.md for the equations as implemented, the Q formats and the error bounds.
+ * feedback linearization (eq. 5-6), pole placement Kp, a consensus term over a weighted graph
+ * (eq. 13; a node hears its in-neighbours, so the graph may be directed) and a disturbance
+ * observer (eq. 12, or a local one); optionally a leader that tracks a reference (mehas_traj.h)
+ * and followers. See docs/core.md for the equations as implemented, the Q formats and the
+ * error bounds.
  *
  * Contract
  *   - Pure C99. No OS or vendor headers, no dynamic memory, no recursion, bounded loops.

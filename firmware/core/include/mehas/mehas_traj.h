@@ -3,9 +3,10 @@
  *
  * Contract: pure C99, integer arithmetic only in every build (no float code, so the float and the
  * fixed core produce the same reference bit for bit, and SIL == HIL), no memory allocation, no
- * recursion, constant work per call (no loop in the evaluation). Configure-time arithmetic uses a
- * small unsigned pseudo-float (32-bit mantissa, rounded to nearest), including two 64-bit
- * divisions; the per-period evaluation has none.
+ * recursion, constant work per evaluation (the sine's Horner loop has a fixed 7 steps). Configure
+ * uses a small unsigned pseudo-float (32-bit mantissa, rounded to nearest) with 64-bit divisions.
+ * The evaluation has no division, except that the trapezoid's takes tick % cycle (one 32-bit
+ * division, a library call on a Cortex-M0+).
  *
  * Time: n = 2 tick + half counts half periods h = T/2 since START (tick 0), so the predictive step
  * can ask for t_k + T/2. The trajectory is a function of n only.
