@@ -167,6 +167,13 @@ enum { ROLE_CONSENSUS = 0, ROLE_LEADER = 1, ROLE_FOLLOWER = 2 };
 #define MEHAS_CTL_ROLES 1
 #endif
 
+/* The role's code stays out of the step's body: role 0 pays only the test of c->role. */
+#if defined(__GNUC__)
+#define CTL_OUTLINE static __attribute__((noinline))
+#else
+#define CTL_OUTLINE static
+#endif
+
 static uint32_t ext_param(const mehas_params_t *p, mehas_param_id_t id)
 {
     return p->ext_f32[(uint32_t)id - (uint32_t)MEHAS_PARAM_EXT_FIRST];
@@ -624,9 +631,11 @@ CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt
  * (half = 1). Leader: -Kp zref + r''' from the reference at 2 tick + half half periods. Follower:
  * -Kp zbar with zbar = zc - e / W at t_k (W the active weights; 1/W from configure with every
  * neighbour active), moved on over T/2 for half = 1. Saturating, like every signal operation. */
-static mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t half, const node_point_t *pt,
-                             const cons_t *cs)
+CTL_OUTLINE mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t half, node_point_t pv, cons_t cv)
 {
+    /* by value: the step's pt and cs do not escape, so role 0 keeps them in registers */
+    const node_point_t *pt = &pv;
+    const cons_t *cs = &cv;
     mh_acc_t a;
     if (c->role == (uint8_t)ROLE_LEADER) {
         mehas_ref_t r;
@@ -737,7 +746,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
         }
         if (MEHAS_CTL_ROLES && c->role != (uint8_t)ROLE_CONSENSUS) {
-            comp = mh_add(comp, role_term(c, tick, 0u, &pt, &cs));
+            comp = mh_add(comp, role_term(c, tick, 0u, pt, cs));
         }
         v = v_of(c, &pt, cs.v_cons, comp);
         u = linearize(c, &pt, v, &flags);
@@ -747,11 +756,16 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         const mehas_num_t h = c->half_period_s;
         const mehas_num_t d_est = (c->observer == OBS_LOCAL) ? dhat : mh_zero();
         node_point_t mid;
-        const mehas_num_t dterm = (c->observer == OBS_LOCAL) ? mh_gmul(c->kdl, dhat, Q_Z3, Q_V) : comp;
-        const int led = MEHAS_CTL_ROLES && c->role != (uint8_t)ROLE_CONSENSUS; /* leader/follower: role_term() at t_k and T/2 */
-        const mehas_num_t flow =
-            predict_flow(c, &pt, cs.v_cons, led ? mh_add(dterm, role_term(c, tick, 0u, &pt, &cs)) : dterm, &flags);
-        const mehas_num_t role_mid = led ? role_term(c, tick, 1u, &pt, &cs) : mh_zero();
+        mehas_num_t dterm = (c->observer == OBS_LOCAL) ? mh_gmul(c->kdl, dhat, Q_Z3, Q_V) : comp;
+        mehas_num_t dterm_mid = dterm, r_mid = mh_zero(); /* the second pass's: + the role term at T/2 */
+        mehas_num_t flow;
+        const int led = MEHAS_CTL_ROLES && c->role != (uint8_t)ROLE_CONSENSUS;
+        if (led) {
+            r_mid = role_term(c, tick, 1u, pt, cs);
+            dterm_mid = mh_add(dterm, r_mid);
+            dterm = mh_add(dterm, role_term(c, tick, 0u, pt, cs));
+        }
+        flow = predict_flow(c, &pt, cs.v_cons, dterm, &flags);
         /* x3 += h x3dot, x3dot = -th4 x2 - th5 x3 + th6 F (h folded into the gains) */
         mh_acc_t a = mh_acc_gmul(c->hth4n, pt.x2, Q_X2, Q_X3);
         mehas_num_t dx3, z3m;
@@ -778,7 +792,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             b = mh_acc_gmac(b, c->ckv[0], cs.e1, Q_X1, Q_V);
             b = mh_acc_gmac(b, c->vm1, cs.e2, Q_X2, Q_V);
             b = mh_acc_gmac(b, c->vm2, cs.e3, Q_Z3, Q_V);
-            b = mh_acc_add(b, led ? mh_add(dterm, role_mid) : dterm, Q_V, Q_V);
+            b = mh_acc_add(b, dterm_mid, Q_V, Q_V);
             num = mh_acc_out(b, Q_V);
             b = mh_acc_from(num, Q_V, Q_V);
             b = mh_acc_gmac(b, c->lf1, mid.x1, Q_X1, Q_V);
@@ -792,7 +806,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             if (c->observer == OBS_LOCAL) {
                 comp = mh_gmul(c->th2, dhat, Q_Z3, Q_V);
             }
-            v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), led ? mh_add(comp, role_mid) : comp);
+            v = v_of(c, &mid, v_cons_mid(c, &cs, &pt, &mid), led ? mh_add(comp, r_mid) : comp);
             u = linearize(c, &mid, v, &flags);
         }
         if (mh_at_rail(dx3)) {
