@@ -677,6 +677,54 @@ static void test_api_edges(void)
     }
 }
 
+/* [topology] directed and [leader] (docs/scenario.md) */
+static void test_directed_and_leader(void)
+{
+    static char chain[4096], base[4096]; /* own copies: replace() alternates two scratch buffers */
+    char err[512];
+    static scenario_t s;
+    (void)snprintf(chain, sizeof chain, "%s",
+                   replace(MINIMAL, "adjacency = [[0, 1], [1, 0]]", "directed = true\nadjacency = [[0, 0], [2, 0]]"));
+    /* the 2-node chain 0 -> 1 (a[1][0] = 2): roots [0], L eigenvalues 0 and 2, c = 1/2 */
+    if (EXPECT_OK(chain) == 0) {
+        CHECK(g_scn.directed == 1 && g_scn.n_roots == 1 && g_scn.roots[0] == 0);
+        CHECK_NEAR(g_scn.lambda2, 2.0, 1e-12);
+        CHECK_NEAR(g_scn.c, 0.5, 1e-12);
+    }
+    /* the same asymmetric matrix without directed = true: today's message */
+    EXPECT_FAIL(replace(chain, "directed = true\n", ""), "topology.adjacency: not symmetric", NULL);
+    EXPECT_FAIL(replace(chain, "[[0, 0], [2, 0]]", "[[0, 0], [0, 0]]"), "topology.adjacency: no spanning tree: node 0 is "
+                "not reached from any node", NULL);
+    EXPECT_FAIL(replace(chain, "directed = true", "directed = 1"), "topology.directed: expected a boolean", NULL);
+    EXPECT_FAIL(replace(chain, "[control]\n", "[control]\nobserver = \"paper\"\n"), "control.observer: \"paper\" needs "
+                "an undirected graph", NULL);
+    /* a leader at the root: ok; with in-neighbours, or not reaching every node: refused */
+    (void)snprintf(base, sizeof base, "%s",
+                   replace(chain, "[run]\n", "[leader]\nnode = 0\nreference = \"sine\"\namplitude_m = 0.01\nfrequency_hz = 1\n[run]\n"));
+    if (EXPECT_OK(base) == 0) {
+        CHECK(g_scn.has_leader == 1 && g_scn.leader == 0u && g_scn.ref_kind == 1u);
+        CHECK(g_scn.ref_p[0] == 0.01 && g_scn.ref_p[1] == 1.0 && g_scn.ref_p[2] == 0.0);
+    }
+    EXPECT_FAIL(replace(base, "node = 0", "node = 1"), "leader.node: node 1 has in-neighbours (it hears node 0: a[1][0] = 2)",
+                NULL);
+    EXPECT_FAIL(replace(base, "node = 0", "node = 2"), "leader.node", NULL);
+    EXPECT_FAIL(replace(base, "frequency_hz = 1", "frequency_hz = 1300"), "leader.frequency_hz: must be > 0 and at most "
+                "control.rate_hz / 4 = 1250", NULL);
+    EXPECT_FAIL(replace(base, "amplitude_m = 0.01", "amplitude_m = 0.01\nvelocity_m_s = 1"),
+                "leader.velocity_m_s: belongs to reference = \"trapezoid\"", NULL);
+    EXPECT_FAIL(replace(base, "reference = \"sine\"", "reference = \"ramp\""), "leader.reference: unknown value", NULL);
+    EXPECT_FAIL(replace(base, "reference = \"sine\"\namplitude_m = 0.01\nfrequency_hz = 1",
+                        "reference = \"trapezoid\"\nposition_m = 0.01\nvelocity_m_s = 0.2\nacceleration_m_s2 = 1"),
+                "leader.position_m: |position_m| = 0.01 is shorter than velocity_m_s^2 / acceleration_m_s2 = 0.04", NULL);
+    /* the scenario files */
+    err[0] = '\0';
+    CHECK_MSG(scenario_load(SCENARIO_DIR "/ring4_directed.toml", &s, err, sizeof err) == 0, "%s", err);
+    CHECK(s.directed == 1 && s.n_roots == 4);
+    CHECK_NEAR(s.lambda2, 1.0914086767466151, 1e-12); /* numpy eigvals: min Re of the nonzero ones */
+    CHECK_MSG(scenario_load(SCENARIO_DIR "/leader3_trapezoid.toml", &s, err, sizeof err) == 0, "%s", err);
+    CHECK(s.has_leader == 1 && s.ref_kind == 2u && s.ref_p[3] == 0.5);
+}
+
 int main(void)
 {
     test_safety();
@@ -689,5 +737,6 @@ int main(void)
     test_errors();
     test_toml_direct();
     test_api_edges();
+    test_directed_and_leader();
     return MTEST_SUMMARY("test_scenario");
 }
