@@ -40,6 +40,13 @@ static int32_t f32_to_u31(uint32_t b)
     return (int32_t)(m << (e - 23));
 }
 
+/* ms * 1000 as a 64-bit count, on 32 bits for the validated range (< 4,294,968 ms): no 64-bit
+ * product each period on a core without a long multiply */
+static uint64_t ms_to_us(uint32_t ms)
+{
+    return ms < 4294967u ? (uint64_t)(ms * 1000u) : (uint64_t)ms * 1000u;
+}
+
 static uint8_t sat8(uint32_t v) { return (uint8_t)(v > 255u ? 255u : v); }
 
 static void out_push(mehas_node_out_t *out, uint8_t bus, const mehas_frame_t *f)
@@ -60,22 +67,26 @@ void mehas_node_cfg_default(mehas_node_cfg_t *c)
     c->on_nbr_loss = MEHAS_NBR_LOSS_FAULT;
 }
 
-uint32_t mehas_node_period_us(const mehas_node_t *n)
+/* Decodes the integers the periods and frames use from params and cfg, once per change of the
+ * set (not per period: f32_to_u31 and the products cost more than the rest of a period's
+ * bookkeeping). Called wherever n->params changes. */
+static void node_params_changed(mehas_node_t *n)
 {
     int32_t t = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_PERIOD_US]);
-    return t > 0 ? (uint32_t)t : 1000u; /* the set is validated (10..100000); 1 ms only as a guard */
-}
-
-uint32_t mehas_node_divider(const mehas_node_t *n)
-{
     int32_t d = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_CONSENSUS_DIVIDER]);
-    return d > 0 ? (uint32_t)d : 1u;
+    int32_t to_us = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_NBR_TIMEOUT_US]);
+    n->period_us = t > 0 ? (uint32_t)t : 1000u; /* the set is validated (10..100000); 1 ms only as a guard */
+    n->divider = d > 0 ? (uint32_t)d : 1u;
+    n->paper_observer = (uint8_t)(f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_OBSERVER]) == 0);
+    /* k * T > timeout  <=>  k > floor(timeout / T), for integers k, T > 0, timeout >= 0 */
+    n->nbr_arm_never = (uint8_t)(to_us < 0);
+    n->nbr_arm_k = to_us < 0 ? 0u : (uint32_t)to_us / n->period_us;
+    n->bcast_valid = 0u;
 }
 
-static int node_observer_is_paper(const mehas_node_t *n)
-{
-    return f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_OBSERVER]) == 0;
-}
+uint32_t mehas_node_period_us(const mehas_node_t *n) { return n->period_us; }
+
+uint32_t mehas_node_divider(const mehas_node_t *n) { return n->divider; }
 
 uint32_t mehas_node_neighbours(const mehas_node_t *n, uint8_t ids[MEHAS_MAX_NEIGHBOURS])
 {
@@ -146,6 +157,7 @@ int mehas_node_init(mehas_node_t *n, const mehas_core_vt_t *core, void *ctl_mem,
     }
     /* the node id is the node's, whatever the set says */
     (void)mehas_params_set(&n->params, MEHAS_PARAM_NODE_ID, 0, u32_to_f32(node_id));
+    node_params_changed(n);
     if (core->init(ctl_mem) != MEHAS_OK) {
         return MEHAS_ERR_ARG;
     }
@@ -159,7 +171,11 @@ int mehas_node_param_write(mehas_node_t *n, uint32_t id, uint32_t index, uint32_
     if (n->state != MEHAS_NODE_IDLE) {
         return MEHAS_ERR_STATE;
     }
-    return mehas_node_param_apply(&n->params, &n->cfg, id, index, v);
+    {
+        int rc = mehas_node_param_apply(&n->params, &n->cfg, id, index, v);
+        node_params_changed(n); /* a refused write leaves the set as it was; recomputing is harmless */
+        return rc;
+    }
 }
 
 int mehas_node_param_apply(mehas_params_t *p, mehas_node_cfg_t *c, uint32_t id, uint32_t index, uint32_t v)
@@ -275,6 +291,7 @@ static void handle_param_req(mehas_node_t *n, const mehas_frame_t *f, uint64_t n
                 n->params = p;
                 n->cfg = c;
                 (void)mehas_params_set(&n->params, MEHAS_PARAM_NODE_ID, 0, u32_to_f32(n->node_id));
+                node_params_changed(n);
             }
         }
         break;
@@ -285,6 +302,7 @@ static void handle_param_req(mehas_node_t *n, const mehas_frame_t *f, uint64_t n
             mehas_params_default(&n->params);
             mehas_node_cfg_default(&n->cfg);
             (void)mehas_params_set(&n->params, MEHAS_PARAM_NODE_ID, 0, u32_to_f32(n->node_id));
+            node_params_changed(n);
         }
         break;
     default:
@@ -363,6 +381,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
                 n->half_s_ctr[i] = MEHAS_COUNTER_MOD;
             }
             n->nbr_fault_armed = 0u;
+            n->bcast_valid = 0u;
         }
         n->trk_sens_a.valid = 0u; /* a new run restarts the I/O counters at 0 */
         n->trk_sens_b.valid = 0u;
@@ -510,7 +529,7 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
             break;
         }
         mehas_unpack_state_s(f, &w);
-        tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, mehas_node_divider(n));
+        tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, n->divider);
         if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
             mehas_state_msg_t m = n->half_state[slot];
             m.s_m_s3_q8 = w.s_m_s3_q8;
@@ -528,7 +547,7 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
     case MEHAS_FN_STATE: {
         mehas_state_wire_t w;
         mehas_state_msg_t m;
-        uint32_t div = mehas_node_divider(n), slot = nbr_slot(n, src);
+        uint32_t div = n->divider, slot = nbr_slot(n, src);
         const uint8_t ctr = mehas_frame_counter(f);
         if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
             break;
@@ -541,7 +560,7 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
         m.z2_m_s_q24 = w.z2_m_s_q24;
         m.z3_m_s2_q16 = w.z3_m_s2_q16;
         m.s_m_s3_q8 = 0;
-        if (!node_observer_is_paper(n)) {
+        if (!n->paper_observer) {
             deliver_state(n, slot, &m); /* no STATE_S is sent */
         } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m.tick) {
             m.s_m_s3_q8 = n->half_s[slot];
@@ -593,8 +612,7 @@ static int check_neighbours(mehas_node_t *n, uint32_t k_run, const mehas_output_
 {
     uint32_t i;
     if (n->nbr_fault_armed == 0u) {
-        int32_t t_us = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_NBR_TIMEOUT_US]);
-        if (t_us < 0 || (uint64_t)k_run * mehas_node_period_us(n) <= (uint64_t)t_us) {
+        if (n->nbr_arm_never || k_run <= n->nbr_arm_k) { /* k_run * T <= nbr_timeout_us */
             return 0;
         }
         n->nbr_fault_armed = 1u;
@@ -663,7 +681,18 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
                 u = 0;
             } else if (o.broadcast_due != 0u) {
                 mehas_state_wire_t w;
-                uint8_t ctr = (uint8_t)((k_run / mehas_node_divider(n)) % MEHAS_COUNTER_MOD);
+                /* (k_run / divider) % 15 without a division each broadcast: counted from the
+                 * last broadcast when this one follows it by one divider (exact, as
+                 * floor((b + d) / d) = floor(b / d) + 1), divided otherwise */
+                uint8_t ctr;
+                if (n->bcast_valid && k_run > n->bcast_k && k_run - n->bcast_k == n->divider) {
+                    ctr = (uint8_t)(n->bcast_ctr + 1u == MEHAS_COUNTER_MOD ? 0u : n->bcast_ctr + 1u);
+                } else {
+                    ctr = (uint8_t)((k_run / n->divider) % MEHAS_COUNTER_MOD);
+                }
+                n->bcast_k = k_run;
+                n->bcast_ctr = ctr;
+                n->bcast_valid = 1u;
                 w.z1_m_q24 = st.z1_m_q24;
                 w.z2_m_s_q24 = st.z2_m_s_q24;
                 w.z3_m_s2_q16 = st.z3_m_s2_q16;
@@ -671,7 +700,7 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
                 w.dhat_m_s2_q16 = o.dhat_m_s2_q16;
                 w.limit_flags = (uint8_t)o.limit_flags;
                 /* STATE_S first, so a receiver has s_j when STATE(b) arrives */
-                if (node_observer_is_paper(n)) {
+                if (n->paper_observer) {
                     mehas_pack_state_s(&f, n->node_id, ctr, &w);
                     out_push(out, MEHAS_NODE_BUS_FIELD, &f);
                 }
@@ -681,11 +710,13 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
             }
         }
     }
-    vw.u_V_q24 = u;
-    vw.dhat_m_s2_q16 = (n->state == MEHAS_NODE_RUNNING) ? n->last_out.dhat_m_s2_q16 : 0;
-    vw.limit_flags = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? (n->last_out.limit_flags & 0x0Fu) : 0u);
-    mehas_pack_valve(&f, n->node_id, io_counter, &vw);
-    out_push(out, MEHAS_NODE_BUS_IO, &f);
+    if (!n->no_valve_frame) {
+        vw.u_V_q24 = u;
+        vw.dhat_m_s2_q16 = (n->state == MEHAS_NODE_RUNNING) ? n->last_out.dhat_m_s2_q16 : 0;
+        vw.limit_flags = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? (n->last_out.limit_flags & 0x0Fu) : 0u);
+        mehas_pack_valve(&f, n->node_id, io_counter, &vw);
+        out_push(out, MEHAS_NODE_BUS_IO, &f);
+    }
     (void)now_us;
     return u;
 }
@@ -697,12 +728,12 @@ void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
         if (ref < n->armed_us) {
             ref = n->armed_us; /* a heartbeat from before ARM does not count against us */
         }
-        if (now_us > ref && now_us - ref > (uint64_t)n->cfg.sup_timeout_ms * 1000u) {
+        if (now_us > ref && now_us - ref > ms_to_us(n->cfg.sup_timeout_ms)) {
             mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
             return;
         }
     }
-    if (now_us - n->last_status_us >= (uint64_t)n->cfg.heartbeat_period_ms * 1000u) {
+    if (now_us - n->last_status_us >= ms_to_us(n->cfg.heartbeat_period_ms)) {
         queue_status(n, now_us, out);
     }
 }

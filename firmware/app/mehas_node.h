@@ -132,6 +132,19 @@ typedef struct {
     uint8_t nv_status;              /* MEHAS_NV_*, set by the port at boot */
     mehas_output_t last_out;
     uint32_t periods_run, state_frames_tx, state_frames_rx;
+    /* Integers decoded from params when the set changes (init, a parameter write, RESTORE,
+     * DEFAULTS), not per period or frame: params changes only through these functions. */
+    uint32_t period_us;             /* MEHAS_PARAM_PERIOD_US (1000 if the set had none) */
+    uint32_t divider;               /* MEHAS_PARAM_CONSENSUS_DIVIDER (>= 1) */
+    uint32_t nbr_arm_k;             /* neighbour-loss checks from run period > this on */
+    uint8_t nbr_arm_never;          /* nbr_timeout_us not an integer: never armed */
+    uint8_t paper_observer;         /* MEHAS_PARAM_OBSERVER == 0 (STATE_S pairs with STATE) */
+    uint32_t bcast_k;               /* the run period of the last STATE broadcast, */
+    uint8_t bcast_ctr;              /* its frame counter (bcast_k / divider) % MEHAS_COUNTER_MOD */
+    uint8_t bcast_valid;            /* and whether there was one in this run */
+    /* Set by a port that writes the valve itself (mehas_node_loop: the DAC); 0 (the default
+     * after init) queues the IO_VALVE frame each period for the I/O bus (the HIL stand-in). */
+    uint8_t no_valve_frame;
 } mehas_node_t;
 
 /* BOOT -> IDLE with `params` (or defaults when NULL) and node id. ctl_mem: core->ctl_size bytes. */
@@ -149,7 +162,8 @@ int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensor
 
 /* One control period: k_run is the period index relative to the run's t0 (tick - t0). Steps
  * the core when RUNNING, queues STATE_S/STATE when due, and returns the valve command (0 V
- * unless RUNNING). io_counter: counter for the IO_VALVE frame (echo of the sensor pair). */
+ * unless RUNNING). io_counter: counter for the IO_VALVE frame (echo of the sensor pair), which
+ * is queued unless n->no_valve_frame is set. */
 int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
                           uint8_t io_counter, mehas_node_out_t *out);
 

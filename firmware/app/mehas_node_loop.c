@@ -156,8 +156,8 @@ static void send_queued(mehas_node_loop_t *L, mehas_node_out_t *out)
 {
     uint8_t i;
     for (i = 0; i < out->n; i++) {
-        /* the I/O-bus frames (IO_VALVE) are the HIL stand-in for the DAC: on a target the
-         * command goes to mehas_port_write_valve instead */
+        /* no I/O-bus frame is queued (no_valve_frame: IO_VALVE is the HIL stand-in for the DAC,
+         * on a target the command goes to mehas_port_write_valve); any other bus is not sent */
         if (out->bus[i] == MEHAS_NODE_BUS_FIELD && mehas_port_can_send(MEHAS_PORT_BUS_FIELD, &out->f[i]) != MEHAS_OK) {
             L->tx_errors++;
             L->tx_failed = 1u;
@@ -190,6 +190,7 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     rc = mehas_node_init(&L->node, core, ctl_mem, node_id, &p, &c, now_us);
     if (rc != MEHAS_OK) return rc;
     L->node.nv_status = nv;
+    L->node.no_valve_frame = 1u; /* the command goes to mehas_port_write_valve, not to a frame */
     L->node.storage.save = nv_save;
     L->node.storage.load = nv_load;
     L->node.storage.user = 0;
@@ -232,7 +233,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
         mehas_node_on_field_frame(n, &f, now_us, &out);
         if (out.n >= MEHAS_NODE_OUT_MAX - 2u) send_queued(L, &out);
     }
-    send_queued(L, &out);
+    if (out.n != 0u) send_queued(L, &out);
     if (mehas_port_read_sensors(&s) != MEHAS_OK) {
         L->sensor_errors++;
         s.x1_m_q24 = 0;
@@ -256,13 +257,13 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     L->last_u_V_q24 = u;
     mehas_node_poll(n, now_us, &out);
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
-    send_queued(L, &out);
+    if (out.n != 0u) send_queued(L, &out);
     /* the bus: bus-off or a transmit queue full for too long faults a running node */
     L->tx_blocked_periods = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
     L->tx_failed = 0u;
     mehas_node_bus_state(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), L->tx_blocked_periods, &out);
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
-    send_queued(L, &out); /* a refusal here counts for the next period */
+    if (out.n != 0u) send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
     L->tick++;
     now_us = mehas_port_time_us();

@@ -476,8 +476,95 @@ static void test_neighbour_node0(const mehas_core_vt_t *core)
     CHECK(n.state == MEHAS_NODE_ARMED);
 }
 
+/* The integers the node decodes once per parameter set (period, divider, observer, neighbour
+ * timeout) follow every change of the set: a write, DEFAULTS, RESTORE; the STATE frame counter,
+ * counted from broadcast to broadcast, equals (k / divider) % 15 over any period sequence; a
+ * port that writes the valve itself gets no IO_VALVE frame. */
+static mehas_params_t stored_p;
+static mehas_node_cfg_t stored_c;
+static int store_save(void *user, const mehas_params_t *p, const mehas_node_cfg_t *c)
+{
+    (void)user;
+    stored_p = *p;
+    stored_c = *c;
+    return MEHAS_OK;
+}
+static int store_load(void *user, mehas_params_t *p, mehas_node_cfg_t *c)
+{
+    (void)user;
+    *p = stored_p;
+    *c = stored_c;
+    return MEHAS_OK;
+}
+
+static void test_cached_params(const mehas_core_vt_t *core)
+{
+    static mehas_node_t n;
+    mehas_node_out_t out = {0};
+    mehas_param_rsp_wire_t rsp;
+    mehas_params_t p;
+    mehas_sensors_t s = {0, 0, 0};
+    uint32_t i, k, frames = 0, bad = 0;
+    static const uint32_t divs[] = {1u, 2u, 3u, 7u, 10u};
+    CHECK(mehas_node_init(&n, core, mem, 1, NULL, NULL, 0) == MEHAS_OK);
+    n.storage.save = store_save;
+    n.storage.load = store_load;
+    n.storage.user = 0;
+    CHECK(mehas_node_period_us(&n) == 100u && mehas_node_divider(&n) == 1u);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_PERIOD_US, 0, mtest_f32(250.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_CONSENSUS_DIVIDER, 0, mtest_f32(4.0f), &rsp) == 1 &&
+          rsp.status == MEHAS_OK);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_OBSERVER, 0, mtest_f32(0.0f), &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(mehas_node_period_us(&n) == 250u && mehas_node_divider(&n) == 4u && n.paper_observer == 1u);
+    CHECK(param_req(&n, MEHAS_OP_WRITE, MEHAS_PARAM_PERIOD_US, 0, mtest_f32(-5.0f), &rsp) == 1 &&
+          rsp.status != MEHAS_OK);
+    CHECK(mehas_node_period_us(&n) == 250u); /* a refused write changes nothing */
+    CHECK(param_req(&n, MEHAS_OP_SAVE, 0, 0, 0, &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(param_req(&n, MEHAS_OP_DEFAULTS, 0, 0, 0, &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(mehas_node_period_us(&n) == 100u && mehas_node_divider(&n) == 1u && n.paper_observer == 0u);
+    CHECK(param_req(&n, MEHAS_OP_RESTORE, 0, 0, 0, &rsp) == 1 && rsp.status == MEHAS_OK);
+    CHECK(mehas_node_period_us(&n) == 250u && mehas_node_divider(&n) == 4u && n.paper_observer == 1u);
+    /* the frame counter of every STATE over consecutive periods, jumps, repeats and restarts */
+    for (i = 0; i < sizeof divs / sizeof divs[0]; i++) {
+        mehas_params_default(&p);
+        CHECK(mehas_params_set(&p, MEHAS_PARAM_CONSENSUS_DIVIDER, 0, mtest_f32((float)divs[i])) == MEHAS_OK);
+        CHECK(mehas_params_set(&p, MEHAS_PARAM_NBR_TIMEOUT_US, 0, mtest_f32(1.0e7f)) == MEHAS_OK);
+        arm_and_start(&n, &p, NULL, core, 1, &out);
+        for (k = 0; k < 3000u && n.state == MEHAS_NODE_RUNNING; k++) {
+            /* mostly consecutive; a jump of 1..40 every 97th; a repeat every 211th; a restart */
+            uint32_t kr = k < 1000u ? k : k < 2000u ? k + (k / 97u) * 23u - (k % 211u == 0u ? 1u : 0u)
+                                                  : k - 2000u;
+            uint8_t j;
+            if (k == 2000u) {
+                run_cmd(&n, 0, MEHAS_CMD_STOP, 1, 0, 0, &out);
+                arm_and_start(&n, &p, NULL, core, 1, &out);
+            }
+            out.n = 0;
+            (void)mehas_node_period(&n, kr, &s, 0, 0, &out);
+            for (j = 0; j < out.n; j++) {
+                if (MEHAS_CAN_FN(out.f[j].id) == MEHAS_FN_STATE) {
+                    frames++;
+                    bad += mehas_frame_counter(&out.f[j]) != (kr / divs[i]) % MEHAS_COUNTER_MOD;
+                    bad += kr % divs[i] != 0u;
+                }
+            }
+        }
+        CHECK(n.state == MEHAS_NODE_RUNNING);
+    }
+    CHECK_MSG(bad == 0u && frames > 3000u, "%u STATE frames, %u wrong counters", frames, bad);
+    /* no_valve_frame: the period queues STATE only */
+    mehas_params_default(&p);
+    arm_and_start(&n, &p, NULL, core, 1, &out);
+    n.no_valve_frame = 1u;
+    out.n = 0;
+    (void)mehas_node_period(&n, 0, &s, 0, 0, &out);
+    CHECK(out.n == 1u && MEHAS_CAN_FN(out.f[0].id) == MEHAS_FN_STATE);
+}
+
 int main(void)
 {
+    test_cached_params(&mehas_core_float);
+    test_cached_params(&mehas_core_fixed);
     test_estop_and_sessions(&mehas_core_float);
     test_state_s_pairing(&mehas_core_float);
     test_state_s_pairing(&mehas_core_fixed);
