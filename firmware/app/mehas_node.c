@@ -67,11 +67,12 @@ void mehas_node_cfg_default(mehas_node_cfg_t *c)
     c->on_nbr_loss = MEHAS_NBR_LOSS_FAULT;
 }
 
-/* Decodes the integers the periods and frames use from params and cfg, once per change of the
+/* Decodes the integers the periods and frames use from params, once per change of the
  * set (not per period: f32_to_u31 and the products cost more than the rest of a period's
  * bookkeeping). Called wherever n->params changes. */
 static void node_params_changed(mehas_node_t *n)
 {
+    uint32_t k;
     int32_t t = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_PERIOD_US]);
     int32_t d = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_CONSENSUS_DIVIDER]);
     int32_t to_us = f32_to_u31(n->params.scalar_f32[MEHAS_PARAM_NBR_TIMEOUT_US]);
@@ -82,6 +83,15 @@ static void node_params_changed(mehas_node_t *n)
     n->nbr_arm_never = (uint8_t)(to_us < 0);
     n->nbr_arm_k = to_us < 0 ? 0u : (uint32_t)to_us / n->period_us;
     n->bcast_valid = 0u;
+    /* the configured neighbours: a slot with an id 1..127 and a positive weight */
+    n->n_cfg_nbrs = 0u;
+    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
+        int32_t id = f32_to_u31(n->params.nbr_id_f32[k]);
+        uint32_t w = n->params.nbr_weight_f32[k];
+        if (id > 0 && id <= 127 && (w & 0x7FFFFFFFu) != 0u && (w & 0x80000000u) == 0u) {
+            n->cfg_nbr_ids[n->n_cfg_nbrs++] = (uint8_t)id;
+        }
+    }
 }
 
 uint32_t mehas_node_period_us(const mehas_node_t *n) { return n->period_us; }
@@ -90,23 +100,18 @@ uint32_t mehas_node_divider(const mehas_node_t *n) { return n->divider; }
 
 uint32_t mehas_node_neighbours(const mehas_node_t *n, uint8_t ids[MEHAS_MAX_NEIGHBOURS])
 {
-    uint32_t k, c = 0;
-    for (k = 0; k < MEHAS_MAX_NEIGHBOURS; k++) {
-        int32_t id = f32_to_u31(n->params.nbr_id_f32[k]);
-        uint32_t w = n->params.nbr_weight_f32[k];
-        if (id > 0 && id <= 127 && (w & 0x7FFFFFFFu) != 0u && (w & 0x80000000u) == 0u) {
-            ids[c++] = (uint8_t)id;
-        }
+    uint32_t k;
+    for (k = 0; k < n->n_cfg_nbrs; k++) {
+        ids[k] = n->cfg_nbr_ids[k];
     }
-    return c;
+    return n->n_cfg_nbrs;
 }
 
 static void queue_status(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
 {
     mehas_frame_t f;
     mehas_status_wire_t s;
-    uint8_t ids[MEHAS_MAX_NEIGHBOURS];
-    uint32_t n_cfg = mehas_node_neighbours(n, ids);
+    uint32_t n_cfg = n->n_cfg_nbrs;
     s.state = n->state;
     s.fault = n->fault;
     s.numeric_fixed = (uint8_t)(n->core->name[1] == 'i'); /* "fixed" */

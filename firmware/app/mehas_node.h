@@ -139,6 +139,8 @@ typedef struct {
     uint32_t nbr_arm_k;             /* neighbour-loss checks from run period > this on */
     uint8_t nbr_arm_never;          /* nbr_timeout_us not an integer: never armed */
     uint8_t paper_observer;         /* MEHAS_PARAM_OBSERVER == 0 (STATE_S pairs with STATE) */
+    uint8_t n_cfg_nbrs;             /* the configured neighbours (mehas_node_neighbours) */
+    uint8_t cfg_nbr_ids[MEHAS_MAX_NEIGHBOURS];
     uint32_t bcast_k;               /* the run period of the last STATE broadcast, */
     uint8_t bcast_ctr;              /* its frame counter (bcast_k / divider) % MEHAS_COUNTER_MOD */
     uint8_t bcast_valid;            /* and whether there was one in this run */

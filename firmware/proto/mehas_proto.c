@@ -135,7 +135,7 @@ BITS_INLINE int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
 }
 
 /* Wire value -> core value (exact: every wire range times 2^k fits int32). */
-static int32_t q_from_wire(int32_t w, uint32_t k)
+BITS_INLINE int32_t q_from_wire(int32_t w, uint32_t k)
 {
     return w * (int32_t)(1u << k);
 }
@@ -277,7 +277,7 @@ static const mehas_sig_layout_t lay_sup_hb[MEHAS_SIG_SUP_HEARTBEAT_COUNT] = MEHA
 /* The C field of signal s in the struct at v. The field is an object of that type at that
  * offset (offsetof), so the access is well defined. Signed signals are carried by int8_t or
  * int32_t fields, unsigned ones by uint8_t, uint16_t or uint32_t (tools/gen_proto.py checks). */
-static int32_t field_get_signed(const void *v, const mehas_sig_layout_t *s)
+BITS_INLINE int32_t field_get_signed(const void *v, const mehas_sig_layout_t *s)
 {
     const uint8_t *p = (const uint8_t *)v + s->offset;
     if (s->ctype == MEHAS_C_INT8_T) {
@@ -286,7 +286,7 @@ static int32_t field_get_signed(const void *v, const mehas_sig_layout_t *s)
     return *(const int32_t *)(const void *)p;
 }
 
-static uint32_t field_get_unsigned(const void *v, const mehas_sig_layout_t *s)
+BITS_INLINE uint32_t field_get_unsigned(const void *v, const mehas_sig_layout_t *s)
 {
     const uint8_t *p = (const uint8_t *)v + s->offset;
     if (s->ctype == MEHAS_C_UINT8_T) {
@@ -300,7 +300,7 @@ static uint32_t field_get_unsigned(const void *v, const mehas_sig_layout_t *s)
 
 /* Stores w, which is in the field's range (the wire field is no wider than the C field), into
  * the C field of signal s. */
-static void field_set_signed(void *v, const mehas_sig_layout_t *s, int32_t w)
+BITS_INLINE void field_set_signed(void *v, const mehas_sig_layout_t *s, int32_t w)
 {
     uint8_t *p = (uint8_t *)v + s->offset;
     if (s->ctype == MEHAS_C_INT8_T) {
@@ -310,7 +310,7 @@ static void field_set_signed(void *v, const mehas_sig_layout_t *s, int32_t w)
     }
 }
 
-static void field_set_unsigned(void *v, const mehas_sig_layout_t *s, uint32_t w)
+BITS_INLINE void field_set_unsigned(void *v, const mehas_sig_layout_t *s, uint32_t w)
 {
     uint8_t *p = (uint8_t *)v + s->offset;
     if (s->ctype == MEHAS_C_UINT8_T) {
@@ -322,46 +322,103 @@ static void field_set_unsigned(void *v, const mehas_sig_layout_t *s, uint32_t w)
     }
 }
 
+/* One signal of the struct v into the payload d. SIGNED: rounded by the shift, saturated at the
+ * field's range; UNSIGNED: saturated; MASK: the low len bits. */
+BITS_INLINE void pack_sig(uint8_t d[8], const mehas_sig_layout_t *s, const void *v)
+{
+    uint32_t start = s->start, len = s->len;
+    if (s->kind == MEHAS_SIG_SIGNED) {
+        put_signed(d, start, len, q_to_wire(field_get_signed(v, s), s->shift, len));
+    } else if (s->kind == MEHAS_SIG_MASK) {
+        put_bits(d, start, len, field_get_unsigned(v, s) & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
+    } else {
+        put_unsigned_sat(d, start, len, field_get_unsigned(v, s));
+    }
+}
+
+/* One signal of the payload into the struct v: signed fields sign-extended and scaled back by
+ * the shift (exact), the others as unsigned integers. */
+BITS_INLINE void unpack_sig(const uint8_t d[8], const mehas_sig_layout_t *s, void *v)
+{
+    if (s->kind == MEHAS_SIG_SIGNED) {
+        field_set_signed(v, s, q_from_wire(get_signed(d, s->start, s->len), s->shift));
+    } else {
+        field_set_unsigned(v, s, get_bits(d, s->start, s->len));
+    }
+}
+
+BITS_INLINE void frame_begin_id(mehas_frame_t *f, uint32_t fn, uint32_t node)
+{
+    f->id = MEHAS_CAN_ID(fn, node);
+    f->dlc = 8u;
+    f->data[0] = 0u;
+    f->data[1] = 0u;
+    f->data[2] = 0u;
+    f->data[3] = 0u;
+    f->data[4] = 0u;
+    f->data[5] = 0u;
+    f->data[6] = 0u;
+    f->data[7] = 0u;
+}
+
 /* Fills id, dlc = 8 and the payload from the struct v by the layout (n signals), then protects
- * it. SIGNED: rounded by the shift, saturated at the field's range; UNSIGNED: saturated;
- * MASK: the low len bits. */
+ * it (pack_sig for each signal). */
 static void pack_frame(mehas_frame_t *f, uint32_t fn, uint32_t node, uint8_t counter,
                        const mehas_sig_layout_t *lay, uint32_t n, const void *v)
 {
     uint32_t i;
-    f->id = MEHAS_CAN_ID(fn, node);
-    f->dlc = 8u;
-    for (i = 0u; i < 8u; i++) {
-        f->data[i] = 0u;
-    }
+    frame_begin_id(f, fn, node);
     for (i = 0u; i < n; i++) {
-        const mehas_sig_layout_t *s = &lay[i];
-        uint32_t start = s->start, len = s->len;
-        if (s->kind == MEHAS_SIG_SIGNED) {
-            put_signed(f->data, start, len, q_to_wire(field_get_signed(v, s), s->shift, len));
-        } else if (s->kind == MEHAS_SIG_MASK) {
-            put_bits(f->data, start, len, field_get_unsigned(v, s) & ((len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u)));
-        } else {
-            put_unsigned_sat(f->data, start, len, field_get_unsigned(v, s));
-        }
+        pack_sig(f->data, &lay[i], v);
     }
     mehas_e2e_protect(f, counter);
 }
 
-/* Reads the payload into the struct v by the layout: signed fields sign-extended and scaled back
- * by the shift (exact), the others as unsigned integers. Fields not in the layout are left. */
+/* Reads the payload into the struct v by the layout. Fields not in the layout are left. */
 static void unpack_frame(const mehas_frame_t *f, const mehas_sig_layout_t *lay, uint32_t n, void *v)
 {
     uint32_t i;
     for (i = 0u; i < n; i++) {
-        const mehas_sig_layout_t *s = &lay[i];
-        if (s->kind == MEHAS_SIG_SIGNED) {
-            field_set_signed(v, s, q_from_wire(get_signed(f->data, s->start, s->len), s->shift));
-        } else {
-            field_set_unsigned(v, s, get_bits(f->data, s->start, s->len));
-        }
+        unpack_sig(f->data, &lay[i], v);
     }
 }
+
+/* The frames of every control or consensus period (STATE, STATE_S, the I/O frames) and the
+ * node's STATUS heartbeat are packed and
+ * unpacked by the same tables, written out signal by signal with the index a constant: the
+ * table's entries then fold into the code (a field costs a few loads, shifts and masks, as in a
+ * hand-written codec) instead of being read and dispatched at run time (about 5x the
+ * instructions on a Cortex-M4). SIG_UNROLL(n, X) expands X(0) .. X(n - 1) for a constant n up to
+ * SIG_UNROLL_MAX; the guards fold away, and an index at or past n is never evaluated. */
+#define SIG_UNROLL_MAX 10u
+#define SIG_UNROLL(n, X) \
+    do {                 \
+        if (0u < (n)) X(0u); \
+        if (1u < (n)) X(1u); \
+        if (2u < (n)) X(2u); \
+        if (3u < (n)) X(3u); \
+        if (4u < (n)) X(4u); \
+        if (5u < (n)) X(5u); \
+        if (6u < (n)) X(6u); \
+        if (7u < (n)) X(7u); \
+        if (8u < (n)) X(8u); \
+        if (9u < (n)) X(9u); \
+    } while (0)
+#define SIG_IDX(i, n) ((i) < (n) ? (i) : 0u)
+typedef char sig_unroll_covers_hot_frames[(MEHAS_SIG_STATE_COUNT <= SIG_UNROLL_MAX && MEHAS_SIG_STATE_S_COUNT <= SIG_UNROLL_MAX &&
+                                           MEHAS_SIG_IO_SENS_A_COUNT <= SIG_UNROLL_MAX &&
+                                           MEHAS_SIG_IO_SENS_B_COUNT <= SIG_UNROLL_MAX &&
+                                           MEHAS_SIG_IO_VALVE_COUNT <= SIG_UNROLL_MAX &&
+                                           MEHAS_SIG_STATUS_COUNT <= SIG_UNROLL_MAX)
+                                              ? 1
+                                              : -1];
+#define PACK_FRAME_UNROLLED(f, fn, node, counter, lay, n, v)       \
+    do {                                                             \
+        frame_begin_id((f), (fn), (node));                           \
+        SIG_UNROLL((n), PACK_ONE_);                                  \
+        mehas_e2e_protect((f), (counter));                           \
+    } while (0)
+#define UNPACK_FRAME_UNROLLED(f, lay, n, v) SIG_UNROLL((n), UNPACK_ONE_)
 
 /* The wire's rounding and saturation applied to every signed field of the struct v. */
 static void quantize_fields(const mehas_sig_layout_t *lay, uint32_t n, void *v)
@@ -376,19 +433,27 @@ static void quantize_fields(const mehas_sig_layout_t *lay, uint32_t n, void *v)
 
 void mehas_pack_state(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
-    pack_frame(f, MEHAS_FN_STATE, node, counter, lay_state, MEHAS_SIG_STATE_COUNT, v);
+#define PACK_ONE_(i) pack_sig(f->data, &lay_state[SIG_IDX(i, MEHAS_SIG_STATE_COUNT)], v)
+    PACK_FRAME_UNROLLED(f, MEHAS_FN_STATE, node, counter, lay_state, MEHAS_SIG_STATE_COUNT, v);
+#undef PACK_ONE_
 }
 void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-    unpack_frame(f, lay_state, MEHAS_SIG_STATE_COUNT, v);
+#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state[SIG_IDX(i, MEHAS_SIG_STATE_COUNT)], v)
+    UNPACK_FRAME_UNROLLED(f, lay_state, MEHAS_SIG_STATE_COUNT, v);
+#undef UNPACK_ONE_
 }
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
-    pack_frame(f, MEHAS_FN_STATE_S, node, counter, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
+#define PACK_ONE_(i) pack_sig(f->data, &lay_state_s[SIG_IDX(i, MEHAS_SIG_STATE_S_COUNT)], v)
+    PACK_FRAME_UNROLLED(f, MEHAS_FN_STATE_S, node, counter, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
+#undef PACK_ONE_
 }
 void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-    unpack_frame(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
+#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state_s[SIG_IDX(i, MEHAS_SIG_STATE_S_COUNT)], v)
+    UNPACK_FRAME_UNROLLED(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
+#undef UNPACK_ONE_
 }
 
 /* z1..z3 and s, as STATE and STATE_S carry them (the core's message has the same fields). */
@@ -423,19 +488,27 @@ uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus
 
 void mehas_pack_sens_a(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
 {
-    pack_frame(f, MEHAS_FN_IO_SENS_A, node, counter, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
+#define PACK_ONE_(i) pack_sig(f->data, &lay_sens_a[SIG_IDX(i, MEHAS_SIG_IO_SENS_A_COUNT)], s)
+    PACK_FRAME_UNROLLED(f, MEHAS_FN_IO_SENS_A, node, counter, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
+#undef PACK_ONE_
 }
 void mehas_pack_sens_b(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_sensors_t *s)
 {
-    pack_frame(f, MEHAS_FN_IO_SENS_B, node, counter, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
+#define PACK_ONE_(i) pack_sig(f->data, &lay_sens_b[SIG_IDX(i, MEHAS_SIG_IO_SENS_B_COUNT)], s)
+    PACK_FRAME_UNROLLED(f, MEHAS_FN_IO_SENS_B, node, counter, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
+#undef PACK_ONE_
 }
 void mehas_unpack_sens_a(const mehas_frame_t *f, mehas_sensors_t *s)
 {
-    unpack_frame(f, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
+#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_sens_a[SIG_IDX(i, MEHAS_SIG_IO_SENS_A_COUNT)], s)
+    UNPACK_FRAME_UNROLLED(f, lay_sens_a, MEHAS_SIG_IO_SENS_A_COUNT, s);
+#undef UNPACK_ONE_
 }
 void mehas_unpack_sens_b(const mehas_frame_t *f, mehas_sensors_t *s)
 {
-    unpack_frame(f, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
+#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_sens_b[SIG_IDX(i, MEHAS_SIG_IO_SENS_B_COUNT)], s)
+    UNPACK_FRAME_UNROLLED(f, lay_sens_b, MEHAS_SIG_IO_SENS_B_COUNT, s);
+#undef UNPACK_ONE_
 }
 void mehas_sensors_quantize(mehas_sensors_t *s)
 {
@@ -445,7 +518,9 @@ void mehas_sensors_quantize(mehas_sensors_t *s)
 
 void mehas_pack_valve(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_valve_wire_t *v)
 {
-    pack_frame(f, MEHAS_FN_IO_VALVE, node, counter, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, v);
+#define PACK_ONE_(i) pack_sig(f->data, &lay_valve[SIG_IDX(i, MEHAS_SIG_IO_VALVE_COUNT)], v)
+    PACK_FRAME_UNROLLED(f, MEHAS_FN_IO_VALVE, node, counter, lay_valve, MEHAS_SIG_IO_VALVE_COUNT, v);
+#undef PACK_ONE_
 }
 void mehas_unpack_valve(const mehas_frame_t *f, mehas_valve_wire_t *v)
 {
@@ -458,7 +533,9 @@ void mehas_valve_quantize(mehas_valve_wire_t *v)
 
 void mehas_pack_status(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_status_wire_t *v)
 {
-    pack_frame(f, MEHAS_FN_STATUS, node, counter, lay_status, MEHAS_SIG_STATUS_COUNT, v);
+#define PACK_ONE_(i) pack_sig(f->data, &lay_status[SIG_IDX(i, MEHAS_SIG_STATUS_COUNT)], v)
+    PACK_FRAME_UNROLLED(f, MEHAS_FN_STATUS, node, counter, lay_status, MEHAS_SIG_STATUS_COUNT, v);
+#undef PACK_ONE_
 }
 void mehas_unpack_status(const mehas_frame_t *f, mehas_status_wire_t *v)
 {
