@@ -186,12 +186,17 @@ uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n)
 uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8])
 {
     uint8_t crc = 0xFFu;
-    uint32_t i;
+    /* the id's two bytes, then data[1..7]: written out (-Os keeps a loop, whose compare and
+     * taken branch per byte cost as much as the look-up; every frame in and out pays it) */
     crc = crc8_update(crc, (uint8_t)(id & 0xFFu));
     crc = crc8_update(crc, (uint8_t)((id >> 8) & 0xFFu));
-    for (i = 1u; i < 8u; i++) {
-        crc = crc8_update(crc, data[i]);
-    }
+    crc = crc8_update(crc, data[1]);
+    crc = crc8_update(crc, data[2]);
+    crc = crc8_update(crc, data[3]);
+    crc = crc8_update(crc, data[4]);
+    crc = crc8_update(crc, data[5]);
+    crc = crc8_update(crc, data[6]);
+    crc = crc8_update(crc, data[7]);
     return (uint8_t)(crc ^ 0xFFu);
 }
 
@@ -243,8 +248,11 @@ int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_st
                 }
                 return MEHAS_RX_REPEATED;
             }
-            jump = ((uint32_t)counter + MEHAS_COUNTER_MOD - (uint32_t)track->last_counter) %
-                   MEHAS_COUNTER_MOD; /* 1..14 */
+            /* (counter - last) mod 15 in 1..14, both in 0..14 and different: no division */
+            jump = (uint32_t)counter - (uint32_t)track->last_counter;
+            if (counter < track->last_counter) {
+                jump += MEHAS_COUNTER_MOD;
+            }
             if (stats != 0) {
                 sat_inc(&stats->lost, jump - 1u);
             }
@@ -477,10 +485,11 @@ void mehas_state_msg_quantize(mehas_state_msg_t *msg)
 uint32_t mehas_state_tick(uint8_t counter, uint32_t tick_now, uint32_t consensus_divider)
 {
     uint32_t div = (consensus_divider == 0u) ? 1u : consensus_divider;
-    uint32_t b_now = tick_now / div;
-    uint32_t c = (uint32_t)counter % MEHAS_COUNTER_MOD;
-    /* (b_now - c) mod 15 in 0..14, with no negative intermediate */
-    uint32_t age = (b_now % MEHAS_COUNTER_MOD + MEHAS_COUNTER_MOD - c) % MEHAS_COUNTER_MOD;
+    uint32_t b_now = (div == 1u) ? tick_now : tick_now / div;
+    uint32_t c = (counter < MEHAS_COUNTER_MOD) ? counter : (uint32_t)counter % MEHAS_COUNTER_MOD;
+    /* (b_now - c) mod 15 in 0..14, with no negative intermediate (both terms in 0..14) */
+    uint32_t bm = b_now % MEHAS_COUNTER_MOD;
+    uint32_t age = (bm >= c) ? bm - c : bm + MEHAS_COUNTER_MOD - c;
     /* Modulo 2^32 like every tick: before period 0 the result wraps, and tick_now - result
      * is still the frame's age in ticks. */
     return (b_now - age) * div;
