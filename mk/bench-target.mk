@@ -10,22 +10,23 @@
 
 BENCH_TGT      := $(BUILD)/bench
 BENCH_TGT_SRC  := $(CORE_SRC) $(PROTO_SRC) $(APP_SRC) $(LOOP_SRC) firmware/port/host/mehas_core_vt_impl.c \
-                  tools/bench/target/bench_port.c
+                  tools/bench/target/bench_port.c tools/bench/target/bench_prims.c
 BENCH_TGT_ENTRY := -Wl,-u,bench_io -Wl,-u,bench_ctl_setup -Wl,-u,bench_ctl_feed -Wl,-u,bench_ctl_step \
-                   -Wl,-u,bench_loop_setup -Wl,-u,bench_loop_prepare -Wl,-u,bench_loop_period
+                   -Wl,-u,bench_loop_setup -Wl,-u,bench_loop_prepare -Wl,-u,bench_loop_period \
+                   -Wl,-u,bench_prims -Wl,-u,bench_prims_check
 BENCH_TGT_ELFS := $(BENCH_TGT)/m0plus-fixed-bench.elf $(BENCH_TGT)/m4f-float-bench.elf
 
 .PHONY: bench-target test-bench-target bench-target-images
 
 $(BENCH_TGT)/m0plus-fixed-bench.elf: $(BENCH_TGT_SRC) $(ALL_HDR) firmware/port/port.h
 	@mkdir -p $(BENCH_TGT)/m0plus
-	@for f in $(BENCH_TGT_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) \
+	@for f in $(BENCH_TGT_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) -Ifirmware/core/src \
 	  -c $$f -o $(BENCH_TGT)/m0plus/$$(basename $$f .c).o || exit 1; done
 	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BENCH_TGT_ENTRY) $(BENCH_TGT)/m0plus/*.o -o $@
 
 $(BENCH_TGT)/m4f-float-bench.elf: $(BENCH_TGT_SRC) $(ALL_HDR) firmware/port/port.h
 	@mkdir -p $(BENCH_TGT)/m4f
-	@for f in $(BENCH_TGT_SRC); do $(ARM_CC) $(ARM_WARN) $(M4_FLAGS) -DMEHAS_VT_NAME=mehas_core_float $(CROSS_INC) \
+	@for f in $(BENCH_TGT_SRC); do $(ARM_CC) $(ARM_WARN) $(M4_FLAGS) -DMEHAS_VT_NAME=mehas_core_float $(CROSS_INC) -Ifirmware/core/src \
 	  -c $$f -o $(BENCH_TGT)/m4f/$$(basename $$f .c).o || exit 1; done
 	$(ARM_CC) $(M4_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BENCH_TGT_ENTRY) $(BENCH_TGT)/m4f/*.o -lm -o $@
 

@@ -491,6 +491,7 @@ def main() -> int:
         for key, numeric, core, elf, _hz in BUILDS:
             r: dict = {"image": str(elf.relative_to(ROOT)), "core": "Cortex-M0+" if core == "m0" else "Cortex-M4F",
                        "cases": {}}
+            r["primitives"] = check_primitives(Target(elf, core))
             for name, scn, node, nn in CASES:
                 if args.only and name not in args.only:
                     continue
@@ -544,13 +545,26 @@ def main() -> int:
     print_table(result)
     print(f"target_bench: wrote {out} (command: make bench-target; {args.periods} periods per case)")
     bad = [f"{k} {c}" for k, *_ in BUILDS for c, v in result[k]["cases"].items() if v["mismatches_vs_sil"]]
+    bad += [f"{k} primitives ({result[k]['primitives']})" for k, *_ in BUILDS
+            if result[k]["primitives"]["bad_mul"] or result[k]["primitives"]["bad_acc"]]
+    if result["m0_fixed"]["primitives"]["cases"] == 0:
+        bad.append("m0_fixed primitives: none compared")
     bad += [f"{k} node loop" for k, *_ in BUILDS if result[k]["period"]["mismatches_vs_sil"]]
     if bad:
-        print("target_bench: FAIL: the target's commands differ from the SIL run's: " + ", ".join(bad))
+        print("target_bench: FAIL: the target differs from its reference (SIL run or C primitive): " + ", ".join(bad))
         return 1
     if args.check:
         return check(result, Path(args.check), args.tolerance)
     return 0
+
+
+def check_primitives(t: "Target") -> dict:
+    """The image's hand-written ARMv6-M primitives against their C references, on the target
+    (tools/bench/target/bench_prims.c): the cases compared and the mismatches."""
+    t.call("bench_prims_check")
+    addr = t.syms["bench_prims"][0]
+    n, bad_mul, bad_acc, asm_used = struct.unpack("<4I", t.mu.mem_read(addr, 16))
+    return {"cases": n, "bad_mul": bad_mul, "bad_acc": bad_acc, "asm": bool(asm_used)}
 
 
 def validate_counting() -> int:

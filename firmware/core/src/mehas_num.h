@@ -124,7 +124,7 @@ MH_INLINE int64_t mh_shift64(int64_t v, int32_t sh)
  * The high halves are signed (a >> 16 in [-2^15, 2^15)) and the low halves unsigned, so every
  * partial product and partial sum fits int32 (the largest, 32767 * 65535 + 65535, is below
  * 2^31) and no sign fix-up is needed. Q: any; exact. */
-MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
+MH_INLINE void mh_mul_words_c(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
 {
     const int32_t ah = a >> 16, bh = b >> 16;
     const int32_t al = (int32_t)((uint32_t)a & 0xFFFFu), bl = (int32_t)((uint32_t)b & 0xFFFFu);
@@ -134,6 +134,49 @@ MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
     *hi = ah * bh + (t >> 16) + (t2 >> 16);
     *lo = ((uint32_t)t2 << 16) | (ll & 0xFFFFu);
 }
+
+/* The same product on ARMv6-M with GCC: the steps of mh_mul_words_c (the reference) written
+ * out in Thumb-1, four MULS and sixteen data-processing instructions in six low registers. The
+ * compiler's version of the same C spills partial products to the stack inside the step's
+ * loops (register pressure on eight low registers). Same value for every a, b: the bench checks
+ * it against mh_mul_words_c on the Cortex-M0 model (tools/bench/target_bench.py, "primitives"),
+ * and every step of the bench equals the host's. Q: any; exact. */
+#if defined(__ARM_ARCH_6M__) && defined(__GNUC__) && !defined(MEHAS_NO_ASM)
+#define MH_ASM_ARMV6M 1
+MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
+{
+    uint32_t ra = (uint32_t)a, rb = (uint32_t)b, ah, bh, t;
+    __asm__(".syntax unified\n\t"          /* GCC hands Thumb-1 inline asm over in divided syntax */
+            "asrs %[ah], %[a], #16\n\t"  /* ah = a >> 16 (signed) */
+            "uxth %[a], %[a]\n\t"        /* al */
+            "asrs %[bh], %[b], #16\n\t"  /* bh */
+            "uxth %[b], %[b]\n\t"        /* bl */
+            "movs %[t], %[a]\n\t"
+            "muls %[t], %[b]\n\t"        /* ll = al bl */
+            "muls %[b], %[ah]\n\t"       /* ah bl */
+            "muls %[a], %[bh]\n\t"       /* al bh */
+            "muls %[ah], %[bh]\n\t"      /* ah bh */
+            "lsrs %[bh], %[t], #16\n\t"
+            "adds %[b], %[b], %[bh]\n\t" /* t1 = ah bl + (ll >> 16) */
+            "uxth %[bh], %[b]\n\t"
+            "adds %[a], %[a], %[bh]\n\t" /* t2 = al bh + (t1 & 0xFFFF) */
+            "asrs %[b], %[b], #16\n\t"
+            "adds %[ah], %[ah], %[b]\n\t"
+            "asrs %[b], %[a], #16\n\t"
+            "adds %[ah], %[ah], %[b]\n\t" /* hi = ah bh + (t1 >> 16) + (t2 >> 16) */
+            "lsls %[a], %[a], #16\n\t"
+            "uxth %[t], %[t]\n\t"
+            "orrs %[t], %[a]"              /* lo = (t2 << 16) | (ll & 0xFFFF) */
+            : [a] "+l"(ra), [b] "+l"(rb), [ah] "=&l"(ah), [bh] "=&l"(bh), [t] "=&l"(t)
+            :
+            : "cc");
+    *hi = (int32_t)ah;
+    *lo = t;
+}
+#else
+#define MH_ASM_ARMV6M 0
+MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo) { mh_mul_words_c(a, b, hi, lo); }
+#endif
 
 MH_INLINE int64_t mh_mul64_parts(int32_t a, int32_t b)
 {
@@ -171,17 +214,63 @@ MH_INLINE int mh_in_clamp(int32_t hi)
  * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
  * shifts 0 < sh < 32 (the others take that expression). The shifted term's high word is then
  * below 2^29 and the sum's at most 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
+/* The words of acc + round((hi 2^32 + lo) 2^-sh), 0 < sh < 32, |hi| < 2^30 (a product as in
+ * mh_acc_prod_words): *ahi, *alo. The sum's high word is at most 2^30 + 2^29 + 1 in magnitude,
+ * so nothing overflows. Q: as mh_acc_prod_words; exact (no clamp here). */
+MH_INLINE void mh_acc_round_add_c(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t sh, int32_t *ahi, uint32_t *alo)
+{
+    const uint32_t l2 = lo + ((uint32_t)1u << (sh - 1));
+    uint32_t tlo;
+    hi += (l2 < lo) ? 1 : 0; /* no carry out of hi = 2^30, which has lo = 0 */
+    tlo = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
+    *alo = (uint32_t)acc + tlo;                      /* modulo 2^32 */
+    *ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((*alo < tlo) ? 1 : 0);
+}
+
+/* The same on ARMv6-M with GCC, in Thumb-1: the carries through ADCS (C has no carry flag, and
+ * the compiler's compare-and-negate per carry costs three instructions each), fifteen
+ * instructions in seven low registers. Checked against mh_acc_round_add_c like mh_mul_words. */
+#if MH_ASM_ARMV6M
+MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t sh, int32_t *ahi, uint32_t *alo)
+{
+    uint32_t rh = (uint32_t)hi, rl = lo, al = (uint32_t)acc, ah = (uint32_t)(acc >> 32), t, u;
+    const uint32_t rs = (uint32_t)sh;
+    __asm__(".syntax unified\n\t"
+            "subs %[t], %[s], #1\n\t"
+            "movs %[u], #1\n\t"
+            "lsls %[u], %[t]\n\t"        /* 2^(sh-1) */
+            "movs %[t], #0\n\t"
+            "adds %[l], %[l], %[u]\n\t"  /* lo + 2^(sh-1) */
+            "adcs %[h], %[t]\n\t"        /* and its carry */
+            "movs %[t], #32\n\t"
+            "subs %[t], %[t], %[s]\n\t"
+            "movs %[u], %[h]\n\t"
+            "lsls %[u], %[t]\n\t"        /* hi << (32 - sh) */
+            "lsrs %[l], %[s]\n\t"
+            "orrs %[l], %[u]\n\t"        /* the term's low word */
+            "asrs %[h], %[s]\n\t"        /* its high word */
+            "adds %[al], %[al], %[l]\n\t"
+            "adcs %[ah], %[h]"             /* acc + term */
+            : [h] "+l"(rh), [l] "+l"(rl), [al] "+l"(al), [ah] "+l"(ah), [t] "=&l"(t), [u] "=&l"(u)
+            : [s] "l"(rs)
+            : "cc");
+    *ahi = (int32_t)ah;
+    *alo = al;
+}
+#else
+MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t sh, int32_t *ahi, uint32_t *alo)
+{
+    mh_acc_round_add_c(acc, hi, lo, sh, ahi, alo);
+}
+#endif
+
 MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
         int32_t hi, ahi;
-        uint32_t lo, l2, tlo, alo;
+        uint32_t lo, alo;
         mh_mul_words(m, x, &hi, &lo);
-        l2 = lo + ((uint32_t)1u << (sh - 1));
-        hi += (l2 < lo) ? 1 : 0; /* no carry out of hi = 2^30, which has lo = 0 */
-        tlo = (l2 >> sh) | ((uint32_t)hi << (32 - sh));
-        alo = (uint32_t)acc + tlo;                      /* modulo 2^32 */
-        ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((alo < tlo) ? 1 : 0); /* |.| <= 2^30 + 2^29 + 1 */
+        mh_acc_round_add(acc, hi, lo, sh, &ahi, &alo); /* |ahi| <= 2^30 + 2^29 + 1 */
         if (mh_in_clamp(ahi)) { /* -2^62 <= sum < 2^62: inside the clamp */
             return mh_i64_words((uint32_t)ahi, alo);
         }
