@@ -144,8 +144,9 @@ typedef struct {
     uint32_t bcast_k;               /* the run period of the last STATE broadcast, */
     uint8_t bcast_ctr;              /* its frame counter (bcast_k / divider) % MEHAS_COUNTER_MOD */
     uint8_t bcast_valid;            /* and whether there was one in this run */
-    /* Set by a port that writes the valve itself (mehas_node_loop: the DAC); 0 (the default
-     * after init) queues the IO_VALVE frame each period for the I/O bus (the HIL stand-in). */
+    /* Set while a port that writes the valve itself calls mehas_node_period (mehas_node_loop:
+     * the DAC); 0 (the default after init) queues the IO_VALVE frame each period for the I/O
+     * bus (the HIL and PIL stand-in). */
     uint8_t no_valve_frame;
 } mehas_node_t;
 

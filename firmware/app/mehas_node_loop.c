@@ -190,7 +190,6 @@ int mehas_node_loop_init(mehas_node_loop_t *L, const mehas_core_vt_t *core, void
     rc = mehas_node_init(&L->node, core, ctl_mem, node_id, &p, &c, now_us);
     if (rc != MEHAS_OK) return rc;
     L->node.nv_status = nv;
-    L->node.no_valve_frame = 1u; /* the command goes to mehas_port_write_valve, not to a frame */
     L->node.storage.save = nv_save;
     L->node.storage.load = nv_load;
     L->node.storage.user = 0;
@@ -244,7 +243,12 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
         }
     }
     if (n->state == MEHAS_NODE_RUNNING && tick >= n->t0_tick) {
+        /* this loop writes the command to the DAC (below): no IO_VALVE frame to pack; a port
+         * that drives mehas_node_period itself (the PIL lockstep loop) still gets its frame */
+        const uint8_t no_valve_frame = n->no_valve_frame;
+        n->no_valve_frame = 1u;
         u = mehas_node_period(n, (uint32_t)(tick - n->t0_tick), &s, now_us, 0u, &out);
+        n->no_valve_frame = no_valve_frame;
     } else {
         u = 0; /* not running (or before t0): 0 V */
     }

@@ -181,7 +181,12 @@ static void sup_heartbeat_due(void)
 static void one_period_all(void)
 {
     sup_heartbeat_due();
-    for (cur = 0; cur < n_fake; cur++) mehas_node_loop_period(&loops[cur]);
+    for (cur = 0; cur < n_fake; cur++) {
+        mehas_node_loop_period(&loops[cur]);
+        /* the loop skips the IO_VALVE frame only inside its own period: a port that drives
+         * mehas_node_period itself (the PIL lockstep loop) still gets the frame */
+        CHECK(loops[cur].node.no_valve_frame == 0u);
+    }
 }
 
 typedef struct {
