@@ -25,6 +25,9 @@ typedef struct {
      * time constant spool_time_constant_s (exact exponential within each RK4 sub-step). */
     unsigned valve_dac_bits;        /* 0 (ideal) or 2..24 */
     double spool_time_constant_s;   /* 0 (ideal) or > 0 */
+    /* Relief valve (0 = none, the default): each chamber's pressure is capped at relief_pressure_Pa
+     * (pr < relief <= ps), so |x3| <= Ap (relief - pr) instead of Ap (ps - pr) (docs/arm.md). */
+    double relief_pressure_Pa;
 } eha_plant_params_t;
 
 typedef enum { EHA_LOAD_NONE = 0, EHA_LOAD_SINE = 1, EHA_LOAD_CONSTANT = 2, EHA_LOAD_ARM2DOF = 3 } eha_load_kind_t;

@@ -39,6 +39,7 @@ static int w_configure(void *c, const mehas_params_t *p)
             for (i = 0; i < (uint32_t)MEHAS_PARAM_NBR_ID; i++) fprintf(out_f, " %08x", (unsigned)p->scalar_f32[i]);
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) fprintf(out_f, " %08x", (unsigned)p->nbr_id_f32[i]);
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) fprintf(out_f, " %08x", (unsigned)p->nbr_weight_f32[i]);
+            for (i = 0; i < (uint32_t)(MEHAS_PARAM_COUNT - MEHAS_PARAM_EXT_FIRST); i++) fprintf(out_f, " %08x", (unsigned)p->ext_f32[i]);
             fprintf(out_f, "\n");
         }
     }
