@@ -136,11 +136,12 @@ MH_INLINE void mh_mul_words_c(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
 }
 
 /* The same product on ARMv6-M with GCC: the steps of mh_mul_words_c (the reference) written
- * out in Thumb-1, four MULS and sixteen data-processing instructions in six low registers. The
+ * out in Thumb-1, four MULS and sixteen data-processing instructions in five low registers. The
  * compiler's version of the same C spills partial products to the stack inside the step's
  * loops (register pressure on eight low registers). Same value for every a, b: the bench checks
  * it against mh_mul_words_c on the Cortex-M0 model (tools/bench/target_bench.py, "primitives"),
- * and every step of the bench equals the host's. Q: any; exact. */
+ * and every step of the bench equals the host's. -DMEHAS_NO_ASM builds the C forms instead.
+ * Q: any; exact. */
 #if defined(__ARM_ARCH_6M__) && defined(__GNUC__) && !defined(MEHAS_NO_ASM)
 #define MH_ASM_ARMV6M 1
 MH_INLINE void mh_mul_words(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
