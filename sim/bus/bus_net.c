@@ -263,14 +263,7 @@ static void on_frame_done(void *user, const canbus_msg_t *m, double t_start_s, d
 
 static int submit(busnet_t *b, uint32_t id, unsigned queue, uint32_t tag, double t_s)
 {
-    canbus_msg_t m;
-    m.id = id;
-    m.ext = 0u;
-    m.payload_bytes = 8u;
-    m.node = (uint8_t)queue;
-    m.tag = tag;
-    m.t_queued_s = t_s;
-    return canbus_sim_submit(b->sim, &m);
+    return canbus_sim_submit8(b->sim, id, queue, tag, t_s);
 }
 
 void busnet_send(busnet_t *b, size_t j, uint64_t k, double t_send_s, const void *payload, size_t len)

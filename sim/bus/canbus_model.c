@@ -175,16 +175,21 @@ static double percentile(const plan_acc_t *a, unsigned cls, double p)
     return a->max_s[cls];
 }
 
-static void plan_submit(canbus_sim_t *s, uint32_t id, unsigned node, canbus_class_t cls, double t)
+int canbus_sim_submit8(canbus_sim_t *s, uint32_t id, unsigned node, uint32_t tag, double t_s)
 {
     canbus_msg_t m;
     m.id = id;
     m.ext = 0u;
     m.payload_bytes = 8u;
     m.node = (uint8_t)node;
-    m.tag = (uint32_t)cls;
-    m.t_queued_s = t;
-    (void)canbus_sim_submit(s, &m);
+    m.tag = tag;
+    m.t_queued_s = t_s;
+    return canbus_sim_submit(s, &m);
+}
+
+static void plan_submit(canbus_sim_t *s, uint32_t id, unsigned node, canbus_class_t cls, double t)
+{
+    (void)canbus_sim_submit8(s, id, node, (uint32_t)cls, t);
 }
 
 void canbus_plan(const canbus_cfg_t *c, const canbus_traffic_t *t, double duration_s, canbus_report_t *r)

@@ -67,6 +67,8 @@ void canbus_sim_init(canbus_sim_t *s, const canbus_cfg_t *cfg, int worst);
  * pending frame sends its highest priority first). Returns 0, or -1 when that queue is full
  * (the frame is dropped and counted). */
 int canbus_sim_submit(canbus_sim_t *s, const canbus_msg_t *m);
+/* The bench's frames: an 11-bit id with 8 payload bytes, queued by node at t_s. */
+int canbus_sim_submit8(canbus_sim_t *s, uint32_t id, unsigned node, uint32_t tag, double t_s);
 
 /* Runs the bus up to t_until_s: whenever the bus is idle and frames are queued (queued no later
  * than that instant), the lowest id among the queue heads wins and is sent to its end. A frame

@@ -33,6 +33,16 @@ def _alive(pid: int) -> bool:
         return True
 
 
+def _signal_groups(pids: list, sig: int) -> None:
+    """Send sig to the process group of every pid still alive."""
+    for pid in pids:
+        if _alive(pid):
+            try:
+                os.killpg(pid, sig)
+            except ProcessLookupError:
+                pass
+
+
 def down(state_dir: Path = DEFAULT_DIR, quiet: bool = False) -> int:
     state = Path(state_dir) / "bench.json"
     if not state.exists():
@@ -41,21 +51,11 @@ def down(state_dir: Path = DEFAULT_DIR, quiet: bool = False) -> int:
         return 0
     info = json.loads(state.read_text())
     pids = [p for p in info.get("pids", {}).values()]
-    for pid in pids:
-        if _alive(pid):
-            try:
-                os.killpg(pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
+    _signal_groups(pids, signal.SIGTERM)
     t_end = time.monotonic() + 5
     while time.monotonic() < t_end and any(_alive(p) for p in pids):
         time.sleep(0.05)
-    for pid in pids:
-        if _alive(pid):
-            try:
-                os.killpg(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+    _signal_groups(pids, signal.SIGKILL)
     state.unlink()
     if not quiet:
         print(f"bench down: stopped {len(pids)} processes ({info.get('bus')})")

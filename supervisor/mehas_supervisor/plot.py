@@ -242,6 +242,12 @@ def fig_overlay(runs: Sequence[RunData], state: int, path: Path, what: str) -> P
 # ------------------------------------------------------------------------------------------------
 # Section 5 (the 2-DOF arm, Figs 10-14): added when every run has the arm load and two nodes
 # ------------------------------------------------------------------------------------------------
+
+def _overlays(runs: Sequence[RunData], outdir: Path, stems: Sequence[str], titles: Sequence[str]) -> list[Path]:
+    """The three overlays (x_i1, x_i2, x_i3 of every run): file stems and title prefixes."""
+    what = ("responses $x_{i1}$", "responses $x_{i2}$", "responses $x_{i3} = A_p p_L$")
+    return [fig_overlay(runs, k, outdir / f"{stems[k]}.png", f"{titles[k]} {what[k]} compared") for k in range(3)]
+
 def is_sec5(run: RunData) -> bool:
     scn = run.meta.get("scenario") or {}
     return isinstance(scn, dict) and (scn.get("load") or {}).get("kind") == "arm2dof" and run.n_nodes == 2
@@ -333,12 +339,9 @@ def plot_sec5(runs: Sequence[RunData], outdir: Path, suffixes: Sequence[str]) ->
         written.append(fig10_sec5_states(r, outdir / f"sec5_fig10_states{sfx}.png"))
         written.append(fig11_sec5_errors(r, outdir / f"sec5_fig11_errors{sfx}.png"))
     if len(runs) > 1:
-        written.append(fig_overlay(runs, 0, outdir / "sec5_fig12_positions.png",
-                                   "Fig. 12 — Section 5 position responses $x_{i1}$ compared"))
-        written.append(fig_overlay(runs, 1, outdir / "sec5_fig13_velocities.png",
-                                   "Fig. 13 — Section 5 velocity responses $x_{i2}$ compared"))
-        written.append(fig_overlay(runs, 2, outdir / "sec5_fig14_pressures.png",
-                                   "Fig. 14 — Section 5 load force / pressure $x_{i3} = A_p p_L$ compared"))
+        written += _overlays(runs, outdir, ("sec5_fig12_positions", "sec5_fig13_velocities", "sec5_fig14_pressures"),
+                             ("Fig. 12 — Section 5 position", "Fig. 13 — Section 5 velocity",
+                              "Fig. 14 — Section 5 load force / pressure"))
     written.append(fig_sec5_sync_overlay(runs, outdir / "sec5_sync_error.png"))
     return written
 
@@ -359,12 +362,8 @@ def plot_runs(runs: Sequence[RunData], outdir: Path) -> list[Path]:
         written.append(fig4_sync_errors(r, outdir / f"fig4_sync_errors{sfx}.png"))
         written.append(fig5_observer(r, outdir / f"fig5_observer{sfx}.png"))
     if len(runs) > 1:
-        written.append(fig_overlay(runs, 0, outdir / "fig6_positions_overlay.png",
-                                   "Fig. 6 — position responses $x_{i1}$ compared"))
-        written.append(fig_overlay(runs, 1, outdir / "fig7_velocities_overlay.png",
-                                   "Fig. 7 — velocity responses $x_{i2}$ compared"))
-        written.append(fig_overlay(runs, 2, outdir / "fig8_pressures_overlay.png",
-                                   "Fig. 8 — load force / pressure responses $x_{i3} = A_p p_L$ compared"))
+        written += _overlays(runs, outdir, ("fig6_positions_overlay", "fig7_velocities_overlay", "fig8_pressures_overlay"),
+                             ("Fig. 6 — position", "Fig. 7 — velocity", "Fig. 8 — load force / pressure"))
     if runs and all(is_sec5(r) for r in runs):
         written += plot_sec5(runs, outdir, suffixes)
     return written
