@@ -26,7 +26,8 @@ PLANT_SRC := sim/plant/eha_plant.c sim/plant/eha_sensors.c $(OBJ)/arm/arm2dof.o 
 SCN_SRC   := config/scenario.c config/toml_lite.c config/arm_params.c
 NODEPAR_SRC := config/node_params.c
 HOST_SRC  := firmware/port/host/mehas_core_select.c firmware/core/src/mehas_params.c
-SIL_LIB   := sim/sil/sil_run.c $(NODEPAR_SRC) sim/sil/scenario_json.c sim/bus/canbus_model.c sim/bus/bus_net.c firmware/proto/mehas_proto.c
+SIL_LIB   := sim/sil/sil_run.c $(NODEPAR_SRC) sim/sil/scenario_json.c sim/bus/canbus_model.c sim/bus/bus_net.c sim/bus/bus_scn.c firmware/proto/mehas_proto.c
+EMU_BUSNET_SRC := sim/bus/canbus_model.c sim/bus/bus_net.c sim/bus/bus_scn.c # the emulator's relay: the SIL bus model
 PROTO_SRC := firmware/proto/mehas_proto.c
 APP_SRC   := firmware/app/mehas_node.c
 LOOP_SRC  := firmware/app/mehas_node_loop.c
@@ -110,9 +111,9 @@ $(BIN)/mehas-node: $(NODE_LINK) $(ALL_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(FW_INC) $(NODE_LINK) -lm -o $@
 
-$(BIN)/mehas-emu: sim/emulator/mehas_emu.c $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(ALL_HDR)
+$(BIN)/mehas-emu: sim/emulator/mehas_emu.c $(EMU_BUSNET_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(ALL_HDR)
 	@mkdir -p $(BIN)
-	$(CC) $(WARN) $(OPT) $(INC) $(LCM_CFLAGS) sim/emulator/mehas_emu.c $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(LCM_LIBS) -lm -o $@
+	$(CC) $(WARN) $(OPT) $(INC) $(LCM_CFLAGS) sim/emulator/mehas_emu.c $(EMU_BUSNET_SRC) $(BUS_SRC) $(PROTO_SRC) $(SCN_SRC) $(PLANT_SRC) $(OBJ)/lcm.a $(LCM_LIBS) -lm -o $@
 
 $(BIN)/mehas-canframe: tools/canframe/mehas_canframe.c $(PROTO_SRC) $(ALL_HDR)
 	@mkdir -p $(BIN)

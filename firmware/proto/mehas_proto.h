@@ -15,6 +15,14 @@
  * generated from firmware/proto/mehas_proto.toml (tools/gen_proto.py, docs/protocol.md). */
 #include "mehas_proto_layout.h"
 
+/* The emulator's field-bus relay (a scenario with a [bus] table, docs/bus.md "The bus on the
+ * bench"): on the I/O bus, IO_RELAY(receiver) announces that the next I/O-bus frame is a field
+ * frame (STATE or STATE_S, its own 11-bit id and payload, unchanged) delivered to that receiver.
+ * The I/O bus has one sender, so the announcement and its frame stay together. DLC 2: the
+ * relayed frame's id, little-endian. Not in mehas_proto.toml: a bench-only framing, no signals. */
+#define MEHAS_FN_IO_RELAY 0x7u
+#define MEHAS_IO_RELAY_DLC 2u
+
 typedef struct {
     uint32_t id;      /* 11-bit */
     uint8_t dlc;      /* always 8 for valid mehas frames */

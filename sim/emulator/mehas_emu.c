@@ -4,7 +4,7 @@
  *
  *   mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv]
  *             [--lcm URL|none] [--lcm-every N] [--wait-start] [--run-id N] [--node-timeout-ms MS]
- *             [--start-timeout-s S] [--duration-s S] [--rt-prio P] [--quiet]
+ *             [--start-timeout-s S] [--duration-s S] [--rt-prio P] [--bus-report F.json] [--quiet]
  *
  * Without --wait-start the emulator starts the run itself once every node of the scenario has
  * sent a heartbeat (ARM, then START at period 0); with it, it waits until a supervisor has
@@ -29,6 +29,7 @@
 #include "mehas_truth_t.h"
 
 #include "eha_plant.h"
+#include "bus_scn.h"
 #include "eha_sensors.h"
 #include "mehas_bus.h"
 #include "mehas_proto.h"
@@ -73,6 +74,13 @@ typedef struct {
     uint32_t hb_sent;
     uint64_t hb_max_gap_us; /* the longest gap between two heartbeats (a stalled loop shows here) */
     double meas[MAXN][3];   /* the sensor samples sent this period (after the sensor model) */
+    /* [bus] table (lockstep): the emulator is the field bus between the nodes (docs/bus.md, "The
+     * bus on the bench"): the SIL bus model, fed with the nodes' STATE/STATE_S frames, relayed to
+     * each receiver on the I/O bus */
+    busnet_t *bus;
+    uint8_t state_silent[MAXN]; /* sent no state for a broadcast period in time: not waited for */
+    uint64_t relayed;            /* field frames relayed to a receiver */
+    uint32_t states_missed;      /* broadcast periods without a node's state (dropped for silence) */
 } emu_t;
 
 static int any_running(emu_t *e)
@@ -394,6 +402,133 @@ static int recv_valve(emu_t *e, int timeout_ms, uint8_t ctr, double *u, double *
     return (int)node - 1;
 }
 
+/* ---- the field-bus relay ([bus] table, lockstep) ----------------------------------------------
+ * One state message of node j for the bus model: the frames it broadcast in one period (STATE_S
+ * then STATE with the paper observer, STATE alone otherwise), carried unchanged. */
+typedef struct {
+    uint8_t n;
+    uint16_t id[2];
+    uint8_t data[2][8];
+} relay_msg_t;
+typedef char relay_msg_fits_the_bus[sizeof(relay_msg_t) <= BUSNET_PAYLOAD_MAX ? 1 : -1];
+
+/* busnet_period's delivery: the message's frames to the receiver on the I/O bus, each announced
+ * by IO_RELAY(receiver) (mehas_proto.h). Sent before the period's sensor pairs, which are then
+ * the barrier: a node reads its I/O socket in order. */
+static void relay_deliver(void *user, size_t receiver, size_t sender, const void *payload)
+{
+    emu_t *e = (emu_t *)user;
+    relay_msg_t m;
+    uint8_t i;
+    (void)sender;
+    memcpy(&m, payload, sizeof m);
+    for (i = 0; i < m.n && i < 2u; i++) {
+        mehas_frame_t h, f;
+        memset(&h, 0, sizeof h);
+        h.id = MEHAS_CAN_ID(MEHAS_FN_IO_RELAY, (uint32_t)receiver + 1u);
+        h.dlc = MEHAS_IO_RELAY_DLC;
+        h.data[0] = (uint8_t)(m.id[i] & 0xFFu);
+        h.data[1] = (uint8_t)(m.id[i] >> 8);
+        f.id = m.id[i];
+        f.dlc = 8u;
+        memcpy(f.data, m.data[i], 8u);
+        send(e, &e->io, &h);
+        send(e, &e->io, &f);
+        e->relayed++;
+    }
+}
+
+/* After period k's valve commands: every node that broadcasts at k (k % consensus divider == 0)
+ * and is not dropped for silence has sent its state frames of k on the field bus (counter
+ * (k / divider) mod 15); wait for them (at most timeout_ms), then queue them on the bus model in
+ * node order at k T + compute latency, exactly as sil_run.c does, so the model's draws match. */
+static void relay_collect(emu_t *e, uint64_t k, int timeout_ms)
+{
+    const size_t n = e->scn.n_nodes;
+    const uint64_t div = e->scn.consensus_divider ? e->scn.consensus_divider : 1u;
+    const int need_s = e->scn.observer == SCN_OBSERVER_PAPER;
+    const double T = 1.0 / e->scn.rate_hz;
+    static relay_msg_t msg[MAXN];
+    static uint8_t have[MAXN], have_s[MAXN];
+    uint8_t ctr;
+    uint64_t deadline;
+    size_t i;
+    if (k % div != 0u) return;
+    ctr = (uint8_t)((k / div) % MEHAS_COUNTER_MOD);
+    for (i = 0; i < n; i++) have[i] = have_s[i] = 0;
+    deadline = mehas_mono_us() + (uint64_t)timeout_ms * 1000u;
+    for (;;) {
+        mehas_frame_t f;
+        size_t waiting = 0;
+        uint64_t now;
+        int rc;
+        for (i = 0; i < n; i++)
+            if (!e->dead[i] && !e->state_silent[i] && !(have[i] && (!need_s || have_s[i]))) waiting++;
+        now = mehas_mono_us();
+        if (waiting == 0 || g_stop) break;
+        if (now >= deadline) {
+            for (i = 0; i < n; i++) {
+                if (!e->dead[i] && !e->state_silent[i] && !(have[i] && (!need_s || have_s[i]))) {
+                    fprintf(stderr, "mehas-emu: node %zu sent no state for period %llu within %d ms: not waiting for its "
+                                    "state again until it sends one\n", i + 1, (unsigned long long)k, timeout_ms);
+                    e->state_silent[i] = 1;
+                }
+            }
+            break;
+        }
+        heartbeat_due(e);
+        {
+            int wait_ms = (int)((deadline - now) / 1000u) + 1;
+            if (e->supervise && wait_ms > (int)(EMU_HEARTBEAT_US / 1000u)) wait_ms = (int)(EMU_HEARTBEAT_US / 1000u);
+            rc = mehas_bus_recv(&e->field, &f, wait_ms, NULL);
+        }
+        if (rc <= 0) continue;
+        {
+            const uint32_t fn = MEHAS_CAN_FN(f.id), node = MEHAS_CAN_NODE(f.id);
+            if ((fn == MEHAS_FN_STATE || fn == MEHAS_FN_STATE_S) && node >= 1u && node <= n) {
+                relay_msg_t *m = &msg[node - 1u];
+                const size_t j = node - 1u;
+                if (mehas_e2e_check(&f, NULL, &e->rx_field) != MEHAS_RX_OK || mehas_frame_counter(&f) != ctr) continue;
+                if (fn == MEHAS_FN_STATE_S && need_s && !have_s[j]) {
+                    m->id[0] = (uint16_t)f.id;
+                    memcpy(m->data[0], f.data, 8u);
+                    have_s[j] = 1;
+                } else if (fn == MEHAS_FN_STATE && !have[j]) {
+                    m->id[1] = (uint16_t)f.id;
+                    memcpy(m->data[1], f.data, 8u);
+                    have[j] = 1;
+                }
+                if (have[j] && (!need_s || have_s[j]) && e->state_silent[j]) {
+                    fprintf(stderr, "mehas-emu: node %zu sends its state again at period %llu\n", j + 1, (unsigned long long)k);
+                    e->state_silent[j] = 0;
+                }
+            } else {
+                handle_field(e, &f);
+            }
+        }
+    }
+    for (i = 0; i < n; i++) {
+        relay_msg_t out;
+        if (!(have[i] && (!need_s || have_s[i]))) {
+            if (!e->dead[i]) e->states_missed++;
+            continue;
+        }
+        memset(&out, 0, sizeof out);
+        if (need_s) {
+            out.id[0] = msg[i].id[0];
+            memcpy(out.data[0], msg[i].data[0], 8u);
+            out.id[1] = msg[i].id[1];
+            memcpy(out.data[1], msg[i].data[1], 8u);
+            out.n = 2u;
+        } else {
+            out.id[0] = msg[i].id[1];
+            memcpy(out.data[0], msg[i].data[1], 8u);
+            out.n = 1u;
+        }
+        busnet_send(e->bus, i, k, (double)k * T + e->scn.compute_latency_us * 1e-6, &out, sizeof out);
+    }
+}
+
 static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout_ms)
 {
     const size_t n = e->scn.n_nodes;
@@ -406,6 +541,8 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
         const uint8_t ctr = (uint8_t)(k % MEHAS_COUNTER_MOD);
         size_t answered = 0, alive = 0;
         uint64_t deadline;
+        /* [bus]: what the bus delivers at period k reaches each receiver before its sensor pair */
+        if (e->bus != NULL) busnet_period(e->bus, k, relay_deliver, e);
         for (i = 0; i < n; i++) {
             got[i] = 0;
             if (!e->dead[i]) alive++;
@@ -449,6 +586,7 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
             }
         }
         /* dead nodes that answered late this period are already back; others stay at 0 V */
+        if (e->bus != NULL) relay_collect(e, k, node_timeout_ms);
         emit_row(e, o, k, u, dh, st);
         for (i = 0; i < n; i++) {
             ue[i] = e->dead[i] ? 0.0 : u[i];
@@ -532,21 +670,59 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
     return (int)k;
 }
 
+/* The run's bus report, as mehas-sil prints and writes it (docs/bus.md, "Bus report"); frees the
+ * bus. Returns 0, or -1 when the file cannot be written or the figures are incomplete. */
+static int bus_report_done(emu_t *e, const char *path)
+{
+    static busnet_report_t rep;
+    const char *kind = busnet_scenario_kind(&e->scn);
+    int rc = 0;
+    busnet_report(e->bus, &rep);
+    busnet_free(e->bus);
+    e->bus = NULL;
+    if (!e->quiet) {
+        char line[640];
+        busnet_report_line(line, sizeof line, &rep, kind);
+        fprintf(stderr, "mehas-emu: %s\n", line);
+        fprintf(stderr, "mehas-emu: relay: %llu frames relayed on the I/O bus, %u broadcast periods without a node's state\n",
+                (unsigned long long)e->relayed, e->states_missed);
+    }
+    if (path != NULL) {
+        FILE *bf = strcmp(path, "-") == 0 ? stdout : fopen(path, "w");
+        if (bf == NULL) {
+            fprintf(stderr, "mehas-emu: --bus-report %s: cannot create: %s\n", path, strerror(errno));
+            return -1;
+        }
+        busnet_report_json(bf, &rep, kind, e->scn.bus.bitrate_bps, e->scn.bus.data_bitrate_bps);
+        if ((bf != stdout && fclose(bf) != 0) || (bf == stdout && fflush(stdout) != 0)) {
+            fprintf(stderr, "mehas-emu: --bus-report %s: write failed\n", path);
+            rc = -1;
+        }
+    }
+    if (rep.out_of_memory) {
+        fprintf(stderr, "mehas-emu: the bus's figures are incomplete (out of memory)\n");
+        rc = -1;
+    }
+    return rc;
+}
+
 static const char *const usage =
     "usage: mehas-emu --bus BUS --scenario S.toml (--lockstep | --realtime) [--csv OUT.csv] [--lcm URL|none]\n"
     "                 [--csv-digits D] [--lcm-every N] [--truth-log DIR] [--wait-start] [--run-id N] [--node-timeout-ms MS] [--start-timeout-s S]\n"
-    "                 [--duration-s S] [--rt-prio P] [--quiet]\n"
+    "                 [--duration-s S] [--rt-prio P] [--bus-report FILE.json] [--quiet]\n"
     "  BUS as for mehas-node (docs/node.md). --lcm default: udpm://239.255.76.67:7667?ttl=0\n"
     "  --wait-start   wait for a supervisor's ARM/START instead of starting the run itself; a STOP ends the run\n"
     "  --csv-digits D significant digits per CSV value, 6..17 (default 10; 17 round-trips a double exactly)\n"
     "  --truth-log DIR  every period's truth and I/O sample into DIR/run-<run id>.lcmlog (LCM log format,\n"
     "                 renamed from .part when the run ends): the lossless record; udpm may drop under load\n"
+    "  --bus-report F with a [bus] table: the bus report as JSON into F (- = stdout), as mehas-sil writes it;\n"
+    "                 the scenario's [bus] makes the emulator the field bus between the nodes (lockstep only)\n"
     "  --serve        with --wait-start: after each run, reset the plant and wait for the next START\n"
     "  --rt-prio P    SCHED_FIFO priority P, 1..99 (needs root or CAP_SYS_NICE; real-time mode)\n";
 
 int main(int argc, char **argv)
 {
-    const char *bus_spec = NULL, *scn_path = NULL, *lcm_url = "udpm://239.255.76.67:7667?ttl=0";
+    const char *bus_spec = NULL, *scn_path = NULL, *lcm_url = "udpm://239.255.76.67:7667?ttl=0", *bus_report_path = NULL;
     int mode = -1, wait_start = 0, serve = 0, node_timeout_ms = 2000, a, rc = 0;
     double start_timeout_s = 30.0, duration = -1.0;
     long rt_prio = 0;
@@ -573,6 +749,7 @@ int main(int argc, char **argv)
         else if (!strcmp(s, "--csv") && more) o.csv_path = argv[++a];
         else if (!strcmp(s, "--lcm") && more) lcm_url = argv[++a];
         else if (!strcmp(s, "--truth-log") && more) o.truth_dir = argv[++a];
+        else if (!strcmp(s, "--bus-report") && more) bus_report_path = argv[++a];
         else if (!strcmp(s, "--csv-digits") && more) { char *end; long v = strtol(argv[++a], &end, 10); if (*end || v < 6 || v > 17) { fprintf(stderr, "mehas-emu: --csv-digits: an integer 6..17\n"); return 2; } o.csv_digits = (int)v; }
         else if (!strcmp(s, "--lcm-every") && more) { long v = atol(argv[++a]); if (v < 1) { fprintf(stderr, "mehas-emu: --lcm-every: a positive integer\n"); return 2; } o.lcm_every = (unsigned)v; }
         else if (!strcmp(s, "--wait-start")) wait_start = 1;
@@ -589,6 +766,14 @@ int main(int argc, char **argv)
     if (mehas_bus_parse(bus_spec, &fa, &ia, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: --bus: %s\n", err); return 2; }
     if (scenario_load(scn_path, &e.scn, err, sizeof err) != 0) { fprintf(stderr, "mehas-emu: %s\n", err); return 2; }
     if (duration > 0) e.scn.duration_s = duration;
+    if (bus_report_path != NULL && e.scn.bus.kind == SCN_BUS_ABSENT) {
+        fprintf(stderr, "mehas-emu: --bus-report: %s has no [bus] table (the ideal delivery has no bus to report on)\n", scn_path);
+        return 2;
+    }
+    if (mode == 1 && e.scn.bus.kind != SCN_BUS_ABSENT) {
+        fprintf(stderr, "mehas-emu: %s: a [bus] table needs --lockstep (the bench's bus model runs in virtual time only; docs/emulator.md)\n", scn_path);
+        return 2;
+    }
     if (eha_plant_init(&e.plant, e.scn.n_nodes, &e.scn.plant, &e.scn.load, (const double(*)[3])e.scn.x0) != 0) {
         fprintf(stderr, "mehas-emu: %s: initial.x: a state is outside the plant's physical bounds\n", scn_path);
         return 2;
@@ -661,8 +846,17 @@ int main(int argc, char **argv)
         }
         if (truth_log_open(&o, e.run_id) != 0) return 1;
         if (!e.quiet) fprintf(stderr, "mehas-emu: run %u started, %llu periods\n", e.run_id, (unsigned long long)n_periods);
+        if (e.scn.bus.kind != SCN_BUS_ABSENT) {
+            int oom = 0;
+            e.bus = busnet_from_scenario(&e.scn, &oom);
+            e.relayed = 0;
+            e.states_missed = 0;
+            for (i = 0; i < e.scn.n_nodes; i++) e.state_silent[i] = 0;
+            if (e.bus == NULL) { fprintf(stderr, "mehas-emu: the [bus] model: out of memory\n"); return 1; }
+        }
         t0 = mehas_mono_us();
         done = mode ? run_realtime(&e, &o, n_periods) : run_lockstep(&e, &o, n_periods, node_timeout_ms);
+        if (e.bus != NULL && bus_report_done(&e, bus_report_path) != 0) return 1;
         if (!wait_start) send_run_cmd(&e, MEHAS_CMD_STOP);
         if (o.tlog != NULL) {
             int64_t logged = o.tlog_events / 2;

@@ -3,6 +3,7 @@
 #include "sil_run.h"
 #include "mehas_proto.h"
 #include "eha_sensors.h"
+#include "bus_scn.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -48,41 +49,6 @@ static void bus_deliver(void *user, size_t receiver, size_t sender, const void *
     (void)d->core->nbr_update(d->ctl + receiver * d->core->ctl_size, &msg);
 }
 
-/* The bus for the scenario's [bus] table; NULL without one (or out of memory: *oom set). */
-static busnet_t *bus_create(const scenario_t *scn, int *oom)
-{
-    static busnet_cfg_t cfg; /* large (per-link tables): not on the stack */
-    size_t i, j;
-    busnet_t *b;
-    *oom = 0;
-    if (scn->bus.kind == SCN_BUS_ABSENT) return NULL;
-    memset(&cfg, 0, sizeof cfg);
-    cfg.kind = scn->bus.kind == SCN_BUS_IDEAL ? BUSNET_IDEAL : scn->bus.kind == SCN_BUS_FD ? BUSNET_FD : BUSNET_CLASSIC;
-    cfg.nominal_bps = scn->bus.bitrate_bps;
-    cfg.data_bps = scn->bus.data_bitrate_bps;
-    cfg.n_nodes = scn->n_nodes;
-    cfg.period_s = 1.0 / scn->rate_hz;
-    cfg.min_delay_periods = scn->neighbour_delay_periods;
-    cfg.frames_per_msg = scn->observer == SCN_OBSERVER_PAPER ? 2u : 1u; /* STATE_S + STATE (docs/protocol.md) */
-    cfg.heartbeat_hz = 10.0;      /* each node's STATUS (docs/protocol.md) */
-    cfg.sup_heartbeat_hz = 20.0;  /* the supervisor's heartbeat */
-    for (i = 0; i < scn->n_nodes; i++) {
-        for (j = 0; j < scn->n_nodes; j++) {
-            cfg.delay_s[i][j] = scn->bus.delay_s[i][j];
-            cfg.link[i][j] = (uint8_t)(i != j && scn->adjacency[i][j] > 0.0);
-        }
-    }
-    cfg.jitter_s = scn->bus.jitter_s;
-    cfg.loss = scn->bus.loss;
-    cfg.burst_enter = scn->bus.burst_enter;
-    cfg.burst_exit = scn->bus.burst_exit;
-    cfg.burst_loss = scn->bus.burst_loss;
-    cfg.seed = (uint64_t)scn->bus.seed;
-    b = busnet_create(&cfg);
-    if (b == NULL) *oom = 1;
-    return b;
-}
-
 int sil_run(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_periods, sil_row_fn row_fn, void *user,
             char *err, size_t err_len)
 {
@@ -116,7 +82,7 @@ int sil_run_bus(const scenario_t *scn, const mehas_core_vt_t *core, uint64_t n_p
     plant = calloc(1, sizeof *plant);
     ctl = calloc(n, core->ctl_size);
     pend = calloc(ring * n, sizeof *pend);
-    bus = bus_create(scn, &bus_oom);
+    bus = busnet_from_scenario(scn, &bus_oom);
     bus_ctx.core = core;
     bus_ctx.ctl = ctl;
     if (bus_report != NULL) memset(bus_report, 0, sizeof *bus_report);

@@ -3,7 +3,7 @@
  *
  *   mehas-node --bus BUS --node ID [--numeric float|fixed] [--scenario S.toml | --params FILE]
  *              [--lockstep | --realtime] [--store FILE] [--sup-timeout-ms N] [--rt-prio P]
- *              [--mlockall] [--quiet]
+ *              [--mlockall] [--neighbours-via-io] [--quiet]
  *
  * Lockstep (default): every control period is triggered by the emulator's sensor pair on the
  * I/O bus; before a period that needs neighbour states broadcast in the previous one, the node
@@ -42,6 +42,12 @@ typedef struct {
     uint32_t tx_blocked_periods;
     uint32_t drain_capped;  /* drains that stopped at MEHAS_FIELD_DRAIN_MAX with frames left */
     uint64_t field_rx;      /* field-bus frames read (mehas ones and not) */
+    /* --neighbours-via-io (or a scenario with a [bus] table): neighbour STATE/STATE_S frames come
+     * only from the emulator's relay on the I/O bus (mehas_proto.h, MEHAS_FN_IO_RELAY); direct
+     * ones on the field bus are skipped and lockstep does not wait for them */
+    int nbrs_via_io;
+    uint32_t relay_next_id;  /* the id IO_RELAY announced for the next I/O frame; 0: none */
+    uint64_t relay_rx, field_state_skipped;
 } ctx_t;
 
 /* At most this many field-bus frames are handled per drain, as in the target loop
@@ -135,6 +141,10 @@ static void drain_field(ctx_t *c, mehas_node_out_t *out, int timeout_ms)
         first = 0;
         if (rc <= 0) return;
         c->field_rx++;
+        if (c->nbrs_via_io && (MEHAS_CAN_FN(f.id) == MEHAS_FN_STATE || MEHAS_CAN_FN(f.id) == MEHAS_FN_STATE_S)) {
+            c->field_state_skipped++; /* the relay delivers it, through the bus model */
+            continue;
+        }
         mehas_node_on_field_frame(&c->node, &f, mehas_mono_us(), out);
         if (out->n >= MEHAS_NODE_OUT_MAX - 2) flush(c, out);
     }
@@ -214,6 +224,30 @@ static int sensor_pair_feed(ctx_t *c, sensor_pair_t *p, const mehas_frame_t *f, 
     return 1;
 }
 
+/* An I/O-bus frame of the relay: IO_RELAY(this node) announces the next frame, a neighbour's
+ * STATE/STATE_S, handed to the field-frame path as if it had come from the field bus. Returns 1
+ * when the frame was the relay's (consumed), 0 for any other I/O frame. */
+static int relay_feed(ctx_t *c, const mehas_frame_t *f, mehas_node_out_t *out)
+{
+    const uint32_t fn = MEHAS_CAN_FN(f->id);
+    if (!c->nbrs_via_io) return 0;
+    if (fn == MEHAS_FN_IO_RELAY) {
+        c->relay_next_id = (MEHAS_CAN_NODE(f->id) == c->node.node_id && f->dlc == MEHAS_IO_RELAY_DLC)
+                               ? (uint32_t)f->data[0] | ((uint32_t)f->data[1] << 8) : 0u;
+        return 1;
+    }
+    if (fn == MEHAS_FN_STATE || fn == MEHAS_FN_STATE_S) {
+        if (c->relay_next_id != 0u && f->id == c->relay_next_id) {
+            c->relay_rx++;
+            mehas_node_on_field_frame(&c->node, f, mehas_mono_us(), out);
+        }
+        c->relay_next_id = 0u; /* another receiver's, or unannounced: not ours */
+        return 1;
+    }
+    c->relay_next_id = 0u;
+    return 0;
+}
+
 static int run_lockstep(ctx_t *c)
 {
     mehas_node_out_t out = {0};
@@ -240,6 +274,10 @@ static int run_lockstep(ctx_t *c)
         drain_field(c, &out, 0);
         flush(c, &out);
         while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
+            if (relay_feed(c, &f, &out)) {
+                flush(c, &out);
+                continue;
+            }
             if (sensor_pair_feed(c, &pair, &f, mehas_mono_us())) {
                 uint8_t prev = c->node.state;
                 if (c->node.state == MEHAS_NODE_RUNNING) {
@@ -248,7 +286,7 @@ static int run_lockstep(ctx_t *c)
                         fprintf(stderr, "mehas-node %u: sensor pair counter %u, expected %u (period %u)\n",
                                 c->node.node_id, pair.sample_ctr, k_next % MEHAS_COUNTER_MOD, k_next);
                     }
-                    lockstep_wait(c, k_next, missing, &out);
+                    if (!c->nbrs_via_io) lockstep_wait(c, k_next, missing, &out);
                 }
                 (void)mehas_node_period(&c->node, k_next, &pair.s, mehas_mono_us(), pair.sample_ctr, &out);
                 flush(c, &out);
@@ -278,6 +316,9 @@ static int run_lockstep(ctx_t *c)
                 c->node.rx_field.bad_dlc + c->node.rx_field.unknown_id + c->node.rx_field.bad_counter,
                 c->drain_capped, MEHAS_FIELD_DRAIN_MAX, c->node.rx_io.accepted, c->node.rx_io.crc_errors, seq_errors,
                 c->tx_errors);
+    if (!c->quiet && c->nbrs_via_io)
+        fprintf(stderr, "mehas-node %u: neighbours via the I/O-bus relay: %llu frames relayed, %llu direct field-bus state frames skipped\n",
+                c->node.node_id, (unsigned long long)c->relay_rx, (unsigned long long)c->field_state_skipped);
     return 0;
 }
 
@@ -431,12 +472,14 @@ static const char *const usage =
     "  --params      preload from a parameter file (also the SAVE/RESTORE store unless --store)\n"
     "  --lockstep    periods driven by the emulator's sensor frames (default)\n"
     "  --realtime    periods from CLOCK_MONOTONIC, absolute clock_nanosleep\n"
-    "  --rt-prio P   SCHED_FIFO priority P (needs CAP_SYS_NICE); --mlockall locks memory\n";
+    "  --rt-prio P   SCHED_FIFO priority P (needs CAP_SYS_NICE); --mlockall locks memory\n"
+    "  --neighbours-via-io  neighbour states only from the emulator's bus relay on the I/O bus (lockstep;\n"
+    "                implied by a scenario with a [bus] table; docs/bus.md)\n";
 
 int main(int argc, char **argv)
 {
     const char *bus_spec = NULL, *numeric = "float", *scn_path = NULL, *params_path = NULL;
-    int node_id = -1, realtime = 0, rt_prio = 0, lock_mem = 0, a;
+    int node_id = -1, realtime = 0, rt_prio = 0, lock_mem = 0, via_io = 0, a;
     long sup_timeout = -1;
     static ctx_t c;
     static unsigned char ctl_mem[8192];
@@ -463,6 +506,7 @@ int main(int argc, char **argv)
         else if (!strcmp(s, "--sup-timeout-ms") && more) { char *e; sup_timeout = strtol(argv[++a], &e, 10); if (*e || sup_timeout < 0 || sup_timeout > 60000) { fprintf(stderr, "mehas-node: --sup-timeout-ms: an integer 0..60000\n"); return 2; } }
         else if (!strcmp(s, "--rt-prio") && more) { char *e; long v = strtol(argv[++a], &e, 10); if (*e || v < 1 || v > 99) { fprintf(stderr, "mehas-node: --rt-prio: an integer 1..99\n"); return 2; } rt_prio = (int)v; }
         else if (!strcmp(s, "--mlockall")) lock_mem = 1;
+        else if (!strcmp(s, "--neighbours-via-io")) via_io = 1;
         else if (!strcmp(s, "--quiet")) c.quiet = 1;
         else { fprintf(stderr, "mehas-node: %s: unknown option or missing value (see --help)\n", s); return 2; }
     }
@@ -482,22 +526,30 @@ int main(int argc, char **argv)
         if ((size_t)node_id > scn.n_nodes) { fprintf(stderr, "mehas-node: --node %d: the scenario has %zu nodes\n", node_id, scn.n_nodes); return 2; }
         if (scenario_node_params(&scn, (size_t)node_id - 1u, &params, e2, sizeof e2) != 0) { fprintf(stderr, "mehas-node: %s: %s\n", scn_path, e2); return 2; }
         cfg.on_nbr_loss = scn.on_neighbour_loss == SCN_NBR_LOSS_CONTINUE ? MEHAS_NBR_LOSS_CONTINUE : MEHAS_NBR_LOSS_FAULT;
+        if (scn.bus.kind != SCN_BUS_ABSENT) via_io = 1; /* the emulator is the bus: docs/bus.md */
     } else if (params_path != NULL) {
         if (mehas_param_file_load(params_path, &params, &cfg, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: %s\n", err); return 2; }
         if (c.store_path == NULL) c.store_path = params_path;
     }
     if (sup_timeout >= 0) cfg.sup_timeout_ms = (uint32_t)sup_timeout;
+    if (via_io && realtime) { fprintf(stderr, "mehas-node: neighbours via the I/O-bus relay (--neighbours-via-io or a [bus] table) need --lockstep\n"); return 2; }
+    c.nbrs_via_io = via_io;
 
     if (rt_prio > 0) mehas_sched_fifo("mehas-node", rt_prio);
     if (lock_mem) mehas_lock_memory("mehas-node");
 
     if (mehas_bus_open(&c.field, &fa, NULL, 0, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: field bus: %s\n", err); return 1; }
     {
-        /* the I/O bus carries only our own sensor frames for this node */
-        mehas_bus_filter_t fl[2];
+        /* the I/O bus carries only our own sensor frames for this node; with the relay, every
+         * IO_RELAY announcement and relayed state frame too (a frame follows its announcement,
+         * whoever it is for: the pairing needs both) */
+        mehas_bus_filter_t fl[5];
         fl[0].id = MEHAS_CAN_ID(MEHAS_FN_IO_SENS_A, node_id); fl[0].mask = 0x7FFu;
         fl[1].id = MEHAS_CAN_ID(MEHAS_FN_IO_SENS_B, node_id); fl[1].mask = 0x7FFu;
-        if (mehas_bus_open(&c.io, &ia, fl, 2, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: I/O bus: %s\n", err); return 1; }
+        fl[2] = mehas_bus_filter_fn(MEHAS_FN_IO_RELAY);
+        fl[3] = mehas_bus_filter_fn(MEHAS_FN_STATE);
+        fl[4] = mehas_bus_filter_fn(MEHAS_FN_STATE_S);
+        if (mehas_bus_open(&c.io, &ia, fl, via_io ? 5u : 2u, err, sizeof err) != 0) { fprintf(stderr, "mehas-node: I/O bus: %s\n", err); return 1; }
     }
     if (mehas_node_init(&c.node, core, ctl_mem, (uint8_t)node_id, &params, &cfg, mehas_mono_us()) != MEHAS_OK || core->ctl_size > sizeof ctl_mem) {
         fprintf(stderr, "mehas-node: init failed\n");

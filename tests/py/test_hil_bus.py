@@ -1,0 +1,91 @@
+"""The [bus] table on the HIL bench (docs/bus.md, "The bus on the bench"), in a private network
+namespace over the user-space bus: the emulator is the field bus between the nodes. It reads each
+node's STATE/STATE_S frames, runs them through the SIL bus model (sim/bus/bus_net.c, the same
+configuration and call sequence as sim/sil/sil_run.c) and relays each delivery to its receiver
+on the I/O bus before that receiver's sensor pair of the delivery period.
+
+- HIL == SIL bit for bit (17 significant digits) with a classic bus, a constant link delay,
+  jitter and loss, in both numeric builds, for the weighted ring of 4 nodes (local observer: one
+  frame per message) and the paper's 2-node case (paper observer: STATE_S + STATE);
+- the emulator's bus report (--bus-report) equals mehas-sil's: the same counts, ages and
+  latencies, and the loss did drop messages (so the equality is not that of an ideal bus);
+- a [bus] table in real-time mode is refused with one line (exit 2).
+The scenarios without [bus] are tests/py/test_hil_udp.py's, unchanged.
+"""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+
+import pytest
+
+import harness
+import hil
+from scenario import paper_scenario, weighted4_scenario
+from test_hil_udp import EXACT, EXACT_EMU, assert_identical
+
+# jitter below the consensus period (1 ms): a link keeps its order (a reordered pair would be a
+# repeated counter to the node's end-to-end check, and SIL's delivery has no such check)
+BUS = {"kind": "classic", "bitrate_bps": 1000000.0, "delay_s": 0.00025, "jitter_s": 0.0002, "loss": 0.05,
+       "seed": 7}
+
+CASES = {
+    "ring4": lambda: weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0,
+                                        duration_s=2.0, load_kind="none"),
+    "paper2": lambda: paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0,
+                                     duration_s=2.0, load_kind="none"),
+}
+
+
+def with_bus(case: str) -> dict:
+    scn = CASES[case]()
+    scn["bus"] = dict(BUS)
+    return scn
+
+
+@pytest.mark.parametrize("numeric", ["float", "fixed"])
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_hil_bus_matches_sil(case, numeric, sil, tmp_path, metric):
+    hil.require_netns()
+    scn = with_bus(case)
+    emu_rep = tmp_path / "emu-bus.json"
+    res = hil.run_bench(scn, tmp_path / "hil", numeric=numeric, emu_args=[*EXACT_EMU, "--bus-report", str(emu_rep)])
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    assert "0 nodes dropped" in res.emu_log and " 0 crc" in res.emu_log, res.emu_log
+    assert "without a node's state" in res.emu_log and " 0 broadcast periods without" in res.emu_log, res.emu_log
+    sil_rep = tmp_path / "sil-bus.json"
+    ref = sil.run(scn, numeric=numeric, extra_args=[*EXACT, "--bus-report", str(sil_rep)])
+    metric(f"{case}/{numeric} HIL+bus vs SIL+bus", int((res.run.data != ref.data).sum()), "values differing")
+    assert_identical(res.run, ref)
+    a, b = json.loads(emu_rep.read_text()), json.loads(sil_rep.read_text())
+    assert a == b, (a, b)
+    assert a["links"]["lost"] > 0 and a["links"]["delivered"] > 0, a
+    # every delivery went through the relay (one frame per message, two with the paper observer),
+    # and the nodes took exactly those
+    per_msg = 2 if scn["control"].get("observer") == "paper" else 1
+    relayed = int(re.search(r"relay: (\d+) frames relayed", res.emu_log).group(1))
+    assert relayed == per_msg * a["links"]["delivered"], (relayed, a["links"])
+    taken = 0
+    for i, log in res.node_logs.items():
+        m = re.search(r"neighbours via the I/O-bus relay: (\d+) frames relayed, (\d+) direct", log)
+        assert m is not None, log[-1500:]
+        taken += int(m.group(1))
+    assert taken == relayed
+    # and the bus changed the run: the ideal delivery (no [bus]) gives another trajectory
+    ideal = sil.run(CASES[case](), numeric=numeric, extra_args=EXACT)
+    assert (ideal.data != ref.data).any()
+
+
+def test_realtime_with_bus_is_refused(tmp_path):
+    scn = with_bus("ring4")
+    spath = hil.write_scenario(tmp_path / "s.toml", scn)
+    bins = hil.require_bins("mehas-node", "mehas-emu")
+    cp = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(spath), "--realtime", "--lcm", "none"],
+                        capture_output=True, text=True, timeout=60 * harness.time_scale())
+    lines = cp.stderr.strip().splitlines()
+    assert cp.returncode == 2 and len(lines) == 1 and "[bus]" in lines[0] and "--lockstep" in lines[0], cp.stderr
+    cp = subprocess.run([str(bins["mehas-node"]), "--bus", "udp", "--node", "1", "--scenario", str(spath), "--realtime"],
+                        capture_output=True, text=True, timeout=60 * harness.time_scale())
+    lines = cp.stderr.strip().splitlines()
+    assert cp.returncode == 2 and len(lines) == 1 and "--lockstep" in lines[0], cp.stderr
