@@ -66,7 +66,9 @@ def up(scenario: Path, bus: str, numeric: str | None = None, state_dir: Path = D
        lcm_every: int = 10, timeout_s: float = 15.0, target: str = "linux",
        sup_timeout_ms: int | None = None) -> int:
     """target: linux (mehas-node processes) or qemu-m4f / qemu-m0 (the firmware images on QEMU,
-    linked by mehas-slcan-link; they boot with default parameters: `mehas run` pushes the set)."""
+    linked by mehas-slcan-link; they boot with default parameters: `mehas run` pushes the set).
+    A scenario with a [bus] table: the emulator relays the neighbour states through the bus model
+    and each mehas-node, given the scenario, takes them from the relay (linux target only)."""
     from . import pil
     if target != "linux" and target not in pil.TARGETS:
         raise SystemExit(f"mehas bench up: --target {target}: one of linux, {', '.join(pil.TARGETS)}")
@@ -84,7 +86,13 @@ def up(scenario: Path, bus: str, numeric: str | None = None, state_dir: Path = D
     for b in ("mehas-node", "mehas-emu"):
         if not (BIN / b).exists():
             raise SystemExit(f"mehas bench: {BIN / b} is missing: run make")
-    n = n_nodes(scenario)
+    resolved = S.check(scenario)
+    n = int(resolved["n_nodes"])
+    if resolved.get("bus") is not None and target != "linux":
+        # the relay of the [bus] model (docs/bus.md, "The bus on the bench") is in mehas-node only:
+        # a target image would hear its neighbours directly and the model would be silently bypassed
+        raise SystemExit(f"mehas bench up: --target {target}: the scenario's [bus] table needs the linux nodes "
+                         f"(the target images take neighbour states from the field bus directly)")
     pids = {}
     procs = []
     log = open(state_dir / "emu.log", "w")

@@ -9,7 +9,9 @@ on the I/O bus before that receiver's sensor pair of the delivery period.
   frame per message) and the paper's 2-node case (paper observer: STATE_S + STATE);
 - the emulator's bus report (--bus-report) equals mehas-sil's: the same counts, ages and
   latencies, and the loss did drop messages (so the equality is not that of an ideal bus);
-- a [bus] table in real-time mode is refused with one line (exit 2).
+- a [bus] table in real-time mode is refused with one line (exit 2);
+- `mehas bench up` + `mehas run` with a [bus] scenario: the run's truth equals SIL's; with a
+  target image (which hears its neighbours directly) bench up refuses in one line.
 The scenarios without [bus] are tests/py/test_hil_udp.py's, unchanged.
 """
 from __future__ import annotations
@@ -89,3 +91,43 @@ def test_realtime_with_bus_is_refused(tmp_path):
                         capture_output=True, text=True, timeout=60 * harness.time_scale())
     lines = cp.stderr.strip().splitlines()
     assert cp.returncode == 2 and len(lines) == 1 and "--lockstep" in lines[0], cp.stderr
+
+
+def test_bench_up_runs_the_bus_model(sil, tmp_path):
+    """`mehas bench up` + `mehas run` with a [bus] scenario: the nodes (given the scenario) take
+    their neighbours from the relay, and the run's every-period truth equals SIL with the same
+    [bus], positions and valve commands bit for bit."""
+    import numpy as np
+
+    import test_supervisor as TS_
+    hil.require_netns()
+    scn = with_bus("ring4")
+    spath = hil.write_scenario(tmp_path / "scenario.toml", scn)
+    state = tmp_path / "state"
+    TS_.mehas("bench", "up", spath, "--bus", "udp", "--dir", state, check=True, timeout=60)
+    try:
+        r = TS_.mehas("run", spath, "--bus", "udp", "--log", tmp_path / "run.lcmlog", "--bench-dir", state,
+                      "--sup-timeout-ms", str(int(500 * TS_.TS)), timeout=180)
+        assert r.returncode == 0, r.stderr
+        truth = hil.read_truth_log(tmp_path / "run.lcmlog")  # the emulator's every-period truth, merged
+    finally:
+        TS_.mehas("bench", "down", "--dir", state, timeout=60)
+    emu_log = (state / "emu.log").read_text()
+    assert "frames relayed on the I/O bus" in emu_log, emu_log[-2000:]
+    for i in range(1, 5):
+        assert "neighbours via the I/O-bus relay" in (state / f"node{i}.log").read_text()
+    ref = sil.run(scn, numeric="float", extra_args=EXACT)
+    k = truth.tick.size
+    assert k == ref.data.shape[0], (k, ref.data.shape)
+    assert np.array_equal(truth.x1, ref.x[:, :, 0]) and np.array_equal(truth.u, ref.u)
+
+
+def test_bench_up_refuses_bus_on_a_target_image(tmp_path):
+    """The target images hear their neighbours on the field bus directly: with a [bus] table
+    `mehas bench up --target qemu-m4f` refuses in one line instead of bypassing the model."""
+    import test_supervisor as TS_
+    spath = hil.write_scenario(tmp_path / "scenario.toml", with_bus("ring4"))
+    r = TS_.mehas("bench", "up", spath, "--bus", "udp", "--target", "qemu-m4f", "--dir", tmp_path / "state", timeout=60)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode != 0 and len(lines) == 1 and "[bus]" in lines[0] and "qemu-m4f" in lines[0], r.stderr
+    assert not (tmp_path / "state" / "bench.json").exists()
