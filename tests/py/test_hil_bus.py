@@ -9,6 +9,7 @@ on the I/O bus before that receiver's sensor pair of the delivery period.
   frame per message) and the paper's 2-node case (paper observer: STATE_S + STATE);
 - the emulator's bus report (--bus-report) equals mehas-sil's: the same counts, ages and
   latencies, and the loss did drop messages (so the equality is not that of an ideal bus);
+- a node killed mid-run is dropped and no longer waited for, by the valve wait or the relay's;
 - a [bus] table in real-time mode is refused with one line (exit 2);
 - `mehas bench up` + `mehas run` with a [bus] scenario: the run's truth equals SIL's; with a
   target image (which hears its neighbours directly) bench up refuses in one line.
@@ -131,3 +132,38 @@ def test_bench_up_refuses_bus_on_a_target_image(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert r.returncode != 0 and len(lines) == 1 and "[bus]" in lines[0] and "qemu-m4f" in lines[0], r.stderr
     assert not (tmp_path / "state" / "bench.json").exists()
+
+
+def test_killed_node_is_not_waited_for_by_the_relay(tmp_path):
+    """Node 3 of the ring is killed mid-run with a [bus] table (policy "continue"): the emulator
+    drops it (no valve command within --node-timeout-ms) and from then on does not wait for its
+    state either; the relay keeps delivering the others' states, and the survivors agree."""
+    import signal
+    import time
+
+    import numpy as np
+
+    from test_hil_udp import _wait_run_started
+    hil.require_netns()
+    scn = with_bus("ring4")
+    scn["run"]["duration_s"] = 10.0
+    scn["control"]["neighbour_timeout_s"] = 0.02
+    scn["safety"] = {"on_neighbour_loss": "continue"}
+
+    def during(procs, emu):
+        _wait_run_started(tmp_path)
+        time.sleep(0.5)
+        procs[3].send_signal(signal.SIGKILL)
+        emu.wait()
+
+    res = hil.run_bench(scn, tmp_path, emu_args=["--node-timeout-ms", str(int(1500 * harness.time_scale()))],
+                        during=during)
+    assert res.emu_rc == 0 and res.run is not None, hil.describe(res)
+    assert "node 3 sent no valve command" in res.emu_log and "1 nodes dropped" in res.emu_log, res.emu_log
+    m = re.search(r"relay: (\d+) frames relayed on the I/O bus, (\d+) broadcast periods without", res.emu_log)
+    assert m is not None and int(m.group(1)) > 0, res.emu_log
+    assert int(m.group(2)) <= 1, res.emu_log  # at most the period it was killed in
+    # the run went on at the lockstep rate, not one node timeout per broadcast period
+    assert res.run.t.size == 100000
+    x1 = res.run.x1[:, [0, 1, 3]]
+    assert np.ptp(x1[-1]) < 0.02 * harness.initial_spread(scn), x1[-1]
