@@ -608,6 +608,70 @@ static int run_lockstep(emu_t *e, out_t *o, uint64_t n_periods, int node_timeout
     return (int)k;
 }
 
+/* Real time with [bus]: the model runs on the run's clock (CLOCK_MONOTONIC from t0). A node's
+ * state message is queued on the model at the receive time of its STATE frame (not earlier than
+ * the model's present, the last period start), stamped with the broadcast period its counter
+ * names; the model's deliveries go out at each period start, before the sensor pairs. */
+static void rt_state_frame(emu_t *e, const mehas_frame_t *f, uint64_t rx_us, uint64_t start_us, uint64_t k)
+{
+    static relay_msg_t half[MAXN];   /* STATE_S waiting for its STATE (paper observer) */
+    static uint8_t half_ctr[MAXN];
+    static uint8_t half_valid[MAXN];
+    const uint32_t fn = MEHAS_CAN_FN(f->id), node = MEHAS_CAN_NODE(f->id);
+    const int need_s = e->scn.observer == SCN_OBSERVER_PAPER;
+    const uint64_t div = e->scn.consensus_divider ? e->scn.consensus_divider : 1u;
+    const double T = 1.0 / e->scn.rate_hz;
+    uint8_t ctr;
+    size_t j;
+    relay_msg_t m;
+    uint64_t kb, back, k_sender;
+    double t_s;
+    if (node < 1u || node > e->scn.n_nodes) return;
+    if (mehas_e2e_check(f, NULL, &e->rx_field) != MEHAS_RX_OK) return;
+    j = node - 1u;
+    ctr = mehas_frame_counter(f);
+    if (fn == MEHAS_FN_STATE_S) {
+        if (!need_s) return;
+        half[j].id[0] = (uint16_t)f->id;
+        memcpy(half[j].data[0], f->data, 8u);
+        half_ctr[j] = ctr;
+        half_valid[j] = 1;
+        return;
+    }
+    memset(&m, 0, sizeof m);
+    if (need_s) {
+        if (!half_valid[j] || half_ctr[j] != ctr) return; /* its STATE_S never came */
+        half_valid[j] = 0;
+        m = half[j];
+        m.id[1] = (uint16_t)f->id;
+        memcpy(m.data[1], f->data, 8u);
+        m.n = 2u;
+    } else {
+        m.id[0] = (uint16_t)f->id;
+        memcpy(m.data[0], f->data, 8u);
+        m.n = 1u;
+    }
+    /* the newest broadcast period at or before k whose counter is ctr */
+    kb = k / div;
+    back = (kb % MEHAS_COUNTER_MOD + MEHAS_COUNTER_MOD - ctr) % MEHAS_COUNTER_MOD;
+    k_sender = kb >= back ? (kb - back) * div : 0u;
+    t_s = rx_us > start_us ? (double)(rx_us - start_us) * 1e-6 : 0.0;
+    if (t_s < (double)k * T) t_s = (double)k * T;
+    busnet_send(e->bus, j, k_sender, t_s, &m, sizeof m);
+}
+
+/* Real time with [bus]: every field frame waiting now (states to the model, the rest as usual). */
+static void rt_drain_field(emu_t *e, uint64_t start_us, uint64_t k)
+{
+    mehas_frame_t f;
+    uint64_t rx_us = 0;
+    while (mehas_bus_recv(&e->field, &f, 0, &rx_us) > 0) {
+        const uint32_t fn = MEHAS_CAN_FN(f.id);
+        if (fn == MEHAS_FN_STATE || fn == MEHAS_FN_STATE_S) rt_state_frame(e, &f, rx_us ? rx_us : mehas_mono_us(), start_us, k);
+        else handle_field(e, &f);
+    }
+}
+
 /* Real time: period k starts at t0 + k T (absolute clock_nanosleep). The sensor pair of period k
  * goes out at its start; the nodes compute half a period later (their phase, docs/node.md) and
  * answer. A command that arrives within 90 % of the period takes effect in that period at the
@@ -630,6 +694,10 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
         size_t answered = 0;
         static uint8_t got[MAXN];
         mehas_sleep_until_us(t_k, &g_stop);
+        if (e->bus != NULL) {
+            rt_drain_field(e, start, k);   /* what came in since the last look, on the model first */
+            busnet_period(e->bus, k, relay_deliver, e);
+        }
         for (i = 0; i < n; i++) {
             got[i] = 0;
             send_sensors(e, i, ctr);
@@ -640,7 +708,19 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
             uint64_t now = mehas_mono_us();
             int who;
             if (now >= deadline) break;
-            who = recv_valve(e, (int)((deadline - now + 999u) / 1000u), ctr, u, dh, st);
+            if (e->bus != NULL) {
+                /* both buses: the nodes' state frames go onto the model as they come */
+                struct pollfd pf[2];
+                pf[0].fd = e->field.rx_fd;
+                pf[0].events = POLLIN;
+                pf[1].fd = e->io.rx_fd;
+                pf[1].events = POLLIN;
+                (void)poll(pf, 2, (int)((deadline - now + 999u) / 1000u));
+                rt_drain_field(e, start, k);
+                who = recv_valve(e, 0, ctr, u, dh, st);
+            } else {
+                who = recv_valve(e, (int)((deadline - now + 999u) / 1000u), ctr, u, dh, st);
+            }
             if (who >= 0 && !got[who]) {
                 const uint64_t at = mehas_mono_us();
                 const uint64_t lat_us = at > t_sent ? at - t_sent : 0u;
@@ -658,7 +738,8 @@ static int run_realtime(emu_t *e, out_t *o, uint64_t n_periods)
         /* each command takes effect when its frame arrived (a late node's held command: no change) */
         for (i = 0; i < n; i++) lat_s[i] = got[i] ? arr_s[i] : 0.0;
         eha_plant_advance_latency(&e->plant, T, e->scn.plant_substeps, lat_s, u);
-        if ((k & 255u) == 0u) drain_field(e, 0);
+        if (e->bus != NULL) rt_drain_field(e, start, k);
+        else if ((k & 255u) == 0u) drain_field(e, 0);
         k++;
         if (mehas_mono_us() > start + k * period_us) overruns++;
     }
@@ -716,7 +797,7 @@ static const char *const usage =
     "  --truth-log DIR  every period's truth and I/O sample into DIR/run-<run id>.lcmlog (LCM log format,\n"
     "                 renamed from .part when the run ends): the lossless record; udpm may drop under load\n"
     "  --bus-report F with a [bus] table: the bus report as JSON into F (- = stdout), as mehas-sil writes it;\n"
-    "                 the scenario's [bus] makes the emulator the field bus between the nodes (lockstep only)\n"
+    "                 the scenario's [bus] makes the emulator the field bus between the nodes (docs/bus.md)\n"
     "  --serve        with --wait-start: after each run, reset the plant and wait for the next START\n"
     "  --rt-prio P    SCHED_FIFO priority P, 1..99 (needs root or CAP_SYS_NICE; real-time mode)\n";
 
@@ -768,10 +849,6 @@ int main(int argc, char **argv)
     if (duration > 0) e.scn.duration_s = duration;
     if (bus_report_path != NULL && e.scn.bus.kind == SCN_BUS_ABSENT) {
         fprintf(stderr, "mehas-emu: --bus-report: %s has no [bus] table (the ideal delivery has no bus to report on)\n", scn_path);
-        return 2;
-    }
-    if (mode == 1 && e.scn.bus.kind != SCN_BUS_ABSENT) {
-        fprintf(stderr, "mehas-emu: %s: a [bus] table needs --lockstep (the bench's bus model runs in virtual time only; docs/emulator.md)\n", scn_path);
         return 2;
     }
     if (eha_plant_init(&e.plant, e.scn.n_nodes, &e.scn.plant, &e.scn.load, (const double(*)[3])e.scn.x0) != 0) {

@@ -10,7 +10,7 @@ on the I/O bus before that receiver's sensor pair of the delivery period.
 - the emulator's bus report (--bus-report) equals mehas-sil's: the same counts, ages and
   latencies, and the loss did drop messages (so the equality is not that of an ideal bus);
 - a node killed mid-run is dropped and no longer waited for, by the valve wait or the relay's;
-- a [bus] table in real-time mode is refused with one line (exit 2);
+- real time with a [bus] table: the model on the run's clock, the loop closes through it;
 - `mehas bench up` + `mehas run` with a [bus] scenario: the run's truth equals SIL's; with a
   target image (which hears its neighbours directly) bench up refuses in one line.
 The scenarios without [bus] are tests/py/test_hil_udp.py's, unchanged.
@@ -80,18 +80,64 @@ def test_hil_bus_matches_sil(case, numeric, sil, tmp_path, metric):
     assert (ideal.data != ref.data).any()
 
 
-def test_realtime_with_bus_is_refused(tmp_path):
-    scn = with_bus("ring4")
-    spath = hil.write_scenario(tmp_path / "s.toml", scn)
+def test_realtime_with_bus_runs_the_model_on_the_clock(tmp_path):
+    """Real time with a [bus] table: the emulator runs the model on the run's clock (states queued
+    at their receive time, deliveries at each period start before the sensor pairs). Not
+    deterministic, so not compared bit for bit: the loop must close (consensus) with messages lost
+    and delivered, and every node took its neighbours from the relay only."""
+    import signal
+    import time
+
+    import numpy as np
+    hil.require_netns()
     bins = hil.require_bins("mehas-node", "mehas-emu")
-    cp = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(spath), "--realtime", "--lcm", "none"],
-                        capture_output=True, text=True, timeout=60 * harness.time_scale())
-    lines = cp.stderr.strip().splitlines()
-    assert cp.returncode == 2 and len(lines) == 1 and "[bus]" in lines[0] and "--lockstep" in lines[0], cp.stderr
-    cp = subprocess.run([str(bins["mehas-node"]), "--bus", "udp", "--node", "1", "--scenario", str(spath), "--realtime"],
-                        capture_output=True, text=True, timeout=60 * harness.time_scale())
-    lines = cp.stderr.strip().splitlines()
-    assert cp.returncode == 2 and len(lines) == 1 and "--lockstep" in lines[0], cp.stderr
+    scn = paper_scenario(observer="local", rate_hz=2000.0, consensus_rate_hz=1000.0, duration_s=2.0, load_kind="none")
+    scn["bus"] = dict(BUS)
+    p = hil.write_scenario(tmp_path / "s.toml", scn)
+    rep = tmp_path / "bus.json"
+    nodes = [subprocess.Popen([str(bins["mehas-node"]), "--bus", "udp", "--node", str(i), "--scenario", str(p),
+                               "--realtime", "--rt-prio", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for i in (1, 2)]
+    t0 = time.monotonic()
+    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--realtime", "--rt-prio", "10",
+                          "--csv", str(tmp_path / "rt.csv"), "--lcm", "none", "--bus-report", str(rep)],
+                         capture_output=True, text=True, timeout=120 * harness.time_scale())
+    wall = time.monotonic() - t0
+    logs = []
+    for n in nodes:
+        n.send_signal(signal.SIGTERM)
+        logs.append(n.communicate(timeout=10)[0])
+    assert emu.returncode == 0, emu.stderr
+    assert wall >= 2.0
+    r = json.loads(rep.read_text())
+    # 2 nodes, 2000 broadcasts each, one link each way: almost every message offered, some lost
+    assert r["messages_sent"] >= 3600, r
+    assert r["links"]["lost"] > 0 and r["links"]["delivered"] >= 0.8 * r["messages_sent"], r
+    relayed = int(re.search(r"relay: (\d+) frames relayed", emu.stderr).group(1))
+    assert relayed == r["links"]["delivered"], (relayed, r["links"])
+    taken = [int(m.group(1)) for m in (re.search(r"neighbours via the I/O-bus relay: (\d+) frames relayed", l)
+                                         for l in logs) if m]
+    assert len(taken) == 2 and sum(taken) <= relayed and sum(taken) >= 0.95 * relayed, (taken, relayed, logs)
+    header, data = harness.load_csv(tmp_path / "rt.csv")
+    t, x, u, dhat = harness.split_columns(header, data)
+    spread = np.ptp(x[:, :, 0], axis=1)
+    # the reference: SIL with the same [bus] and the command latency the emulator measured (as
+    # test_hil_udp.py's real-time test does)
+    lat = re.search(r"command latency from the sensor samples: mean (\d+) us", emu.stderr)
+    assert lat is not None, emu.stderr
+    scn_ref = dict(scn, control=dict(scn["control"], compute_latency_us=min(float(lat.group(1)), 0.9 * 1e6 / 2000.0)))
+    ref = harness.SilRunner(tmp_path / "sil").run(scn_ref)
+    sil_spread = np.ptp(ref.x[:, :, 0], axis=1)
+    held = [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]
+    print(f"[metric] real time + [bus]: final spread {1e3 * spread[-1]:.3f} mm (SIL with the same [bus] "
+          f"{1e3 * sil_spread[-1]:.3f} mm) of {1e3 * spread[0]:.1f} mm; {r['links']['delivered']} delivered, "
+          f"{r['links']['lost']} lost; held-sample periods per node {held}")
+    assert np.isfinite(x).all() and np.abs(x[:, :, 0]).max() < 0.2
+    # judged as test_hil_udp.py's real-time test: only on a run where the host kept time
+    if not (len(held) == 2 and max(held) < 0.05 * len(t) and not any("FAULT" in l for l in logs)):
+        pytest.xfail(f"the host could not keep time (held-sample periods per node {held} of {len(t)}): "
+                     f"real-time fidelity not judged on this run")
+    assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])
 
 
 def test_bench_up_runs_the_bus_model(sil, tmp_path):

@@ -342,12 +342,16 @@ static uint64_t sample_tick(uint64_t tick_now, uint32_t t0_tick, uint8_t ctr)
  * that command carries the held pair's counter, and the emulator keeps the previous command. */
 #define MEHAS_RT_MAX_CATCHUP 8u /* overrun periods stepped with the held pair; beyond: skipped */
 
-/* Reads the I/O bus; returns 1 when a new complete pair came in. */
-static int rt_read_io(ctx_t *c, sensor_pair_t *r, uint64_t now_us)
+/* Reads the I/O bus (and the relay's neighbour frames on it); returns 1 when a new complete pair
+ * came in. */
+static int rt_read_io(ctx_t *c, sensor_pair_t *r, uint64_t now_us, mehas_node_out_t *out)
 {
     mehas_frame_t f;
     int fresh = 0;
-    while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) fresh |= sensor_pair_feed(c, r, &f, now_us);
+    while (mehas_bus_recv(&c->io, &f, 0, NULL) > 0) {
+        if (relay_feed(c, &f, out)) continue;
+        fresh |= sensor_pair_feed(c, r, &f, now_us);
+    }
     return fresh;
 }
 
@@ -403,7 +407,7 @@ static int run_realtime(ctx_t *c)
                 struct timespec ts;
                 uint64_t ref_us;
                 now = mehas_mono_us();
-                if (rt_read_io(c, &r, now)) {
+                if (rt_read_io(c, &r, now, &out)) {
                     if (sample_tick(tick, (uint32_t)t0, r.sample_ctr) == tick) {
                         (void)mehas_node_period(&c->node, (uint32_t)(tick - t0), &r.s, now, r.sample_ctr, &out);
                         done = 1;
@@ -442,7 +446,7 @@ static int run_realtime(ctx_t *c)
                 drain_field(c, &out, 0);
                 flush(c, &out);
             }
-        } else if (rt_read_io(c, &r, now)) {
+        } else if (rt_read_io(c, &r, now, &out)) {
             (void)mehas_node_period(&c->node, 0, &r.s, now, r.sample_ctr, &out); /* 0 V answer */
         }
         flush(c, &out);
@@ -461,6 +465,9 @@ static int run_realtime(ctx_t *c)
                 "mehas-node %u: stopped after %u periods; %u computed with the held sample (none in by 90 %% of "
                 "the period), %u samples came after that, %u periods skipped, %u tx errors\n",
                 c->node.node_id, c->node.periods_run, held, late, skipped, c->tx_errors);
+    if (!c->quiet && c->nbrs_via_io)
+        fprintf(stderr, "mehas-node %u: neighbours via the I/O-bus relay: %llu frames relayed, %llu direct field-bus state frames skipped\n",
+                c->node.node_id, (unsigned long long)c->relay_rx, (unsigned long long)c->field_state_skipped);
     return 0;
 }
 
@@ -473,8 +480,8 @@ static const char *const usage =
     "  --lockstep    periods driven by the emulator's sensor frames (default)\n"
     "  --realtime    periods from CLOCK_MONOTONIC, absolute clock_nanosleep\n"
     "  --rt-prio P   SCHED_FIFO priority P (needs CAP_SYS_NICE); --mlockall locks memory\n"
-    "  --neighbours-via-io  neighbour states only from the emulator's bus relay on the I/O bus (lockstep;\n"
-    "                implied by a scenario with a [bus] table; docs/bus.md)\n";
+    "  --neighbours-via-io  neighbour states only from the emulator's bus relay on the I/O bus\n"
+    "                (implied by a scenario with a [bus] table; docs/bus.md)\n";
 
 int main(int argc, char **argv)
 {
@@ -532,7 +539,6 @@ int main(int argc, char **argv)
         if (c.store_path == NULL) c.store_path = params_path;
     }
     if (sup_timeout >= 0) cfg.sup_timeout_ms = (uint32_t)sup_timeout;
-    if (via_io && realtime) { fprintf(stderr, "mehas-node: neighbours via the I/O-bus relay (--neighbours-via-io or a [bus] table) need --lockstep\n"); return 2; }
     c.nbrs_via_io = via_io;
 
     if (rt_prio > 0) mehas_sched_fifo("mehas-node", rt_prio);
