@@ -38,6 +38,21 @@ static int32_t toq(double v, int q)
     return (int32_t)lround(s);
 }
 
+/* A smooth synthetic trajectory at t = k * 1e-4 s and a neighbour (id 2) one tick behind,
+ * including a d-like mismatch: the inputs of the long fixed-vs-float runs. */
+static void synth_inputs(int k, double t, mehas_sensors_t *s, mehas_state_msg_t *m)
+{
+    m->tick = (uint32_t)(k > 0 ? k - 1 : 0);
+    m->node_id = 2;
+    m->z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
+    m->z2_m_s_q24 = toq(-0.03 * sin(3 * t), MEHAS_Q_X2);
+    m->z3_m_s2_q16 = toq(-0.09 * cos(3 * t), MEHAS_Q_Z3);
+    m->s_m_s3_q8 = toq(5 * sin(2 * t), MEHAS_Q_S);
+    s->x1_m_q24 = toq(0.02 * sin(2 * t), MEHAS_Q_X1);
+    s->x2_m_s_q24 = toq(0.04 * cos(2 * t) + 0.001 * t, MEHAS_Q_X2);
+    s->x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+}
+
 /* xorshift64* */
 static uint64_t rng_state = 0x9E3779B97F4A7C15ull;
 static double urand(void)
@@ -439,15 +454,7 @@ static void test_multistep(void)
             mehas_state_msg_t m;
             double u[2], d[2];
             int32_t z2[2];
-            m.tick = (uint32_t)(k > 0 ? k - 1 : 0);
-            m.node_id = 2;
-            m.z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
-            m.z2_m_s_q24 = toq(-0.03 * sin(3 * t), MEHAS_Q_X2);
-            m.z3_m_s2_q16 = toq(-0.09 * cos(3 * t), MEHAS_Q_Z3);
-            m.s_m_s3_q8 = toq(5 * sin(2 * t), MEHAS_Q_S);
-            s.x1_m_q24 = toq(0.02 * sin(2 * t), MEHAS_Q_X1);
-            s.x2_m_s_q24 = toq(0.04 * cos(2 * t) + 0.001 * t, MEHAS_Q_X2);
-            s.x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+            synth_inputs(k, t, &s, &m);
             for (b = 0; b < 2; b++) {
                 mehas_output_t o;
                 mehas_state_msg_t st;
@@ -698,15 +705,7 @@ static void test_roles(void)
             mehas_sensors_t s;
             mehas_state_msg_t m, st;
             double u[2];
-            m.tick = (uint32_t)(k > 0 ? k - 1 : 0);
-            m.node_id = 2;
-            m.z1_m_q24 = toq(0.01 * cos(3 * t), MEHAS_Q_X1);
-            m.z2_m_s_q24 = toq(-0.03 * sin(3 * t), MEHAS_Q_X2);
-            m.z3_m_s2_q16 = toq(-0.09 * cos(3 * t), MEHAS_Q_Z3);
-            m.s_m_s3_q8 = toq(5 * sin(2 * t), MEHAS_Q_S);
-            s.x1_m_q24 = toq(0.02 * sin(2 * t), MEHAS_Q_X1);
-            s.x2_m_s_q24 = toq(0.04 * cos(2 * t) + 0.001 * t, MEHAS_Q_X2);
-            s.x3_N_q11 = toq(100 * sin(5 * t), MEHAS_Q_X3);
+            synth_inputs(k, t, &s, &m);
             for (b = 0; b < 2; b++) {
                 mehas_output_t o;
                 if (role == 2 && k > 0) CHECK(vts[b]->nbr_update(ctl_mem[b], &m) == MEHAS_OK);
