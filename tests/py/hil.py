@@ -4,6 +4,7 @@ SocketCAN vcan inside the micro-VM)."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -167,3 +168,20 @@ def assert_safe_from(truth: Truth, node: int, k_from: int) -> None:
     bad = np.flatnonzero(u[k_from:] != 0.0)
     assert bad.size == 0, (f"node {node}: valve command {u[k_from + bad[0]]!r} V at period {k_from + bad[0]}, "
                            f"after its FAULT (safe from period {k_from})")
+
+
+def realtime_sil_reference(scn: Mapping[str, Any], emu_stderr: str, rate_hz: float, workdir: Path):
+    """SIL as the reference outcome of a real-time HIL run: the same scenario with the command
+    latency the emulator measured. The emulator applies each command when its frame arrives; SIL's
+    compute_latency_us is the same switch at a fixed instant, so the run's mean latency (at most
+    90 % of the period) is the reference."""
+    lat = re.search(r"command latency from the sensor samples: mean (\d+) us", emu_stderr)
+    assert lat is not None, emu_stderr
+    scn_ref = dict(scn, control=dict(scn["control"],
+                                     compute_latency_us=min(float(lat.group(1)), 0.9 * 1e6 / rate_hz)))
+    return harness.SilRunner(workdir).run(scn_ref)
+
+
+def held_counts(logs: Sequence[str]) -> list[int]:
+    """Per node, the periods computed with a held sensor sample (the nodes' exit lines)."""
+    return [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]

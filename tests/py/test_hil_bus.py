@@ -121,14 +121,10 @@ def test_realtime_with_bus_runs_the_model_on_the_clock(tmp_path):
     header, data = harness.load_csv(tmp_path / "rt.csv")
     t, x, u, dhat = harness.split_columns(header, data)
     spread = np.ptp(x[:, :, 0], axis=1)
-    # the reference: SIL with the same [bus] and the command latency the emulator measured (as
-    # test_hil_udp.py's real-time test does)
-    lat = re.search(r"command latency from the sensor samples: mean (\d+) us", emu.stderr)
-    assert lat is not None, emu.stderr
-    scn_ref = dict(scn, control=dict(scn["control"], compute_latency_us=min(float(lat.group(1)), 0.9 * 1e6 / 2000.0)))
-    ref = harness.SilRunner(tmp_path / "sil").run(scn_ref)
+    # the reference: SIL with the same [bus] and the command latency the emulator measured
+    ref = hil.realtime_sil_reference(scn, emu.stderr, 2000.0, tmp_path / "sil")
     sil_spread = np.ptp(ref.x[:, :, 0], axis=1)
-    held = [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]
+    held = hil.held_counts(logs)
     print(f"[metric] real time + [bus]: final spread {1e3 * spread[-1]:.3f} mm (SIL with the same [bus] "
           f"{1e3 * sil_spread[-1]:.3f} mm) of {1e3 * spread[0]:.1f} mm; {r['links']['delivered']} delivered, "
           f"{r['links']['lost']} lost; held-sample periods per node {held}")

@@ -417,15 +417,9 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
     assert len(t) == 4000
     assert wall >= 2.0  # it really followed the clock
     spread = np.ptp(x[:, :, 0], axis=1)
-    # the same scenario in SIL as the reference outcome, with the command latency the emulator
-    # measured (it applies each command when its frame arrives; SIL's compute_latency_us is the
-    # same switch at a fixed instant, so the run's mean latency is the reference)
-    lat = re.search(r"command latency from the sensor samples: mean (\d+) us", emu.stderr)
-    assert lat is not None, emu.stderr
-    scn_ref = dict(scn, control=dict(scn["control"], compute_latency_us=min(float(lat.group(1)), 0.9 * 1e6 / 2000.0)))
-    sil = harness.SilRunner(tmp_path / "sil").run(scn_ref)
+    sil = hil.realtime_sil_reference(scn, emu.stderr, 2000.0, tmp_path / "sil")
     sil_spread = np.ptp(sil.x[:, :, 0], axis=1)
-    held = [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]
+    held = hil.held_counts(logs)
     skipped = [int(m.group(1)) for m in (re.search(r"(\d+) periods skipped", l) for l in logs) if m]
     faulted = any("FAULT" in l for l in logs)
     clean = len(held) == 2 and not faulted and sum(skipped) == 0
