@@ -150,7 +150,6 @@ def read_truth_log(path: Path) -> Truth:
 def fault_period(node_log: str) -> int:
     """The run period from which a faulted node says its valve command is 0 (mehas-node's log;
     its latest FAULT)."""
-    import re
     m = re.findall(r"-> FAULT: .*; valve at 0 V from run period (\d+)", node_log)
     if not m:
         raise AssertionError(f"the node log names no FAULT period:\n{node_log[-2000:]}")
