@@ -221,7 +221,8 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
     }
     /* the field bus this plan needs: every node's state broadcast at the exchange rate (two
      * frames with the paper observer), 10 Hz node heartbeats, the supervisor's 20 Hz, worst-case
-     * stuffing, on classic CAN at 1 Mbit/s and on CAN FD at 1/5 Mbit/s (sim/bus, docs/bus.md) */
+     * stuffing, on classic CAN at 1 Mbit/s, on CAN FD at 1/5 Mbit/s and, as "scenario", on the
+     * scenario's own [bus] when it is classic or fd (sim/bus, docs/bus.md) */
     {
         static const canbus_cfg_t buses[2] = {{CANBUS_CLASSIC, 1e6, 0.0}, {CANBUS_FD, 1e6, 5e6}};
         static const char *const names[2] = {"classic_1M", "fd_1M_5M"};
@@ -234,9 +235,18 @@ void scenario_write_json(FILE *f, const char *path, const scenario_t *s)
         t.heartbeat_hz = 10.0;
         t.sup_heartbeat_hz = 20.0;
         fputs(" \"bus_plan\": {", f);
-        for (b = 0; b < 2; b++) {
-            canbus_plan(&buses[b], &t, 0.05, &r);
-            fprintf(f, "%s\"%s\": {\"offered_load\": ", b ? ", " : "", names[b]);
+        for (b = 0; b < 3; b++) {
+            canbus_cfg_t own; /* b == 2: the scenario's own [bus], when it has a bitrate */
+            const canbus_cfg_t *cfg = &buses[b < 2 ? b : 0];
+            if (b == 2) {
+                if (s->bus.kind != SCN_BUS_CLASSIC && s->bus.kind != SCN_BUS_FD) break;
+                own.kind = s->bus.kind == SCN_BUS_FD ? CANBUS_FD : CANBUS_CLASSIC;
+                own.nominal_bps = s->bus.bitrate_bps;
+                own.data_bps = s->bus.data_bitrate_bps;
+                cfg = &own;
+            }
+            canbus_plan(cfg, &t, 0.05, &r);
+            fprintf(f, "%s\"%s\": {\"offered_load\": ", b ? ", " : "", b < 2 ? names[b] : "scenario");
             jnum(f, r.offered_load);
             fputs(", \"state_latency_max_s\": ", f);
             jnum(f, r.lat_max_s[CANBUS_CLASS_STATE]);

@@ -422,7 +422,19 @@ def design(scn: dict | str | os.PathLike, synthesize: bool = False, name: str | 
     # the field bus the plan needs (the C bus model, sim/bus: worst-case stuffing, docs/bus.md)
     res["bus_plan"] = s.get("bus_plan")
     classic = (s.get("bus_plan") or {}).get("classic_1M")
-    if classic is not None and classic["offered_load"] > BUS_LOAD_WARN:
+    own = (s.get("bus_plan") or {}).get("scenario")
+    if own is not None:  # the scenario names its bus: judge that one
+        bus = s["bus"]
+        rate = (f"{bus['bitrate_bps'] / 1e6:g} Mbit/s" if bus["kind"] == "classic" else
+                f"{bus['bitrate_bps'] / 1e6:g}/{bus['data_bitrate_bps'] / 1e6:g} Mbit/s")
+        if own["offered_load"] > BUS_LOAD_WARN:
+            warnings.append(f"the planned field-bus traffic needs {100 * own['offered_load']:.0f} % of the scenario's "
+                            f"{'classic CAN' if bus['kind'] == 'classic' else 'CAN FD'} at {rate} (more than "
+                            f"{100 * BUS_LOAD_WARN:.0f} %): {n} nodes broadcasting at control.consensus_rate_hz = "
+                            f"{s['consensus_rate_hz']:g} Hz"
+                            f"{' with two frames each (observer paper)' if s['observer'] == 'paper' else ''}; "
+                            f"lower the exchange rate or raise bus.bitrate_bps")
+    elif classic is not None and classic["offered_load"] > BUS_LOAD_WARN:
         fd = s["bus_plan"]["fd_1M_5M"]["offered_load"]
         warnings.append(f"the planned field-bus traffic needs {100 * classic['offered_load']:.0f} % of classic CAN at "
                         f"1 Mbit/s (more than {100 * BUS_LOAD_WARN:.0f} %): {n} nodes broadcasting at "

@@ -492,6 +492,28 @@ def test_design_warns_when_the_planned_bus_load_is_too_high(tmp_path):
     assert w and "541 %" in w[0] and "consensus_rate_hz" in w[0] and "CAN FD" in w[0], res["warnings"]
 
 
+def test_design_judges_the_scenarios_own_bus(tmp_path):
+    """With a [bus] table of kind classic the plan is also made at its bitrate ("scenario") and
+    the warning judges that bus: the paper's case at 1 kHz is 54.5 % of 1 Mbit/s but 109 % of
+    500 kbit/s (every frame time doubles)."""
+    s = paper()
+    s["bus"] = {"kind": "classic", "bitrate_bps": 500000.0}
+    res = D.design(s)
+    own = res["bus_plan"]["scenario"]["offered_load"]
+    assert own == pytest.approx(2 * res["bus_plan"]["classic_1M"]["offered_load"], rel=1e-9)
+    w = [w for w in res["warnings"] if "field-bus" in w]
+    assert w and "of the scenario's classic CAN at 0.5 Mbit/s" in w[0] and "bus.bitrate_bps" in w[0], res["warnings"]
+    s["bus"]["bitrate_bps"] = 1e6
+    res = D.design(s)
+    assert not any("field-bus" in w for w in res["warnings"])
+    # an ideal bus has no bitrate: the standard plans only, and the standard warning
+    s["bus"] = {"kind": "ideal"}
+    s["control"]["consensus_rate_hz"] = 10000.0
+    res = D.design(s)
+    assert "scenario" not in res["bus_plan"]
+    assert any("of classic CAN at 1 Mbit/s" in w for w in res["warnings"])
+
+
 # ------------------------------------------------------------------------------------------------
 # directed graphs (docs/design.md "Directed graphs and delays")
 # ------------------------------------------------------------------------------------------------
