@@ -184,3 +184,22 @@ def realtime_sil_reference(scn: Mapping[str, Any], emu_stderr: str, rate_hz: flo
 def held_counts(logs: Sequence[str]) -> list[int]:
     """Per node, the periods computed with a held sensor sample (the nodes' exit lines)."""
     return [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]
+
+
+def run_realtime_pair(bins: Mapping[str, Path], scenario: Path, csv: Path, emu_extra: Sequence[str] = ()):
+    """Two real-time mehas-node processes and a real-time mehas-emu on the udp bus (SCHED_FIFO 10
+    where permitted). Returns (emu CompletedProcess, the nodes' logs, wall time [s]). Limits are
+    scaled by harness.time_scale()."""
+    nodes = [subprocess.Popen([str(bins["mehas-node"]), "--bus", "udp", "--node", str(i), "--scenario", str(scenario),
+                               "--realtime", "--rt-prio", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for i in (1, 2)]
+    t0 = time.monotonic()
+    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(scenario), "--realtime",
+                          "--rt-prio", "10", "--csv", str(csv), "--lcm", "none", *emu_extra],
+                         capture_output=True, text=True, timeout=120 * harness.time_scale())
+    wall = time.monotonic() - t0
+    logs = []
+    for n in nodes:
+        n.send_signal(signal.SIGTERM)
+        logs.append(n.communicate(timeout=10 * harness.time_scale())[0])
+    return emu, logs, wall

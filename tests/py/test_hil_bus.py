@@ -95,18 +95,7 @@ def test_realtime_with_bus_runs_the_model_on_the_clock(tmp_path):
     scn["bus"] = dict(BUS)
     p = hil.write_scenario(tmp_path / "s.toml", scn)
     rep = tmp_path / "bus.json"
-    nodes = [subprocess.Popen([str(bins["mehas-node"]), "--bus", "udp", "--node", str(i), "--scenario", str(p),
-                               "--realtime", "--rt-prio", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True) for i in (1, 2)]
-    t0 = time.monotonic()
-    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--realtime", "--rt-prio", "10",
-                          "--csv", str(tmp_path / "rt.csv"), "--lcm", "none", "--bus-report", str(rep)],
-                         capture_output=True, text=True, timeout=120 * harness.time_scale())
-    wall = time.monotonic() - t0
-    logs = []
-    for n in nodes:
-        n.send_signal(signal.SIGTERM)
-        logs.append(n.communicate(timeout=10)[0])
+    emu, logs, wall = hil.run_realtime_pair(bins, p, tmp_path / "rt.csv", ("--bus-report", str(rep)))
     assert emu.returncode == 0, emu.stderr
     assert wall >= 2.0
     r = json.loads(rep.read_text())

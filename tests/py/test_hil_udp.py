@@ -399,17 +399,7 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
     from scenario import write_scenario
     scn = paper_scenario(observer="local", rate_hz=2000.0, consensus_rate_hz=1000.0, duration_s=2.0, load_kind="none")
     p = write_scenario(tmp_path / "s.toml", scn)
-    nodes = [subprocess.Popen([str(bins["mehas-node"]), "--bus", "udp", "--node", str(i), "--scenario", str(p),
-                               "--realtime", "--rt-prio", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True) for i in (1, 2)]
-    t0 = time.monotonic()
-    emu = subprocess.run([str(bins["mehas-emu"]), "--bus", "udp", "--scenario", str(p), "--realtime", "--rt-prio", "10",
-                          "--csv", str(tmp_path / "rt.csv"), "--lcm", "none"], capture_output=True, text=True, timeout=60)
-    wall = time.monotonic() - t0
-    logs = []
-    for n in nodes:
-        n.send_signal(signal.SIGTERM)
-        logs.append(n.communicate(timeout=10)[0])
+    emu, logs, wall = hil.run_realtime_pair(bins, p, tmp_path / "rt.csv")
     assert emu.returncode == 0, emu.stderr
     assert "periods late" in emu.stderr
     header, data = harness.load_csv(tmp_path / "rt.csv")
