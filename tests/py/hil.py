@@ -186,6 +186,19 @@ def held_counts(logs: Sequence[str]) -> list[int]:
     return [int(m.group(1)) for m in (re.search(r"(\d+) computed with the held sample", l) for l in logs) if m]
 
 
+def realtime_kept_time(logs: Sequence[str], n_periods: int) -> tuple[bool, str]:
+    """Whether the host kept time on a real-time run, from the nodes' exit lines: no node faulted,
+    and each node computed under 5 % of the periods with a held sensor sample or skipped them
+    (a stalled host shows as hundreds of either; a busy one as a handful). Returns
+    (kept, the figures as one phrase). Real-time fidelity is judged only on such a run."""
+    held = held_counts(logs)
+    skipped = [int(m.group(1)) for m in (re.search(r"(\d+) periods skipped", l) for l in logs) if m]
+    faulted = any("FAULT" in l for l in logs)
+    kept = (len(held) == len(logs) and len(skipped) == len(logs) and not faulted
+            and all(h + s < 0.05 * n_periods for h, s in zip(held, skipped)))
+    return kept, f"held-sample periods per node {held} of {n_periods}, skipped {skipped}, fault {faulted}"
+
+
 def run_realtime_pair(bins: Mapping[str, Path], scenario: Path, csv: Path, emu_extra: Sequence[str] = ()):
     """Two real-time mehas-node processes and a real-time mehas-emu on the udp bus (SCHED_FIFO 10
     where permitted). Returns (emu CompletedProcess, the nodes' logs, wall time [s]). Limits are

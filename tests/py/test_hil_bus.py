@@ -99,29 +99,33 @@ def test_realtime_with_bus_runs_the_model_on_the_clock(tmp_path):
     assert emu.returncode == 0, emu.stderr
     assert wall >= 2.0
     r = json.loads(rep.read_text())
-    # 2 nodes, 2000 broadcasts each, one link each way: almost every message offered, some lost
-    assert r["messages_sent"] >= 3600, r
-    assert r["links"]["lost"] > 0 and r["links"]["delivered"] >= 0.8 * r["messages_sent"], r
+    diag = f"{r}\nemulator: {emu.stderr[-1500:]}\nnodes: {[l[-800:] for l in logs]}"
+    # whatever the host's timing: every delivery went through the relay, and the nodes took at
+    # most those
     relayed = int(re.search(r"relay: (\d+) frames relayed", emu.stderr).group(1))
-    assert relayed == r["links"]["delivered"], (relayed, r["links"])
+    assert relayed == r["links"]["delivered"], (relayed, diag)
     taken = [int(m.group(1)) for m in (re.search(r"neighbours via the I/O-bus relay: (\d+) frames relayed", l)
                                          for l in logs) if m]
-    assert len(taken) == 2 and sum(taken) <= relayed and sum(taken) >= 0.95 * relayed, (taken, relayed, logs)
+    assert len(taken) == 2 and sum(taken) <= relayed, (taken, relayed, diag)
     header, data = harness.load_csv(tmp_path / "rt.csv")
     t, x, u, dhat = harness.split_columns(header, data)
     spread = np.ptp(x[:, :, 0], axis=1)
     # the reference: SIL with the same [bus] and the command latency the emulator measured
     ref = hil.realtime_sil_reference(scn, emu.stderr, 2000.0, tmp_path / "sil")
     sil_spread = np.ptp(ref.x[:, :, 0], axis=1)
-    held = hil.held_counts(logs)
+    kept, timing = hil.realtime_kept_time(logs, len(t))
     print(f"[metric] real time + [bus]: final spread {1e3 * spread[-1]:.3f} mm (SIL with the same [bus] "
-          f"{1e3 * sil_spread[-1]:.3f} mm) of {1e3 * spread[0]:.1f} mm; {r['links']['delivered']} delivered, "
-          f"{r['links']['lost']} lost; held-sample periods per node {held}")
+          f"{1e3 * sil_spread[-1]:.3f} mm) of {1e3 * spread[0]:.1f} mm; {r['messages_sent']} sent, "
+          f"{r['links']['delivered']} delivered, {r['links']['lost']} lost; {timing}")
     assert np.isfinite(x).all() and np.abs(x[:, :, 0]).max() < 0.2
-    # judged as test_hil_udp.py's real-time test: only on a run where the host kept time
-    if not (len(held) == 2 and max(held) < 0.05 * len(t) and not any("FAULT" in l for l in logs)):
-        pytest.xfail(f"the host could not keep time (held-sample periods per node {held} of {len(t)}): "
-                     f"real-time fidelity not judged on this run")
+    # judged as test_hil_udp.py's real-time test: only on a run where the host kept time (a node
+    # that faulted on a stalled host stops broadcasting, so even the message count needs it)
+    if not kept:
+        pytest.xfail(f"the host could not keep time ({timing}): real-time fidelity not judged on this run")
+    # 2 nodes, 2000 broadcasts each, one link each way: almost every message offered, some lost
+    assert r["messages_sent"] >= 3600, diag
+    assert r["links"]["lost"] > 0 and r["links"]["delivered"] >= 0.8 * r["messages_sent"], diag
+    assert sum(taken) >= 0.95 * relayed, (taken, relayed, diag)
     assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])
 
 

@@ -409,29 +409,25 @@ def test_realtime_mode_runs_on_the_clock(tmp_path):
     spread = np.ptp(x[:, :, 0], axis=1)
     sil = hil.realtime_sil_reference(scn, emu.stderr, 2000.0, tmp_path / "sil")
     sil_spread = np.ptp(sil.x[:, :, 0], axis=1)
-    held = hil.held_counts(logs)
-    skipped = [int(m.group(1)) for m in (re.search(r"(\d+) periods skipped", l) for l in logs) if m]
-    faulted = any("FAULT" in l for l in logs)
-    clean = len(held) == 2 and not faulted and sum(skipped) == 0
+    kept, timing = hil.realtime_kept_time(logs, len(t))
     print(f"[metric] real-time mode: final spread {1e3 * spread[-1]:.3f} mm (SIL {1e3 * sil_spread[-1]:.3f} mm) "
-          f"of {1e3 * spread[0]:.1f} mm; held-sample periods per node {held}, skipped {skipped}; "
+          f"of {1e3 * spread[0]:.1f} mm; {timing}; "
           f"{next((l.split(': ', 1)[1] for l in emu.stderr.splitlines() if 'periods late' in l), '')}; "
-          f"{'a clean run' if clean else 'the host did not keep time (fidelity not checked)'}")
+          f"{'a clean run' if kept else 'the host did not keep time (fidelity not checked)'}")
     harness.record("test_realtime_mode_runs_on_the_clock", "final_spread_rt_mm", 1e3 * float(spread[-1]), "mm",
-                   f"SIL {1e3 * sil_spread[-1]:.3f} mm; held {held}; skipped {skipped}")
+                   f"SIL {1e3 * sil_spread[-1]:.3f} mm; {timing}")
     # The loop runs and stays bounded, whatever the host's timing.
     assert np.isfinite(x).all() and np.abs(x[:, :, 0]).max() < 0.2
     assert any(u[:, 0] != 0)
     for log in logs:
         assert "real-time mode" in log and "periods skipped" in log, log
-    # Fidelity is judged only on a run where the host kept time: no fault, every period computed,
-    # held-sample periods under 5 %. Then the run must end close to SIL's outcome (the held
-    # commands are the only difference; mid-transient the spread is more sensitive to them:
+    # Fidelity is judged only on a run where the host kept time (hil.realtime_kept_time: no fault,
+    # held-sample and skipped periods under 5 % per node). Then the run must end close to SIL's
+    # outcome (the held and skipped commands are the only difference; mid-transient the spread is more sensitive to them:
     # +-45 % at 1 s seen here). Otherwise the run is marked xfail with the reason: it is never
     # passed without being judged.
-    if not (clean and max(held) < 0.05 * len(t)):
-        pytest.xfail(f"the host could not keep time (held-sample periods per node {held} of {len(t)}, "
-                     f"skipped {skipped}, fault {faulted}): real-time fidelity not judged on this run")
+    if not kept:
+        pytest.xfail(f"the host could not keep time ({timing}): real-time fidelity not judged on this run")
     assert spread[-1] < 5 * sil_spread[-1] + 1e-3, (spread[-1], sil_spread[-1])
 
 

@@ -294,22 +294,25 @@ def test_run_killed_midway_leaves_a_readable_log(bench):
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=10)
-    chans = [ch for ch, _, _ in read_log(log)]
+    msgs = list(read_log(log))
+    chans = [ch for ch, _, _ in msgs]
     assert chans[0] == "MEHAS_RUN_META" and "MEHAS_TRUTH" in chans and "MEHAS_RUN_STATS" not in chans
+    run_id = msgs[0][2].run_id
     # the nodes noticed the supervisor is gone (heartbeat) and stopped safely; reset them
     with Link(BUS) as link:
         sup_s = float(os.environ.get("MEHAS_SUP_TIMEOUT_MS", "500")) / 1000.0
         link.wait_nodes([1, 2], lambda v: v.state == 4, "FAULT", 5 * TS + 2 * sup_s, fail_on_fault=False)
         assert all(link.nodes[i].fault == 1 for i in (1, 2))
     # the emulator's every-period truth of that run (not merged: its supervisor was killed) shows
-    # each valve at exactly 0 V from the period after its node's fault on
-    tdir = bench["dir"] / "state" / "truth"
+    # each valve at exactly 0 V from the period after its node's fault on. The emulator renames
+    # run-<id>.lcmlog.part to its final name when it ends that run; the bench's earlier runs left
+    # their own logs in the same directory, so the name, not the newest file, picks this one.
+    tlog = bench["dir"] / "state" / "truth" / f"run-{run_id}.lcmlog"
     t_end = time.monotonic() + 30 * TS
-    while time.monotonic() < t_end and not list(tdir.glob("run-*.lcmlog")):
+    while time.monotonic() < t_end and not tlog.exists():
         time.sleep(0.1)
-    logs = sorted(tdir.glob("run-*.lcmlog"), key=lambda p: p.stat().st_mtime)
-    assert logs, f"no truth log of the killed run in {tdir}"
-    truth = hil.read_truth_log(logs[-1])
+    assert tlog.exists(), f"no truth log of the killed run {run_id}: {sorted(tlog.parent.iterdir())}"
+    truth = hil.read_truth_log(tlog)
     for i in (1, 2):
         node_log = (bench["dir"] / "state" / f"node{i}.log").read_text()
         hil.assert_safe_from(truth, i, hil.fault_period(node_log))
