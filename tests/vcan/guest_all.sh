@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Inside the micro-VM: the HIL bench over vcan (guest_hil.sh), then the supervisor's tests that
+# Inside the micro-VM: the HIL bench over vcan (guest_hil.sh), the further HIL cases the host
+# listed in RESULTS_DIR/cases/list (guest_cases.sh: directed graphs, a leader, the [bus] model),
+# then the supervisor's tests that
 # exercise the bus transport (tests/py/test_supervisor.py -m transport: parameters, a logged run,
 # the monitor) against a bench on socketcan:vcan0. Everything else in that file is independent
 # of the bus and runs on the host (make test-py), so the slow VM runs only what needs SocketCAN.
@@ -13,6 +15,7 @@ scaled() { awk -v b="$1" -v s="$TS" 'BEGIN { printf "%d", b * s + 0.5 }'; }
 echo "guest: time scale $TS"
 bash tests/vcan/guest_hil.sh "$@"
 echo "guest: HIL part done"
+[ -f "$R/cases/list" ] && bash tests/vcan/guest_cases.sh "$R/cases"
 # LCM (truth from the emulator) needs multicast on the guest's loopback
 ip link set lo up; ip link set lo multicast on; ip route add 224.0.0.0/4 dev lo 2>/dev/null || true
 # a bench host's socket buffers: the emulated bench runs as fast as it can and Python (slow

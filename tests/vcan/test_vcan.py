@@ -18,6 +18,11 @@ Checks:
   e-stop from any process and reset, a run ended by a fault, a logged run read back with lcm's
   reader, the monitor) pass on socketcan:vcan0 inside the VM; the rest of that file does not
   depend on the bus and runs on the host only.
+- the topologies and the bus model of issue 13 on the vcan bench (guest_cases.sh, in the same VM
+  run): a directed chain and ring, a leader with three followers, and the [bus] model (classic
+  CAN, delay, jitter, loss; the emulator relays each delivery on the I/O bus) with the local and
+  the paper observer. Each case's truth equals SIL's bit for bit, and with [bus] the emulator's
+  bus report equals SIL's;
 - a VM that started on this machine before must start again (VM_MARKER below).
 """
 from __future__ import annotations
@@ -37,7 +42,7 @@ sys.path.insert(0, str(REPO / "tests" / "py"))
 sys.path.insert(0, str(REPO / "supervisor"))
 
 import harness  # noqa: E402
-from scenario import paper_scenario, write_scenario  # noqa: E402
+from scenario import paper_scenario, scenario_file, weighted4_scenario, write_scenario  # noqa: E402
 
 import can  # noqa: E402
 from mehas_supervisor import protocol  # noqa: E402
@@ -46,6 +51,45 @@ NUMERIC = "fixed"
 N_NODES = 2
 SCN = paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=1.0,
                      load_kind="sine", load_amplitude_N=[0.5, 0.3], load_omega_rad_s=1.5707963)
+
+# issue 13's cases on the vcan bench: (scenario, numeric build). Cut to 0.2 s (2,000 periods): the
+# guest runs about 12-20x slower than the host, and bit-for-bit equality does not need the whole
+# transient. The [bus] table is test_hil_bus.py's: classic 1 Mbit/s, 0.25 ms delay, 0.2 ms jitter,
+# 5 % loss.
+BUS = {"kind": "classic", "bitrate_bps": 1000000.0, "delay_s": 0.00025, "jitter_s": 0.0002, "loss": 0.05, "seed": 7}
+CASE_DURATION_S = 0.2
+
+
+def _with_bus(scn: dict) -> dict:
+    scn["bus"] = dict(BUS)
+    return scn
+
+
+TOPOLOGY_CASES = {
+    "chain4_directed": (lambda: scenario_file("chain4_directed"), "fixed"),
+    "ring4_directed": (lambda: scenario_file("ring4_directed"), "float"),
+    "leader3_sine": (lambda: scenario_file("leader3_sine"), "fixed"),
+    "ring4_bus": (lambda: _with_bus(weighted4_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0,
+                                                       duration_s=1.0, load_kind="none")), "float"),
+    "paper2_bus": (lambda: _with_bus(paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0,
+                                                    duration_s=1.0, load_kind="none")), "fixed"),
+}
+
+
+def _write_cases(cdir: Path) -> None:
+    """CASES_DIR/<name>.toml and CASES_DIR/list for guest_cases.sh."""
+    import shutil
+    if cdir.exists():
+        shutil.rmtree(cdir)
+    cdir.mkdir(parents=True)
+    lines = []
+    for name, (make, numeric) in sorted(TOPOLOGY_CASES.items()):
+        scn = make()
+        scn.setdefault("run", {})["duration_s"] = CASE_DURATION_S
+        write_scenario(cdir / f"{name}.toml", scn)
+        n = len(scn["topology"]["adjacency"])
+        lines.append(f"{name} {numeric} {n} {1 if 'bus' in scn else 0}")
+    (cdir / "list").write_text("\n".join(lines) + "\n")
 
 
 from vmmarker import VM_MARKER, skip_or_fail  # noqa: E402
@@ -74,6 +118,7 @@ def vm_run():
     res = _fresh_results("vcan-hil")
     _status("vcan suite: did not finish")
     scn_path = write_scenario(res / "scenario.toml", SCN)
+    _write_cases(res / "cases")
     for b in ("mehas-node", "mehas-emu", "mehas-canframe", "mehas-sil"):
         assert (REPO / "build" / "bin" / b).exists(), f"build/bin/{b} missing: run make"
     # no wall-clock guess here: vm-run.sh stops the VM when it makes no progress (its --stall,
@@ -113,6 +158,39 @@ def test_vcan_truth_matches_sil_despite_injected_frames(vm_run, tmp_path):
     # bit for bit: every column of every row (both written with 17 significant digits)
     assert differing == 0
     assert (res / "hil.csv").read_bytes() == sil_csv.read_bytes()
+
+
+@pytest.mark.parametrize("name", sorted(TOPOLOGY_CASES))
+def test_vcan_topology_and_bus_cases_match_sil(vm_run, name, tmp_path):
+    """Directed graphs, a leader and the [bus] model on the vcan bench: the truth equals SIL's bit
+    for bit; with [bus], so does the bus report, and the nodes took their neighbours only from the
+    emulator's relay."""
+    import json
+    res, _ = vm_run
+    d = res / "cases" / name
+    spath = res / "cases" / f"{name}.toml"
+    numeric = TOPOLOGY_CASES[name][1]
+    emu_log = (d / "emu.log").read_text() if (d / "emu.log").exists() else "(no emulator log: the case did not run)"
+    assert (d / "emu.rc").exists() and (d / "emu.rc").read_text().strip() == "emulator rc 0", emu_log[-3000:]
+    header, data = harness.load_csv(d / "hil.csv")
+    sil_csv, sil_rep = tmp_path / "sil.csv", tmp_path / "sil-bus.json"
+    has_bus = (d / "bus.json").exists()
+    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(spath), "--numeric", numeric, "--digits", "17",
+                    "-o", str(sil_csv), "--quiet", *(["--bus-report", str(sil_rep)] if has_bus else [])], check=True)
+    h2, d2 = harness.load_csv(sil_csv)
+    assert header == h2 and data.shape == d2.shape, (data.shape, d2.shape)
+    differing = int((data != d2).sum())
+    print(f"[metric] vcan HIL vs SIL, {name} ({numeric}): {differing} values differ over {data.shape[0]} periods")
+    assert differing == 0
+    assert (d / "hil.csv").read_bytes() == sil_csv.read_bytes()
+    if "bus" in TOPOLOGY_CASES[name][0]():
+        assert has_bus, f"{name}: the emulator wrote no bus report"
+        a, b = json.loads((d / "bus.json").read_text()), json.loads(sil_rep.read_text())
+        assert a == b, (a, b)
+        assert a["links"]["lost"] > 0 and a["links"]["delivered"] > 0, a
+        for log in sorted(d.glob("node*.log")):
+            m = re.search(r"neighbours via the I/O-bus relay: (\d+) frames relayed", log.read_text())
+            assert m is not None and int(m.group(1)) > 0, log.read_text()[-1500:]
 
 
 def _candump_frames(path: Path):
