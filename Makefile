@@ -123,11 +123,11 @@ $(BIN)/mehas-canpipe: tools/canframe/mehas_canpipe.c $(BUS_SRC) $(ALL_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(INC) tools/canframe/mehas_canpipe.c $(BUS_SRC) -o $@
 
-$(BIN)/mehas-sil: sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h config/*.h) $(CORE_HDR)
+$(BIN)/mehas-sil: sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(ALL_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) $(OPT) $(INC) sim/sil/mehas_sil.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
 
-$(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(wildcard sim/*/*.h config/*.h) $(CORE_HDR)
+$(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) $(ALL_HDR)
 	@mkdir -p $(BIN)
 	$(CC) $(WARN) -O2 $(INC) tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC) $(HOST_SRC) $(CORES_REL) -lm -o $@
 

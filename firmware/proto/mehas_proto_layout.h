@@ -87,9 +87,9 @@ enum { MEHAS_SIG_ESTOP_REASON, MEHAS_SIG_ESTOP_COUNT };
 /* RUN_CMD: cmd 12|4, run_id 16|16, t0_tick 32|32 */
 enum { MEHAS_SIG_RUN_CMD_CMD, MEHAS_SIG_RUN_CMD_RUN_ID, MEHAS_SIG_RUN_CMD_T0_TICK, MEHAS_SIG_RUN_CMD_COUNT };
 #define MEHAS_LAYOUT_RUN_CMD { {12u, 4u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT8_T, offsetof(mehas_run_cmd_wire_t, cmd)}, {16u, 16u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT16_T, offsetof(mehas_run_cmd_wire_t, run_id)}, {32u, 32u, 0u, MEHAS_SIG_UNSIGNED, MEHAS_C_UINT32_T, offsetof(mehas_run_cmd_wire_t, t0_tick)} }
-/* STATE: z1 12|21 Q20 (z1_m_q24 Q24), z2 33|16 Q13 (z2_m_s_q24 Q24), z3 49|15 Q3 (z3_m_s2_q16 Q16) */
+/* STATE: z1 12|20 Q19 (z1_m_q24 Q24), z2 32|16 Q13 (z2_m_s_q24 Q24), z3 48|16 Q8 (z3_m_s2_q16 Q16) */
 enum { MEHAS_SIG_STATE_Z1, MEHAS_SIG_STATE_Z2, MEHAS_SIG_STATE_Z3, MEHAS_SIG_STATE_COUNT };
-#define MEHAS_LAYOUT_STATE { {12u, 21u, 4u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z1_m_q24)}, {33u, 16u, 11u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z2_m_s_q24)}, {49u, 15u, 13u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z3_m_s2_q16)} }
+#define MEHAS_LAYOUT_STATE { {12u, 20u, 5u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z1_m_q24)}, {32u, 16u, 11u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z2_m_s_q24)}, {48u, 16u, 8u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, z3_m_s2_q16)} }
 /* STATE_S: s 12|28 Q8 (s_m_s3_q8 Q8), dhat 40|20 Q10 (dhat_m_s2_q16 Q16), limit_flags 60|4 */
 enum { MEHAS_SIG_STATE_S_S, MEHAS_SIG_STATE_S_DHAT, MEHAS_SIG_STATE_S_LIMIT_FLAGS, MEHAS_SIG_STATE_S_COUNT };
 #define MEHAS_LAYOUT_STATE_S { {12u, 28u, 0u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, s_m_s3_q8)}, {40u, 20u, 6u, MEHAS_SIG_SIGNED, MEHAS_C_INT32_T, offsetof(mehas_state_wire_t, dhat_m_s2_q16)}, {60u, 4u, 0u, MEHAS_SIG_MASK, MEHAS_C_UINT8_T, offsetof(mehas_state_wire_t, limit_flags)} }

@@ -202,24 +202,24 @@ static void test_state(void)
         uint8_t node = (uint8_t)(rnd() % 128u), c = (uint8_t)(rnd() % 15u);
         uint64_t w;
         memset(&v, 0, sizeof v);
-        v.z1_m_q24 = pick(it, 4u, 21u);
+        v.z1_m_q24 = pick(it, 5u, 20u);
         v.z2_m_s_q24 = pick((it + 5u) % 3000u, 11u, 16u);
-        v.z3_m_s2_q16 = pick((it + 11u) % 3000u, 13u, 15u);
+        v.z3_m_s2_q16 = pick((it + 11u) % 3000u, 8u, 16u);
         v.s_m_s3_q8 = pick((it + 3u) % 3000u, 0u, 28u);
         v.dhat_m_s2_q16 = pick((it + 7u) % 3000u, 6u, 20u);
         v.limit_flags = rnd_u8();
 
         mehas_pack_state(&f, node, c, &v);
-        check_header(&f, MEHAS_FN_STATE, node, c, span(12u, 21u) | span(33u, 16u) | span(49u, 15u), "STATE");
+        check_header(&f, MEHAS_FN_STATE, node, c, span(12u, 20u) | span(32u, 16u) | span(48u, 16u), "STATE");
         w = frame_word(&f);
-        CHECK(field_s(w, 12u, 21u) == ref_wire(v.z1_m_q24, 4u, 21u));
-        CHECK(field_s(w, 33u, 16u) == ref_wire(v.z2_m_s_q24, 11u, 16u));
-        CHECK(field_s(w, 49u, 15u) == ref_wire(v.z3_m_s2_q16, 13u, 15u));
+        CHECK(field_s(w, 12u, 20u) == ref_wire(v.z1_m_q24, 5u, 20u));
+        CHECK(field_s(w, 32u, 16u) == ref_wire(v.z2_m_s_q24, 11u, 16u));
+        CHECK(field_s(w, 48u, 16u) == ref_wire(v.z3_m_s2_q16, 8u, 16u));
         memset(&o, 0x55, sizeof o);
         mehas_unpack_state(&f, &o);
-        CHECK_MSG(o.z1_m_q24 == ref_core(v.z1_m_q24, 4u, 21u), "z1 %ld -> %ld", (long)v.z1_m_q24, (long)o.z1_m_q24);
+        CHECK_MSG(o.z1_m_q24 == ref_core(v.z1_m_q24, 5u, 20u), "z1 %ld -> %ld", (long)v.z1_m_q24, (long)o.z1_m_q24);
         CHECK(o.z2_m_s_q24 == ref_core(v.z2_m_s_q24, 11u, 16u));
-        CHECK(o.z3_m_s2_q16 == ref_core(v.z3_m_s2_q16, 13u, 15u));
+        CHECK(o.z3_m_s2_q16 == ref_core(v.z3_m_s2_q16, 8u, 16u));
 
         mehas_pack_state_s(&f, node, c, &v);
         check_header(&f, MEHAS_FN_STATE_S, node, c, span(12u, 28u) | span(40u, 20u) | span(60u, 4u), "STATE_S");
@@ -253,9 +253,9 @@ static void test_saturation(void)
     v.s_m_s3_q8 = INT32_MAX; v.dhat_m_s2_q16 = INT32_MAX;
     mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
     mehas_pack_state_s(&f, 1u, 0u, &v); mehas_unpack_state_s(&f, &o);
-    CHECK(o.z1_m_q24 == ((1 << 20) - 1) * 16);           /* 1 m - 2^-20 */
+    CHECK(o.z1_m_q24 == ((1 << 19) - 1) * 32);           /* 1 m - 2^-19 */
     CHECK(o.z2_m_s_q24 == ((1 << 15) - 1) * (1 << 11));  /* 4 m/s - 2^-13 */
-    CHECK(o.z3_m_s2_q16 == ((1 << 14) - 1) * (1 << 13)); /* 2048 - 2^-3 */
+    CHECK(o.z3_m_s2_q16 == ((1 << 15) - 1) * (1 << 8));  /* 128 - 2^-8 */
     CHECK(o.s_m_s3_q8 == (1 << 27) - 1);
     CHECK(o.dhat_m_s2_q16 == ((1 << 19) - 1) * 64);
     v.z1_m_q24 = INT32_MIN; v.z2_m_s_q24 = INT32_MIN; v.z3_m_s2_q16 = INT32_MIN;
@@ -264,27 +264,27 @@ static void test_saturation(void)
     mehas_pack_state_s(&f, 1u, 0u, &v); mehas_unpack_state_s(&f, &o);
     CHECK(o.z1_m_q24 == -(1 << 24));
     CHECK(o.z2_m_s_q24 == -(1 << 26));
-    CHECK(o.z3_m_s2_q16 == -(1 << 27));
+    CHECK(o.z3_m_s2_q16 == -(1 << 23));
     CHECK(o.s_m_s3_q8 == -(1 << 27));
     CHECK(o.dhat_m_s2_q16 == -(1 << 25));
     /* 2 m saturates at +1 m, -1.5 m at -1 m; 1 m exactly saturates to the top code */
     v.z1_m_q24 = 2 << 24; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
-    CHECK(o.z1_m_q24 == (1 << 24) - 16);
+    CHECK(o.z1_m_q24 == (1 << 24) - 32);
     v.z1_m_q24 = -(3 << 23); mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
     CHECK(o.z1_m_q24 == -(1 << 24));
     v.z1_m_q24 = -(1 << 24); mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
     CHECK(o.z1_m_q24 == -(1 << 24));
     /* rounding to nearest, ties up; negative values */
-    v.z1_m_q24 = 8; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
-    CHECK(o.z1_m_q24 == 16);
-    v.z1_m_q24 = 7; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
+    v.z1_m_q24 = 16; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
+    CHECK(o.z1_m_q24 == 32);
+    v.z1_m_q24 = 15; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
     CHECK(o.z1_m_q24 == 0);
-    v.z1_m_q24 = -8; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
+    v.z1_m_q24 = -16; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
     CHECK(o.z1_m_q24 == 0);
-    v.z1_m_q24 = -9; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
-    CHECK(o.z1_m_q24 == -16);
-    v.z1_m_q24 = -123456 * 16; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
-    CHECK(o.z1_m_q24 == -123456 * 16);
+    v.z1_m_q24 = -17; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
+    CHECK(o.z1_m_q24 == -32);
+    v.z1_m_q24 = -123456 * 32; mehas_pack_state(&f, 1u, 0u, &v); mehas_unpack_state(&f, &o);
+    CHECK(o.z1_m_q24 == -123456 * 32);
 
     s.x1_m_q24 = INT32_MAX; s.x2_m_s_q24 = INT32_MIN; s.x3_N_q11 = INT32_MIN;
     mehas_pack_sens_a(&f, 1u, 0u, &s); mehas_unpack_sens_a(&f, &so);

@@ -222,11 +222,11 @@ def mutate(path: Path, old: str, new: str) -> None:
     path.write_text(text.replace(old, new, 1), encoding="utf-8")
 
 
-# z1 of STATE is 21 bits: widen it by one in one place only
+# z1 of STATE is 20 bits: narrow it by one in one place only
 MUTATIONS = {
-    "dbc": (gen_proto.DBC, " SG_ z1 : 12|21@1-", " SG_ z1 : 12|22@1-"),
-    "header": (gen_proto.HEADER, "{12u, 21u, 4u, MEHAS_SIG_SIGNED,", "{12u, 22u, 4u, MEHAS_SIG_SIGNED,"),
-    "doc": (gen_proto.DOC, "| z1 | 12\\|21 |", "| z1 | 12\\|22 |"),
+    "dbc": (gen_proto.DBC, " SG_ z1 : 12|20@1-", " SG_ z1 : 12|19@1-"),
+    "header": (gen_proto.HEADER, "{12u, 20u, 5u, MEHAS_SIG_SIGNED,", "{12u, 19u, 5u, MEHAS_SIG_SIGNED,"),
+    "doc": (gen_proto.DOC, "| z1 | 12\\|20 |", "| z1 | 12\\|19 |"),
 }
 
 
@@ -242,7 +242,7 @@ def test_a_changed_copy_fails_the_check(tree, where):
 
 
 def test_a_changed_table_alone_fails_the_check(tree):
-    mutate(tree / gen_proto.TABLE, '{ name = "z3", start = 49, len = 15,', '{ name = "z3", start = 49, len = 14,')
+    mutate(tree / gen_proto.TABLE, '{ name = "z3", start = 48, len = 16,', '{ name = "z3", start = 48, len = 15,')
     p = check(tree)
     assert p.returncode == 1, p.stderr
     for r, _, _ in MUTATIONS.values():
@@ -250,10 +250,10 @@ def test_a_changed_table_alone_fails_the_check(tree):
     # regenerating carries the change everywhere, and the copies agree again
     subprocess.run([sys.executable, str(GEN), "--root", str(tree)], check=True, capture_output=True, timeout=120)
     assert check(tree).returncode == 0
-    assert "{49u, 14u, 13u, MEHAS_SIG_SIGNED," in (tree / gen_proto.HEADER).read_text()
-    assert "| z3 | 49\\|14 |" in (tree / gen_proto.DOC).read_text()
+    assert "{48u, 15u, 8u, MEHAS_SIG_SIGNED," in (tree / gen_proto.HEADER).read_text()
+    assert "| z3 | 48\\|15 |" in (tree / gen_proto.DOC).read_text()
     assert cantools.database.load_file(str(tree / gen_proto.DBC)).get_message_by_name(
-        "STATE_3").get_signal_by_name("z3").length == 14
+        "STATE_3").get_signal_by_name("z3").length == 15
 
 
 def test_dbc_layout_matches_protocol(db):
@@ -316,7 +316,7 @@ def test_node_doc_fault_table_matches_the_table():
 
 
 @pytest.mark.parametrize("old,new,complaint", [
-    ('{ name = "z2", start = 33,', '{ name = "z2", start = 32,', "overlaps"),            # z1 is 12|21
+    ('{ name = "z2", start = 32,', '{ name = "z2", start = 31,', "overlaps"),            # z1 is 12|20
     ('name = "STATE_S"\nc_struct = "mehas_state_wire_t"\nfn = 0x3', 'name = "STATE_S"\nc_struct = "mehas_state_wire_t"\nfn = 0x2',
      "same ID"),
     ('{ name = "x3", start = 12, len = 32, signed = true, q = 11, unit = "N", c = "x3_N_q11", c_q = 11',
