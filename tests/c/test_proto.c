@@ -842,9 +842,9 @@ static void test_quantize(void)
         mehas_frame_t f;
         m.tick = rnd();
         m.node_id = (uint8_t)(rnd() % 128u);
-        m.z1_m_q24 = pick(it, 4u, 21u);
+        m.z1_m_q24 = pick(it, 5u, 20u);
         m.z2_m_s_q24 = pick((it + 1u) % 5000u, 11u, 16u);
-        m.z3_m_s2_q16 = pick((it + 2u) % 5000u, 13u, 15u);
+        m.z3_m_s2_q16 = pick((it + 2u) % 5000u, 8u, 16u);
         m.s_m_s3_q8 = pick((it + 3u) % 5000u, 4u, 24u);
         q = m;
         mehas_state_msg_quantize(&q);

@@ -208,9 +208,9 @@ static void check_encode(fz_in_t *in, uint8_t node, uint8_t counter)
         a.limit_flags = fz_u8(in);
         mehas_pack_state(&g, node, counter, &a);
         mehas_unpack_state(&g, &b);
-        FZ_ASSERT(b.z1_m_q24 == ref_quant(a.z1_m_q24, 4u, 21u));
+        FZ_ASSERT(b.z1_m_q24 == ref_quant(a.z1_m_q24, 5u, 20u));
         FZ_ASSERT(b.z2_m_s_q24 == ref_quant(a.z2_m_s_q24, 11u, 16u));
-        FZ_ASSERT(b.z3_m_s2_q16 == ref_quant(a.z3_m_s2_q16, 13u, 15u));
+        FZ_ASSERT(b.z3_m_s2_q16 == ref_quant(a.z3_m_s2_q16, 8u, 16u));
         mehas_pack_state_s(&g, node, counter, &a);
         mehas_unpack_state_s(&g, &b);
         FZ_ASSERT(b.s_m_s3_q8 == ref_quant(a.s_m_s3_q8, 0u, 28u));
@@ -224,8 +224,8 @@ static void check_encode(fz_in_t *in, uint8_t node, uint8_t counter)
         m.z3_m_s2_q16 = a.z3_m_s2_q16;
         m.s_m_s3_q8 = a.s_m_s3_q8;
         mehas_state_msg_quantize(&m);
-        FZ_ASSERT(m.z1_m_q24 == ref_quant(a.z1_m_q24, 4u, 21u) && m.z2_m_s_q24 == ref_quant(a.z2_m_s_q24, 11u, 16u) &&
-                  m.z3_m_s2_q16 == ref_quant(a.z3_m_s2_q16, 13u, 15u) && m.s_m_s3_q8 == ref_quant(a.s_m_s3_q8, 0u, 28u));
+        FZ_ASSERT(m.z1_m_q24 == ref_quant(a.z1_m_q24, 5u, 20u) && m.z2_m_s_q24 == ref_quant(a.z2_m_s_q24, 11u, 16u) &&
+                  m.z3_m_s2_q16 == ref_quant(a.z3_m_s2_q16, 8u, 16u) && m.s_m_s3_q8 == ref_quant(a.s_m_s3_q8, 0u, 28u));
     }
     {
         mehas_sensors_t a, b = {0, 0, 0}, q;

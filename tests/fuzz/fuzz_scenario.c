@@ -36,7 +36,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         FZ_ASSERT(scn.adjacency[i][i] == 0.0);
         for (j = 0; j < scn.n_nodes; j++) {
             FZ_ASSERT(isfinite(scn.adjacency[i][j]) && scn.adjacency[i][j] >= 0.0);
-            FZ_ASSERT(scn.adjacency[i][j] == scn.adjacency[j][i]);
+            FZ_ASSERT(scn.directed || scn.adjacency[i][j] == scn.adjacency[j][i]); /* directed: i hears j */
         }
         for (j = 0; j < 3u; j++) FZ_ASSERT(isfinite(scn.x0[i][j]));
         FZ_ASSERT(isfinite(scn.Qd[i]) && isfinite(scn.Md[i]));

@@ -237,7 +237,7 @@ def test_hung_supervisor_stops_every_node(tmp_path):
         assert faults, f"node {i} never reported FAULT(supervisor heartbeat lost)"
         dt = faults[0] - marks["stop"]
         # 500 ms after the last heartbeat (every 50 ms), polled every 10 ms; later on a slow host
-        assert 0.4 < dt < 1.4 * harness.time_scale(), dt
+        assert 0.4 < dt < 1.4 * harness.time_scale(), (dt, hil.describe(res))
         running_before = [t for (t, node, s) in seen if node == i and s["state"] == 3 and t < marks["stop"]]
         assert running_before, "the node was not running while the heartbeat was present"
 

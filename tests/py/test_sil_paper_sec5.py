@@ -134,7 +134,7 @@ def test_dac_resolution(tmp_dir, metric):
 
 
 def test_estimated_velocity_slows_the_loop_but_meets_the_goal(tmp_dir):
-    """The estimator's lag (2 zeta W / w rad at W) delays the consensus: measured 0.42 s with the
+    """The estimator's lag (2 zeta W / w rad at W) delays the consensus: measured 0.41 s with the
     true velocity, 0.67 s estimated at 300 rad/s (mismatch case); the steady error stays in the goal."""
     est = run(tmp_dir, "Kpb", "local", MISMATCH["+10/-10%"])
     meas = run(tmp_dir, "Kpb", "local", MISMATCH["+10/-10%"],
