@@ -2,7 +2,9 @@
 # run.sh FUZZ_DIR SECONDS HARNESS... - runs each libFuzzer harness build/fuzz/fuzz_<h> for its
 # share of SECONDS (SECONDS / number of harnesses, at least 1 s each) on its working corpus
 # build/fuzz/corpus/<h> seeded from the checked-in tests/fuzz/corpus/<h> (which it never
-# writes), with tests/fuzz/<h>.dict when present. A budget is wall time, not executions.
+# writes) and from the folders tests/fuzz/<h>.seeds lists (one per line, e.g. scenarios/ for the
+# scenario harness, so every shipped scenario is a seed without a copy), with tests/fuzz/<h>.dict
+# when present. A budget is wall time, not executions.
 # Prints one line per harness (executions, new corpus units, findings) and a final
 # "fuzz: N passed, N failed"; exits 1 when any harness found a crash, leak, timeout or
 # sanitizer report (its log and the reproducer stay in build/fuzz/artifacts/<h>/).
@@ -28,6 +30,9 @@ for h in "$@"; do
     [ -f "tests/fuzz/$h.dict" ] && args+=(-dict="tests/fuzz/$h.dict")
     [ -f "tests/fuzz/$h.options" ] && read -r -a extra < "tests/fuzz/$h.options" && args+=("${extra[@]}")
     corp=("$work"); [ -d "$seeds" ] && corp+=("$seeds")
+    if [ -f "tests/fuzz/$h.seeds" ]; then
+        while read -r d; do [ -n "$d" ] && [ -d "$d" ] && corp+=("$d"); done < "tests/fuzz/$h.seeds"
+    fi
     if [ ! -x "$bin" ]; then
         summary+=("$(printf '  %-12s FAIL: %s not built' "$h" "$bin")"); fail=$((fail + 1)); continue
     fi
