@@ -54,9 +54,10 @@ SCN = paper_scenario(observer="paper", rate_hz=10000.0, consensus_rate_hz=1000.0
 
 # issue 13's cases on the vcan bench: (scenario, numeric build). Cut to 0.2 s (2,000 periods): the
 # guest runs about 12-20x slower than the host, and bit-for-bit equality does not need the whole
-# transient. The [bus] table is test_hil_bus.py's: classic 1 Mbit/s, 0.25 ms delay, 0.2 ms jitter,
-# 5 % loss.
-BUS = {"kind": "classic", "bitrate_bps": 1000000.0, "delay_s": 0.00025, "jitter_s": 0.0002, "loss": 0.05, "seed": 7}
+# transient. The [bus] table is test_hil_bus.py's own: classic 1 Mbit/s, 0.25 ms delay, 0.2 ms
+# jitter, 5 % loss.
+from test_hil_bus import BUS  # noqa: E402
+
 CASE_DURATION_S = 0.2
 
 
@@ -144,20 +145,26 @@ def vm_run():
     return res, scn_path
 
 
-def test_vcan_truth_matches_sil_despite_injected_frames(vm_run, tmp_path):
-    res, scn_path = vm_run
-    assert (res / "emu.rc").read_text().strip() == "emulator rc 0", (res / "emu.log").read_text()
-    header, data = harness.load_csv(res / "hil.csv")
+def _assert_truth_equals_sil(hil_csv: Path, scn_path: Path, numeric: str, label: str, tmp_path: Path,
+                             sil_args: tuple = ()) -> None:
+    """The emulator's truth CSV equals mehas-sil's on the same scenario and numeric build, bit for
+    bit: every column of every row (both written with 17 significant digits), and byte for byte."""
+    header, data = harness.load_csv(hil_csv)
     sil_csv = tmp_path / "sil.csv"
-    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(scn_path), "--numeric", NUMERIC, "--digits", "17",
-                    "-o", str(sil_csv), "--quiet"], check=True)
+    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(scn_path), "--numeric", numeric, "--digits", "17",
+                    "-o", str(sil_csv), "--quiet", *sil_args], check=True)
     h2, d2 = harness.load_csv(sil_csv)
     assert header == h2 and data.shape == d2.shape, (data.shape, d2.shape)
     differing = int((data != d2).sum())
-    print(f"[metric] vcan HIL vs SIL: {differing} values differ over {data.shape[0]} periods (17 digits)")
-    # bit for bit: every column of every row (both written with 17 significant digits)
+    print(f"[metric] vcan HIL vs SIL, {label}: {differing} values differ over {data.shape[0]} periods (17 digits)")
     assert differing == 0
-    assert (res / "hil.csv").read_bytes() == sil_csv.read_bytes()
+    assert hil_csv.read_bytes() == sil_csv.read_bytes()
+
+
+def test_vcan_truth_matches_sil_despite_injected_frames(vm_run, tmp_path):
+    res, scn_path = vm_run
+    assert (res / "emu.rc").read_text().strip() == "emulator rc 0", (res / "emu.log").read_text()
+    _assert_truth_equals_sil(res / "hil.csv", scn_path, NUMERIC, f"paper pair ({NUMERIC}, injected frames)", tmp_path)
 
 
 @pytest.mark.parametrize("name", sorted(TOPOLOGY_CASES))
@@ -166,25 +173,19 @@ def test_vcan_topology_and_bus_cases_match_sil(vm_run, name, tmp_path):
     for bit; with [bus], so does the bus report, and the nodes took their neighbours only from the
     emulator's relay."""
     import json
+    import tomllib
     res, _ = vm_run
     d = res / "cases" / name
     spath = res / "cases" / f"{name}.toml"
     numeric = TOPOLOGY_CASES[name][1]
     emu_log = (d / "emu.log").read_text() if (d / "emu.log").exists() else "(no emulator log: the case did not run)"
     assert (d / "emu.rc").exists() and (d / "emu.rc").read_text().strip() == "emulator rc 0", emu_log[-3000:]
-    header, data = harness.load_csv(d / "hil.csv")
-    sil_csv, sil_rep = tmp_path / "sil.csv", tmp_path / "sil-bus.json"
-    has_bus = (d / "bus.json").exists()
-    subprocess.run([str(REPO / "build" / "bin" / "mehas-sil"), str(spath), "--numeric", numeric, "--digits", "17",
-                    "-o", str(sil_csv), "--quiet", *(["--bus-report", str(sil_rep)] if has_bus else [])], check=True)
-    h2, d2 = harness.load_csv(sil_csv)
-    assert header == h2 and data.shape == d2.shape, (data.shape, d2.shape)
-    differing = int((data != d2).sum())
-    print(f"[metric] vcan HIL vs SIL, {name} ({numeric}): {differing} values differ over {data.shape[0]} periods")
-    assert differing == 0
-    assert (d / "hil.csv").read_bytes() == sil_csv.read_bytes()
-    if "bus" in TOPOLOGY_CASES[name][0]():
-        assert has_bus, f"{name}: the emulator wrote no bus report"
+    with_bus = "bus" in tomllib.loads(spath.read_text())
+    sil_rep = tmp_path / "sil-bus.json"
+    _assert_truth_equals_sil(d / "hil.csv", spath, numeric, f"{name} ({numeric})", tmp_path,
+                             ("--bus-report", str(sil_rep)) if with_bus else ())
+    if with_bus:
+        assert (d / "bus.json").exists(), f"{name}: the emulator wrote no bus report"
         a, b = json.loads((d / "bus.json").read_text()), json.loads(sil_rep.read_text())
         assert a == b, (a, b)
         assert a["links"]["lost"] > 0 and a["links"]["delivered"] > 0, a
