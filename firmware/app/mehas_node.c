@@ -698,12 +698,7 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
                 n->bcast_k = k_run;
                 n->bcast_ctr = ctr;
                 n->bcast_valid = 1u;
-                w.z1_m_q24 = st.z1_m_q24;
-                w.z2_m_s_q24 = st.z2_m_s_q24;
-                w.z3_m_s2_q16 = st.z3_m_s2_q16;
-                w.s_m_s3_q8 = st.s_m_s3_q8;
-                w.dhat_m_s2_q16 = o.dhat_m_s2_q16;
-                w.limit_flags = (uint8_t)o.limit_flags;
+                w = mehas_state_wire_of(&st, o.dhat_m_s2_q16, (uint8_t)o.limit_flags);
                 /* STATE_S first, so a receiver has s_j when STATE(b) arrives */
                 if (n->paper_observer) {
                     mehas_pack_state_s(&f, n->node_id, ctr, &w);

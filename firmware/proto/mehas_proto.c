@@ -467,13 +467,7 @@ void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 /* z1..z3 and s, as STATE and STATE_S carry them (the core's message has the same fields). */
 void mehas_state_msg_quantize(mehas_state_msg_t *msg)
 {
-    mehas_state_wire_t w;
-    w.z1_m_q24 = msg->z1_m_q24;
-    w.z2_m_s_q24 = msg->z2_m_s_q24;
-    w.z3_m_s2_q16 = msg->z3_m_s2_q16;
-    w.s_m_s3_q8 = msg->s_m_s3_q8;
-    w.dhat_m_s2_q16 = 0;
-    w.limit_flags = 0u;
+    mehas_state_wire_t w = mehas_state_wire_of(msg, 0, 0u);
     quantize_fields(lay_state, MEHAS_SIG_STATE_COUNT, &w);
     quantize_fields(lay_state_s, MEHAS_SIG_STATE_S_COUNT, &w);
     msg->z1_m_q24 = w.z1_m_q24;

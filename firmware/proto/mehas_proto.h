@@ -94,6 +94,21 @@ void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v);      /* 
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v);
 void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v);    /* s, dhat, flags */
 
+/* The frames' fields of a core state message (z1..z3, s), with the sender's dhat and limit flags
+ * (STATE_S only). Inline: the node calls it on every broadcast. */
+static inline mehas_state_wire_t mehas_state_wire_of(const mehas_state_msg_t *m, int32_t dhat_m_s2_q16,
+                                                     uint8_t limit_flags)
+{
+    mehas_state_wire_t w;
+    w.z1_m_q24 = m->z1_m_q24;
+    w.z2_m_s_q24 = m->z2_m_s_q24;
+    w.z3_m_s2_q16 = m->z3_m_s2_q16;
+    w.s_m_s3_q8 = m->s_m_s3_q8;
+    w.dhat_m_s2_q16 = dhat_m_s2_q16;
+    w.limit_flags = limit_flags;
+    return w;
+}
+
 /* The wire quantization as a function: msg -> pack -> unpack -> msg (z1..z3 and s). The SIL
  * runner applies it so that SIL and HIL exchange exactly the same values. */
 void mehas_state_msg_quantize(mehas_state_msg_t *msg);

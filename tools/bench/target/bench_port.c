@@ -150,14 +150,8 @@ void bench_loop_prepare(void)
     }
     for (i = 0; i < bench_io.n_msgs && i < BENCH_MAX_MSGS && rx_head + 2u <= BENCH_MAX_FRAMES; i++) {
         const mehas_state_msg_t *m = &bench_io.msgs[i];
-        mehas_state_wire_t w;
+        const mehas_state_wire_t w = mehas_state_wire_of(m, 0, 0u);
         uint8_t ctr = (uint8_t)((m->tick / bench_io.divider) % MEHAS_COUNTER_MOD);
-        w.z1_m_q24 = m->z1_m_q24;
-        w.z2_m_s_q24 = m->z2_m_s_q24;
-        w.z3_m_s2_q16 = m->z3_m_s2_q16;
-        w.s_m_s3_q8 = m->s_m_s3_q8;
-        w.dhat_m_s2_q16 = 0;
-        w.limit_flags = 0u;
         if (bench_io.paper_observer != 0u) mehas_pack_state_s(&rxq[rx_head++], m->node_id, ctr, &w);
         mehas_pack_state(&rxq[rx_head++], m->node_id, ctr, &w);
     }
