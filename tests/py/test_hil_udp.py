@@ -198,8 +198,12 @@ def test_killed_node_faults_its_neighbours_by_default(tmp_path):
 def test_hung_supervisor_stops_every_node(tmp_path):
     """The supervisor heartbeat is on by default (500 ms in ARMED/RUNNING) and is sent by the loop
     that runs the bench (here the emulator, which started the run): when that loop hangs
-    (SIGSTOP), every node enters FAULT (reason 1) and holds u = 0."""
+    (SIGSTOP), every node enters FAULT (reason 1) and holds u = 0. The timeout is the default's
+    500 ms times the measured time scale (at least 1), as the other supervision tests use: on a
+    loaded host a 500 ms stall of the emulator's own loop would fault the nodes before the
+    SIGSTOP, which is the right reaction but not this test's case."""
     hil.require_netns()
+    sup_s = 0.5 * max(1.0, harness.time_scale())
     scn = paper_scenario(observer="local", rate_hz=10000.0, consensus_rate_hz=1000.0, duration_s=60.0,
                          load_kind="none")
     stop_listen = threading.Event()
@@ -213,7 +217,7 @@ def test_hung_supervisor_stops_every_node(tmp_path):
         time.sleep(1.0)
         emu.send_signal(signal.SIGSTOP)
         marks["stop"] = time.monotonic()
-        time.sleep(1.5)
+        time.sleep(sup_s + 1.0)
         emu.send_signal(signal.SIGCONT)
         time.sleep(0.5)                   # periods after the fault, for the truth check below
         emu.send_signal(signal.SIGTERM)   # enough seen; end the long run early
@@ -221,10 +225,10 @@ def test_hung_supervisor_stops_every_node(tmp_path):
         stop_listen.set()
         lt.join(timeout=5)
 
-    # the node default (500 ms), given explicitly: hil.run_bench would otherwise relax it
+    # given explicitly: hil.run_bench would otherwise relax it to 5 s
     tdir = tmp_path / "truth"
     tdir.mkdir()
-    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", "500"], during=during,
+    res = hil.run_bench(scn, tmp_path, node_args=["--sup-timeout-ms", str(int(round(sup_s * 1000)))], during=during,
                         emu_args=["--truth-log", str(tdir)], csv=False)
     assert res.emu_rc in (0, 1), hil.describe(res)  # SIGTERM ends it early with 1
     truth = hil.read_truth_log(tdir / "run-1.lcmlog")
@@ -236,8 +240,8 @@ def test_hung_supervisor_stops_every_node(tmp_path):
         faults = [t for (t, node, s) in seen if node == i and s["state"] == 4 and s["fault"] == 1]
         assert faults, f"node {i} never reported FAULT(supervisor heartbeat lost)"
         dt = faults[0] - marks["stop"]
-        # 500 ms after the last heartbeat (every 50 ms), polled every 10 ms; later on a slow host
-        assert 0.4 < dt < 1.4 * harness.time_scale(), (dt, hil.describe(res))
+        # the timeout after the last heartbeat (every 50 ms), polled every 10 ms; later on a slow host
+        assert sup_s - 0.1 < dt < sup_s + 0.9 * harness.time_scale(), (dt, sup_s, hil.describe(res))
         running_before = [t for (t, node, s) in seen if node == i and s["state"] == 3 and t < marks["stop"]]
         assert running_before, "the node was not running while the heartbeat was present"
 
