@@ -378,8 +378,16 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
                 n->trk_state[i].valid = 0u;
                 n->trk_state_s[i].valid = 0u;
                 n->nbr_seen_k[i] = 0u;
+                n->nbr_slot_of[i] = 0xFFu;
             }
             n->n_nbr_ids = (uint8_t)mehas_node_neighbours(n, n->nbr_ids);
+            for (i = n->n_nbr_ids; i-- > 0u;) { /* downwards: an id's first slot wins, as in a search */
+                n->nbr_slot_of[n->nbr_ids[i]] = (uint8_t)i;
+            }
+            n->rx_tick_now = 0u; /* not stepped yet: frames are read against period 0 */
+            n->rx_b = 0u;
+            n->rx_phase = 0u;
+            n->rx_bm = 0u;
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) {
                 n->pending_n[i] = 0u;
                 n->half_state_ctr[i] = MEHAS_COUNTER_MOD;
@@ -415,13 +423,31 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
     }
 }
 
-/* The configured-neighbour slot of node id src, or n_nbr_ids when src is not a neighbour. */
-static uint32_t nbr_slot(const mehas_node_t *n, uint32_t src)
+/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step),
+ * divided otherwise, so a period pays no division. */
+static void rx_tick_set(mehas_node_t *n, uint32_t t)
 {
-    uint32_t slot;
-    for (slot = 0; slot < n->n_nbr_ids && n->nbr_ids[slot] != src; slot++) {
+    if (t == n->rx_tick_now + 1u && t != 0u) {
+        if (++n->rx_phase == n->divider) {
+            n->rx_phase = 0u;
+            n->rx_b++;
+            n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
+        }
+    } else if (t != n->rx_tick_now) {
+        n->rx_b = t / n->divider;
+        n->rx_phase = t - n->rx_b * n->divider;
+        n->rx_bm = (uint8_t)(n->rx_b % MEHAS_COUNTER_MOD);
     }
-    return slot;
+    n->rx_tick_now = t;
+}
+
+/* mehas_state_tick(ctr, rx_tick_now, divider) from the kept quotients: the broadcast period of
+ * a STATE/STATE_S counter ctr (< 15, as E2E-checked). */
+static uint32_t rx_tick(const mehas_node_t *n, uint32_t ctr)
+{
+    const uint32_t bm = n->rx_bm;
+    const uint32_t age = (bm >= ctr) ? bm - ctr : bm + MEHAS_COUNTER_MOD - ctr;
+    return (n->rx_b - age) * n->divider;
 }
 
 /* A half pair left over (its partner lost) is dropped and counted. */
@@ -447,7 +473,7 @@ static void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_
     n->nbr_seen_k[m->node_id] = m->tick + 1u;
     /* A state sampled at or after the period we are about to step is held back until the
      * next one: every neighbour's data is at least one period old, on any transport. */
-    if (m->tick >= (n->stepped ? n->k + 1u : 0u)) {
+    if (m->tick >= n->rx_tick_now) {
         if (n->pending_n[slot] == 2u) { /* keep the two newest */
             n->pending[slot][0] = n->pending[slot][1];
             n->pending_n[slot] = 1u;
@@ -458,7 +484,85 @@ static void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_
     }
 }
 
-void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+/* STATE from a neighbour: the frame of every consensus period, first in the dispatch. */
+static void on_state(mehas_node_t *n, const mehas_frame_t *f)
+{
+    const uint32_t src = MEHAS_CAN_NODE(f->id);
+    mehas_state_msg_t m;
+    uint32_t slot, ctr;
+    if (src == n->node_id) {
+        n->rx_field.unknown_id++; /* our own id: not a neighbour's frame */
+        return;
+    }
+    if (mehas_rx_state(f, &n->trk_state[src], &n->rx_field, &m) != MEHAS_RX_OK) {
+        return;
+    }
+    slot = n->nbr_slot_of[src];
+    if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
+        return;
+    }
+    ctr = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter, checked < 15 */
+    m.node_id = (uint8_t)src;
+    /* the sender's period: it may be one period ahead of our last step */
+    m.tick = rx_tick(n, ctr);
+    m.s_m_s3_q8 = 0;
+    if (!n->paper_observer) {
+        deliver_state(n, slot, &m); /* no STATE_S is sent */
+    } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m.tick) {
+        m.s_m_s3_q8 = n->half_s[slot];
+        n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
+        drop_half_state(n, slot);
+        deliver_state(n, slot, &m);
+    } else {
+        drop_half_state(n, slot); /* its STATE_S never came */
+        n->half_state[slot] = m;
+        n->half_state_ctr[slot] = (uint8_t)ctr;
+    }
+}
+
+/* STATE_S (s_j of broadcast b): paired with STATE(b) by the counter and period, either order. */
+static void on_state_s(mehas_node_t *n, const mehas_frame_t *f)
+{
+    const uint32_t src = MEHAS_CAN_NODE(f->id);
+    mehas_state_wire_t w;
+    uint32_t slot, ctr, tick;
+    if (src == n->node_id) {
+        n->rx_field.unknown_id++;
+        return;
+    }
+    if (mehas_rx_state_s(f, &n->trk_state_s[src], &n->rx_field, &w) != MEHAS_RX_OK) {
+        return;
+    }
+    slot = n->nbr_slot_of[src];
+    if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
+        return;
+    }
+    ctr = (uint32_t)f->data[1] & 0x0Fu;
+    tick = rx_tick(n, ctr);
+    if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
+        mehas_state_msg_t m = n->half_state[slot];
+        m.s_m_s3_q8 = w.s_m_s3_q8;
+        n->half_state_ctr[slot] = MEHAS_COUNTER_MOD;
+        drop_half_s(n, slot);
+        deliver_state(n, slot, &m);
+    } else {
+        drop_half_s(n, slot); /* its STATE never came */
+        n->half_s[slot] = w.s_m_s3_q8;
+        n->half_s_tick[slot] = tick;
+        n->half_s_ctr[slot] = (uint8_t)ctr;
+    }
+}
+
+#if defined(__GNUC__)
+#define NODE_NOINLINE __attribute__((noinline))
+#else
+#define NODE_NOINLINE
+#endif
+
+/* Every other field frame (commands, parameters, heartbeats, e-stop): kept out of line, so the
+ * STATE path does not pay its stack frame. */
+static NODE_NOINLINE void on_other_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us,
+                                         mehas_node_out_t *out)
 {
     const uint32_t fn = MEHAS_CAN_FN(f->id), src = MEHAS_CAN_NODE(f->id);
     mehas_rx_track_t *trk = 0;
@@ -490,8 +594,6 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
     }
     switch (fn) {
     case MEHAS_FN_RUN_CMD: trk = &n->trk_run_cmd; break;
-    case MEHAS_FN_STATE: trk = (src != n->node_id) ? &n->trk_state[src] : 0; break;
-    case MEHAS_FN_STATE_S: trk = (src != n->node_id) ? &n->trk_state_s[src] : 0; break;
     case MEHAS_FN_PARAM_REQ: trk = (src == n->node_id) ? &n->trk_param_req : 0; break;
     case MEHAS_FN_STATUS: trk = (src == 0u) ? &n->trk_sup_hb : 0; break;
     case MEHAS_FN_PARAM_RSP: return; /* other nodes' answers: not for us */
@@ -524,63 +626,20 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
     case MEHAS_FN_PARAM_REQ:
         handle_param_req(n, f, now_us, out);
         break;
-    case MEHAS_FN_STATE_S: {
-        /* s_j of broadcast b: paired with STATE(b) by the counter, in either order */
-        mehas_state_wire_t w;
-        uint32_t slot = nbr_slot(n, src);
-        const uint8_t ctr = mehas_frame_counter(f);
-        uint32_t tick;
-        if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
-            break;
-        }
-        mehas_unpack_state_s(f, &w);
-        tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, n->divider);
-        if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
-            mehas_state_msg_t m = n->half_state[slot];
-            m.s_m_s3_q8 = w.s_m_s3_q8;
-            n->half_state_ctr[slot] = MEHAS_COUNTER_MOD;
-            drop_half_s(n, slot);
-            deliver_state(n, slot, &m);
-        } else {
-            drop_half_s(n, slot); /* its STATE never came */
-            n->half_s[slot] = w.s_m_s3_q8;
-            n->half_s_tick[slot] = tick;
-            n->half_s_ctr[slot] = ctr;
-        }
-        break;
-    }
-    case MEHAS_FN_STATE: {
-        mehas_state_wire_t w;
-        mehas_state_msg_t m;
-        uint32_t div = n->divider, slot = nbr_slot(n, src);
-        const uint8_t ctr = mehas_frame_counter(f);
-        if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
-            break;
-        }
-        mehas_unpack_state(f, &w);
-        m.node_id = (uint8_t)src;
-        /* the sender's period: it may be one period ahead of our last step */
-        m.tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, div);
-        m.z1_m_q24 = w.z1_m_q24;
-        m.z2_m_s_q24 = w.z2_m_s_q24;
-        m.z3_m_s2_q16 = w.z3_m_s2_q16;
-        m.s_m_s3_q8 = 0;
-        if (!n->paper_observer) {
-            deliver_state(n, slot, &m); /* no STATE_S is sent */
-        } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m.tick) {
-            m.s_m_s3_q8 = n->half_s[slot];
-            n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
-            drop_half_state(n, slot);
-            deliver_state(n, slot, &m);
-        } else {
-            drop_half_state(n, slot); /* its STATE_S never came */
-            n->half_state[slot] = m;
-            n->half_state_ctr[slot] = ctr;
-        }
-        break;
-    }
     default:
         break;
+    }
+}
+
+void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+{
+    const uint32_t hi = f->id >> 7; /* the function code when the id has 11 bits */
+    if (hi == MEHAS_FN_STATE) {
+        on_state(n, f);
+    } else if (hi == MEHAS_FN_STATE_S) {
+        on_state_s(n, f);
+    } else {
+        on_other_frame(n, f, now_us, out);
     }
 }
 
@@ -680,6 +739,7 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
             n->last_out = o;
             n->k = k_run;
             n->stepped = 1u;
+            rx_tick_set(n, k_run + 1u);
             n->periods_run++;
             u = o.u_V_q24;
             if (check_neighbours(n, k_run, &o, out) != 0) {

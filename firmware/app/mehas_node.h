@@ -144,6 +144,13 @@ typedef struct {
     uint32_t bcast_k;               /* the run period of the last STATE broadcast, */
     uint8_t bcast_ctr;              /* its frame counter (bcast_k / divider) % MEHAS_COUNTER_MOD */
     uint8_t bcast_valid;            /* and whether there was one in this run */
+    /* The receive side of a run, kept so a STATE frame costs no search and no division:
+     * nbr_slot_of[id] is node id's slot in nbr_ids (0xFF: not a neighbour; set at START), and
+     * rx_tick_now = (stepped ? k + 1 : 0), the period a frame's counter is read against, with
+     * rx_b = rx_tick_now / divider, rx_phase = rx_tick_now % divider, rx_bm = rx_b % 15. */
+    uint8_t nbr_slot_of[128];
+    uint32_t rx_tick_now, rx_b, rx_phase;
+    uint8_t rx_bm;
     /* Set while a port that writes the valve itself calls mehas_node_period (mehas_node_loop:
      * the DAC); 0 (the default after init) queues the IO_VALVE frame each period for the I/O
      * bus (the HIL and PIL stand-in). */

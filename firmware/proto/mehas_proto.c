@@ -168,7 +168,7 @@ static const uint8_t crc8_table[256] = {
     0x7Fu, 0x62u, 0x45u, 0x58u, 0x0Bu, 0x16u, 0x31u, 0x2Cu, 0x97u, 0x8Au, 0xADu, 0xB0u, 0xE3u, 0xFEu, 0xD9u, 0xC4u,
 };
 
-static uint8_t crc8_update(uint8_t crc, uint8_t b)
+BITS_INLINE uint8_t crc8_update(uint8_t crc, uint8_t b)
 {
     return crc8_table[(uint8_t)(crc ^ b)];
 }
@@ -183,7 +183,8 @@ uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n)
     return (uint8_t)(crc ^ 0xFFu);
 }
 
-uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8])
+/* mehas_e2e_crc's body, inlined into the receive checks (one call less per frame) */
+BITS_INLINE uint8_t e2e_crc(uint32_t id, const uint8_t data[8])
 {
     uint8_t crc = 0xFFu;
     /* the id's two bytes, then data[1..7]: written out (-Os keeps a loop, whose compare and
@@ -200,11 +201,16 @@ uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8])
     return (uint8_t)(crc ^ 0xFFu);
 }
 
+uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8])
+{
+    return e2e_crc(id, data);
+}
+
 void mehas_e2e_protect(mehas_frame_t *f, uint8_t counter)
 {
     uint32_t c = (uint32_t)counter % MEHAS_COUNTER_MOD; /* 15 is never sent */
     f->data[1] = (uint8_t)(((uint32_t)f->data[1] & 0xF0u) | c);
-    f->data[0] = mehas_e2e_crc(f->id, f->data);
+    f->data[0] = e2e_crc(f->id, f->data);
 }
 
 uint8_t mehas_frame_counter(const mehas_frame_t *f)
@@ -212,58 +218,71 @@ uint8_t mehas_frame_counter(const mehas_frame_t *f)
     return (uint8_t)(f->data[1] & 0x0Fu);
 }
 
-static void sat_inc(uint32_t *c, uint32_t n)
+BITS_INLINE void sat_inc(uint32_t *c, uint32_t n)
 {
     *c = (*c > 0xFFFFFFFFu - n) ? 0xFFFFFFFFu : (*c + n);
 }
 
-int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+/* mehas_e2e_check's body for f and stats not NULL (track may be), inlined into the STATE and
+ * STATE_S receive functions, which then test no pointer but track. */
+BITS_INLINE int e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
 {
-    uint8_t counter;
-    if (f == 0 || f->dlc != 8u) {
-        if (stats != 0) {
-            sat_inc(&stats->bad_dlc, 1u);
-        }
+    uint32_t counter;
+    if (f->dlc != 8u) {
+        sat_inc(&stats->bad_dlc, 1u);
         return MEHAS_RX_BAD_DLC;
     }
-    if (mehas_e2e_crc(f->id, f->data) != f->data[0]) {
-        if (stats != 0) {
-            sat_inc(&stats->crc_errors, 1u);
-        }
+    if (e2e_crc(f->id, f->data) != f->data[0]) {
+        sat_inc(&stats->crc_errors, 1u);
         return MEHAS_RX_CRC;
     }
-    counter = mehas_frame_counter(f);
+    counter = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter */
     if (counter >= MEHAS_COUNTER_MOD) {
-        if (stats != 0) {
-            sat_inc(&stats->bad_counter, 1u);
-        }
+        sat_inc(&stats->bad_counter, 1u);
         return MEHAS_RX_BAD_COUNTER;
     }
     if (track != 0) {
-        if (track->valid != 0u && track->last_counter < MEHAS_COUNTER_MOD) {
+        const uint32_t last = track->last_counter;
+        if (track->valid != 0u && last < MEHAS_COUNTER_MOD) {
             uint32_t jump;
-            if (counter == track->last_counter) {
-                if (stats != 0) {
-                    sat_inc(&stats->repeated, 1u);
-                }
+            if (counter == last) {
+                sat_inc(&stats->repeated, 1u);
                 return MEHAS_RX_REPEATED;
             }
             /* (counter - last) mod 15 in 1..14, both in 0..14 and different: no division */
-            jump = (uint32_t)counter - (uint32_t)track->last_counter;
-            if (counter < track->last_counter) {
+            jump = counter - last;
+            if (counter < last) {
                 jump += MEHAS_COUNTER_MOD;
             }
-            if (stats != 0) {
+            if (jump != 1u) { /* the common case, nothing lost, adds nothing */
                 sat_inc(&stats->lost, jump - 1u);
             }
         }
         track->valid = 1u;
-        track->last_counter = counter;
+        track->last_counter = (uint8_t)counter;
     }
-    if (stats != 0) {
-        sat_inc(&stats->accepted, 1u);
-    }
+    sat_inc(&stats->accepted, 1u);
     return MEHAS_RX_OK;
+}
+
+int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+{
+    mehas_rx_stats_t none; /* stats NULL: the outcome is counted nowhere */
+    if (stats == 0) {
+        none.accepted = 0u;
+        none.bad_dlc = 0u;
+        none.unknown_id = 0u;
+        none.crc_errors = 0u;
+        none.bad_counter = 0u;
+        none.repeated = 0u;
+        none.lost = 0u;
+        stats = &none;
+    }
+    if (f == 0) {
+        sat_inc(&stats->bad_dlc, 1u);
+        return MEHAS_RX_BAD_DLC;
+    }
+    return e2e_check(f, track, stats);
 }
 
 /* ---- frames ---------------------------------------------------------------------------------
@@ -462,6 +481,36 @@ void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 #define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state_s[SIG_IDX(i, MEHAS_SIG_STATE_S_COUNT)], v)
     UNPACK_FRAME_UNROLLED(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, v);
 #undef UNPACK_ONE_
+}
+
+/* The node's receive path of the consensus frames: the E2E check and the unpack in one call,
+ * each inlined (the same code as mehas_e2e_check and mehas_unpack_state*). */
+int mehas_rx_state(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_msg_t *m)
+{
+    mehas_state_wire_t w;
+    int rc = e2e_check(f, track, stats);
+    if (rc != MEHAS_RX_OK) {
+        return rc;
+    }
+#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state[SIG_IDX(i, MEHAS_SIG_STATE_COUNT)], &w)
+    UNPACK_FRAME_UNROLLED(f, lay_state, MEHAS_SIG_STATE_COUNT, &w);
+#undef UNPACK_ONE_
+    m->z1_m_q24 = w.z1_m_q24;
+    m->z2_m_s_q24 = w.z2_m_s_q24;
+    m->z3_m_s2_q16 = w.z3_m_s2_q16;
+    return MEHAS_RX_OK;
+}
+
+int mehas_rx_state_s(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_wire_t *w)
+{
+    int rc = e2e_check(f, track, stats);
+    if (rc != MEHAS_RX_OK) {
+        return rc;
+    }
+#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state_s[SIG_IDX(i, MEHAS_SIG_STATE_S_COUNT)], w)
+    UNPACK_FRAME_UNROLLED(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, w);
+#undef UNPACK_ONE_
+    return MEHAS_RX_OK;
 }
 
 /* z1..z3 and s, as STATE and STATE_S carry them (the core's message has the same fields). */

@@ -94,6 +94,14 @@ void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v);      /* 
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v);
 void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v);    /* s, dhat, flags */
 
+/* The receive path of the consensus frames: mehas_e2e_check(f, track, stats) and, when it
+ * returns MEHAS_RX_OK, the unpack, in one call (the same checks, counters and values as the two
+ * calls). mehas_rx_state writes z1..z3 of m (tick, node_id and s are the caller's);
+ * mehas_rx_state_s is mehas_unpack_state_s's. w and m are untouched when the check fails.
+ * f, track and stats must not be NULL. */
+int mehas_rx_state(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_msg_t *m);
+int mehas_rx_state_s(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_wire_t *w);
+
 /* The frames' fields of a core state message (z1..z3, s), with the sender's dhat and limit flags
  * (STATE_S only). Inline: the node calls it on every broadcast. */
 static inline mehas_state_wire_t mehas_state_wire_of(const mehas_state_msg_t *m, int32_t dhat_m_s2_q16,
