@@ -2,6 +2,14 @@
 #include "mehas_node.h"
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
+#if defined(__GNUC__)
+#define NODE_NOINLINE __attribute__((noinline))
+#define NODE_INLINE static inline __attribute__((always_inline))
+#else
+#define NODE_NOINLINE
+#define NODE_INLINE static inline
+#endif
+
 /* ---- small helpers: integer <-> binary32 without floating-point code ---------------------- */
 static uint32_t u32_to_f32(uint32_t v) /* exact for v < 2^24 */
 {
@@ -365,6 +373,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         n->armed_us = now_us;
         n->armed_session = n->sup_session;
         n->sup_hb_seen = 0u;
+        n->sup_ref_us = now_us;
         queue_status(n, now_us, out);
         break;
     case MEHAS_CMD_START:
@@ -388,6 +397,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
             n->rx_b = 0u;
             n->rx_phase = 0u;
             n->rx_bm = 0u;
+            n->any_pending = 0u;
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) {
                 n->pending_n[i] = 0u;
                 n->half_state_ctr[i] = MEHAS_COUNTER_MOD;
@@ -467,8 +477,8 @@ static void drop_half_s(mehas_node_t *n, uint32_t slot)
     }
 }
 
-/* A complete neighbour state (STATE with its s_j) for the core. */
-static void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_t *m)
+/* A complete neighbour state (STATE with its s_j) for the core. Inline: every STATE pays it. */
+NODE_INLINE void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_t *m)
 {
     n->nbr_seen_k[m->node_id] = m->tick + 1u;
     /* A state sampled at or after the period we are about to step is held back until the
@@ -479,6 +489,7 @@ static void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_
             n->pending_n[slot] = 1u;
         }
         n->pending[slot][n->pending_n[slot]++] = *m;
+        n->any_pending = 1u;
     } else if (n->core->nbr_update(n->ctl, m) == MEHAS_OK) {
         n->state_frames_rx++;
     }
@@ -553,12 +564,6 @@ static void on_state_s(mehas_node_t *n, const mehas_frame_t *f)
     }
 }
 
-#if defined(__GNUC__)
-#define NODE_NOINLINE __attribute__((noinline))
-#else
-#define NODE_NOINLINE
-#endif
-
 /* Every other field frame (commands, parameters, heartbeats, e-stop): kept out of line, so the
  * STATE path does not pay its stack frame. */
 static NODE_NOINLINE void on_other_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us,
@@ -620,6 +625,7 @@ static NODE_NOINLINE void on_other_frame(mehas_node_t *n, const mehas_frame_t *f
             (hb.session_id == n->armed_session && hb.run_id == n->run_id)) {
             n->last_sup_hb_us = now_us;
             n->sup_hb_seen = 1u;
+            n->sup_ref_us = now_us < n->armed_us ? n->armed_us : now_us;
         }
         break;
     }
@@ -720,18 +726,23 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
         mehas_output_t o;
         mehas_state_msg_t st;
         uint32_t i, j;
-        for (i = 0; i < n->n_nbr_ids; i++) {
-            uint8_t keep = 0u;
-            for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
-                if (n->pending[i][j].tick < k_run) {
-                    if (n->core->nbr_update(n->ctl, &n->pending[i][j]) == MEHAS_OK) {
-                        n->state_frames_rx++;
+        if (n->any_pending) { /* a held-back state (lockstep, a neighbour ahead): due now? */
+            uint32_t left = 0u;
+            for (i = 0; i < n->n_nbr_ids; i++) {
+                uint8_t keep = 0u;
+                for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
+                    if (n->pending[i][j].tick < k_run) {
+                        if (n->core->nbr_update(n->ctl, &n->pending[i][j]) == MEHAS_OK) {
+                            n->state_frames_rx++;
+                        }
+                    } else {
+                        n->pending[i][keep++] = n->pending[i][j];
                     }
-                } else {
-                    n->pending[i][keep++] = n->pending[i][j];
                 }
+                n->pending_n[i] = keep;
+                left += keep;
             }
-            n->pending_n[i] = keep;
+            n->any_pending = (uint8_t)(left != 0u);
         }
         if (n->core->step(n->ctl, k_run, s, &o, &st) != MEHAS_OK) {
             mehas_node_fault(n, MEHAS_FAULT_CORE, out);
@@ -784,10 +795,7 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
 void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
 {
     if (n->cfg.sup_timeout_ms > 0u && (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING)) {
-        uint64_t ref = n->sup_hb_seen ? n->last_sup_hb_us : n->armed_us;
-        if (ref < n->armed_us) {
-            ref = n->armed_us; /* a heartbeat from before ARM does not count against us */
-        }
+        const uint64_t ref = n->sup_ref_us;
         if (now_us > ref && now_us - ref > ms_to_us(n->cfg.sup_timeout_ms)) {
             mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
             return;

@@ -113,6 +113,7 @@ typedef struct {
     uint8_t nbr_ids[MEHAS_MAX_NEIGHBOURS];
     mehas_state_msg_t pending[MEHAS_MAX_NEIGHBOURS][2];
     uint8_t pending_n[MEHAS_MAX_NEIGHBOURS];
+    uint8_t any_pending;            /* some pending_n[] != 0 (a period without one skips the scan) */
     /* STATE + STATE_S pairing by counter (either may come first; a CAN controller that sends
      * by id priority sends STATE first), per neighbour slot; counter 15 = none held. The two
      * halves also have to name the same period (tick), so a half left over from a broadcast 15
@@ -124,6 +125,9 @@ typedef struct {
     uint32_t unpaired;              /* STATE or STATE_S replaced before its partner came */
     uint64_t last_sup_hb_us, last_status_us, armed_us;
     uint8_t sup_hb_seen;
+    /* the supervisor timeout runs from here: the latest heartbeat (sup_hb_seen) or ARM, whichever
+     * is later (a heartbeat from before ARM does not count against us); kept where those change */
+    uint64_t sup_ref_us;
     uint16_t sup_session;           /* session id of the latest supervisor heartbeat (0: none) */
     uint16_t armed_session;         /* the session current when the node was armed */
     uint8_t nbr_fault_armed;        /* neighbour-loss checks active (after nbr_timeout from t0) */
