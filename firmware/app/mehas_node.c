@@ -451,15 +451,6 @@ static void rx_tick_set(mehas_node_t *n, uint32_t t)
     n->rx_tick_now = t;
 }
 
-/* mehas_state_tick(ctr, rx_tick_now, divider) from the kept quotients: the broadcast period of
- * a STATE/STATE_S counter ctr (< 15, as E2E-checked). */
-static uint32_t rx_tick(const mehas_node_t *n, uint32_t ctr)
-{
-    const uint32_t bm = n->rx_bm;
-    const uint32_t age = (bm >= ctr) ? bm - ctr : bm + MEHAS_COUNTER_MOD - ctr;
-    return (n->rx_b - age) * n->divider;
-}
-
 /* A half pair left over (its partner lost) is dropped and counted. */
 static void drop_half_state(mehas_node_t *n, uint32_t slot)
 {
@@ -495,38 +486,18 @@ NODE_INLINE void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state
     }
 }
 
-/* STATE from a neighbour: the frame of every consensus period, first in the dispatch. */
-static void on_state(mehas_node_t *n, const mehas_frame_t *f)
+void mehas_node_state_rest_(mehas_node_t *n, uint32_t slot, uint32_t ctr, mehas_state_msg_t *m)
 {
-    const uint32_t src = MEHAS_CAN_NODE(f->id);
-    mehas_state_msg_t m;
-    uint32_t slot, ctr;
-    if (src == n->node_id) {
-        n->rx_field.unknown_id++; /* our own id: not a neighbour's frame */
-        return;
-    }
-    if (mehas_rx_state(f, &n->trk_state[src], &n->rx_field, &m) != MEHAS_RX_OK) {
-        return;
-    }
-    slot = n->nbr_slot_of[src];
-    if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
-        return;
-    }
-    ctr = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter, checked < 15 */
-    m.node_id = (uint8_t)src;
-    /* the sender's period: it may be one period ahead of our last step */
-    m.tick = rx_tick(n, ctr);
-    m.s_m_s3_q8 = 0;
     if (!n->paper_observer) {
-        deliver_state(n, slot, &m); /* no STATE_S is sent */
-    } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m.tick) {
-        m.s_m_s3_q8 = n->half_s[slot];
+        deliver_state(n, slot, m); /* no STATE_S is sent: held back (it is not due yet) */
+    } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m->tick) {
+        m->s_m_s3_q8 = n->half_s[slot];
         n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
         drop_half_state(n, slot);
-        deliver_state(n, slot, &m);
+        deliver_state(n, slot, m);
     } else {
         drop_half_state(n, slot); /* its STATE_S never came */
-        n->half_state[slot] = m;
+        n->half_state[slot] = *m;
         n->half_state_ctr[slot] = (uint8_t)ctr;
     }
 }
@@ -549,7 +520,7 @@ static void on_state_s(mehas_node_t *n, const mehas_frame_t *f)
         return;
     }
     ctr = (uint32_t)f->data[1] & 0x0Fu;
-    tick = rx_tick(n, ctr);
+    tick = mehas_node_rx_tick_(n, ctr);
     if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
         mehas_state_msg_t m = n->half_state[slot];
         m.s_m_s3_q8 = w.s_m_s3_q8;
@@ -641,7 +612,7 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
 {
     const uint32_t hi = f->id >> 7; /* the function code when the id has 11 bits */
     if (hi == MEHAS_FN_STATE) {
-        on_state(n, f);
+        mehas_node_on_state_frame(n, f);
     } else if (hi == MEHAS_FN_STATE_S) {
         on_state_s(n, f);
     } else {

@@ -170,6 +170,11 @@ void mehas_node_cfg_default(mehas_node_cfg_t *c);
 /* Handles one received field-bus frame at now_us; may queue responses in out. */
 void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out);
 
+/* mehas_node_on_field_frame for a frame with (f->id >> 7) == MEHAS_FN_STATE (queues nothing),
+ * inline (below) so that a port's receive loop handles the frame of every consensus period
+ * without a call: the E2E check, the unpack and the on-time delivery to the core. */
+static inline void mehas_node_on_state_frame(mehas_node_t *n, const mehas_frame_t *f);
+
 /* Checks one received I/O-bus frame. Returns 1 for this node's IO_SENS_A, 2 for IO_SENS_B
  * (accepted, payload decoded into s), 0 otherwise (dropped or not ours). */
 int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensors_t *s);
@@ -218,5 +223,56 @@ int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, ui
 uint32_t mehas_node_period_us(const mehas_node_t *n);
 /* Run-relative consensus divider (from the parameter set). */
 uint32_t mehas_node_divider(const mehas_node_t *n);
+
+/* ---- the STATE path, inline (mehas_node_on_state_frame) ------------------------------------ */
+#if defined(__GNUC__)
+#define MEHAS_NODE_INLINE_ __attribute__((always_inline))
+#else
+#define MEHAS_NODE_INLINE_
+#endif
+
+/* mehas_state_tick(ctr, rx_tick_now, divider) from the kept quotients (ctr < 15, E2E-checked):
+ * the period of the broadcast a STATE/STATE_S counter names. */
+static inline MEHAS_NODE_INLINE_ uint32_t mehas_node_rx_tick_(const mehas_node_t *n, uint32_t ctr)
+{
+    const uint32_t bm = n->rx_bm;
+    const uint32_t age = (bm >= ctr) ? bm - ctr : bm + MEHAS_COUNTER_MOD - ctr;
+    return (n->rx_b - age) * n->divider;
+}
+
+/* Internal (mehas_node.c): a checked neighbour STATE m of configured slot `slot` and counter ctr
+ * that is not delivered on time at once: paired with its STATE_S, or held back. */
+void mehas_node_state_rest_(mehas_node_t *n, uint32_t slot, uint32_t ctr, mehas_state_msg_t *m);
+
+static inline MEHAS_NODE_INLINE_ void mehas_node_on_state_frame(mehas_node_t *n, const mehas_frame_t *f)
+{
+    const uint32_t src = MEHAS_CAN_NODE(f->id);
+    mehas_state_msg_t m;
+    uint32_t slot, ctr;
+    if (src == n->node_id) {
+        n->rx_field.unknown_id++; /* our own id: not a neighbour's frame */
+        return;
+    }
+    if (mehas_rx_state_(f, &n->trk_state[src], &n->rx_field, &m) != MEHAS_RX_OK) {
+        return;
+    }
+    slot = n->nbr_slot_of[src];
+    if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
+        return;
+    }
+    ctr = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter, checked < 15 */
+    m.node_id = (uint8_t)src;
+    m.tick = mehas_node_rx_tick_(n, ctr); /* the sender's period: maybe one ahead of our last step */
+    m.s_m_s3_q8 = 0;
+    if (n->paper_observer || m.tick >= n->rx_tick_now) {
+        mehas_node_state_rest_(n, slot, ctr, &m); /* pairs with STATE_S, or is held back */
+    } else {
+        /* on time, no STATE_S to wait for: the core has it now */
+        n->nbr_seen_k[src] = m.tick + 1u;
+        if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
+            n->state_frames_rx++;
+        }
+    }
+}
 
 #endif

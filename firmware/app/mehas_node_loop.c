@@ -229,8 +229,12 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     tick = L->tick;
     /* every pending field frame, bounded by what one period can carry at 1 Mbit/s */
     for (i = 0; i < 1024u && mehas_port_can_recv(MEHAS_PORT_BUS_FIELD, &f) == 1; i++) {
-        mehas_node_on_field_frame(n, &f, now_us, &out);
-        if (out.n >= MEHAS_NODE_OUT_MAX - 2u) send_queued(L, &out);
+        if ((f.id >> 7) == MEHAS_FN_STATE) {
+            mehas_node_on_state_frame(n, &f); /* most of the traffic: inline, queues nothing */
+        } else {
+            mehas_node_on_field_frame(n, &f, now_us, &out);
+            if (out.n >= MEHAS_NODE_OUT_MAX - 2u) send_queued(L, &out);
+        }
     }
     if (out.n != 0u) send_queued(L, &out);
     if (mehas_port_read_sensors(&s) != MEHAS_OK) {

@@ -20,16 +20,14 @@
  * call site passes constant start and len, so the tests below fold away and a field costs a few
  * loads, shifts and masks (the bit-at-a-time loop they replace cost ~60 instructions a field on
  * a Cortex-M4). Same result as that loop for every start and len (tests/c/test_proto.c). */
-#if defined(__GNUC__)
-#define BITS_INLINE static inline __attribute__((always_inline))
-#else
-#define BITS_INLINE static inline
-#endif
+#define BITS_INLINE MEHAS_PROTO_INLINE
 
-BITS_INLINE uint32_t field_mask(uint32_t len)
-{
-    return (len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u);
-}
+/* field_mask, get_bits, sign_extend, q_from_wire: mehas_proto.h (the inline receive path of
+ * STATE uses them too), under these names here */
+#define field_mask mehas_bits_mask_
+#define get_bits mehas_bits_get_
+#define sign_extend mehas_bits_sign_extend_
+#define q_from_wire mehas_bits_from_wire_
 
 /* byte i of the window: the bits bm of it become those of bv */
 BITS_INLINE void merge_byte(uint8_t *b, uint32_t bm, uint32_t bv)
@@ -59,41 +57,7 @@ BITS_INLINE void put_bits(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v
     }
 }
 
-BITS_INLINE uint32_t get_bits(const uint8_t d[8], uint32_t start, uint32_t len)
-{
-    const uint32_t byte = start >> 3, bit = start & 7u;
-    const uint32_t nbytes = (bit + len + 7u) >> 3; /* 1..5 */
-    uint32_t w = d[byte];
-    if (nbytes > 1u) {
-        w |= (uint32_t)d[byte + 1u] << 8;
-    }
-    if (nbytes > 2u) {
-        w |= (uint32_t)d[byte + 2u] << 16;
-    }
-    if (nbytes > 3u) {
-        w |= (uint32_t)d[byte + 3u] << 24;
-    }
-    w >>= bit;
-    if (nbytes > 4u) { /* bit > 0 */
-        w |= (uint32_t)d[byte + 4u] << (32u - bit);
-    }
-    return w & field_mask(len);
-}
 
-/* Two's complement field of len bits (1..32) -> int32, without implementation-defined casts. */
-BITS_INLINE int32_t sign_extend(uint32_t raw, uint32_t len)
-{
-    if (len < 32u) {
-        raw &= (1u << len) - 1u;
-        if ((raw >> (len - 1u)) & 1u) {
-            raw |= ~((1u << len) - 1u);
-        }
-    }
-    if (raw & 0x80000000u) {
-        return -(int32_t)(~raw) - 1;
-    }
-    return (int32_t)raw;
-}
 
 BITS_INLINE void put_signed(uint8_t d[8], uint32_t start, uint32_t len, int32_t v)
 {
@@ -134,11 +98,6 @@ BITS_INLINE int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
     return w;
 }
 
-/* Wire value -> core value (exact: every wire range times 2^k fits int32). */
-BITS_INLINE int32_t q_from_wire(int32_t w, uint32_t k)
-{
-    return w * (int32_t)(1u << k);
-}
 
 /* A signal's C value -> wire -> C value: the rounding and saturation the wire applies. */
 static int32_t quant(int32_t v, const mehas_sig_layout_t *s)
@@ -149,7 +108,7 @@ static int32_t quant(int32_t v, const mehas_sig_layout_t *s)
 /* ---- end-to-end protection ------------------------------------------------------------------ */
 /* CRC-8 SAE J1850 (poly 0x1D), one byte per table look-up: crc8_table[i] is the bitwise
  * update of i (eight shifts with the polynomial), so the result is that of the bitwise CRC. */
-static const uint8_t crc8_table[256] = {
+const uint8_t mehas_crc8_table[256] = {
     0x00u, 0x1Du, 0x3Au, 0x27u, 0x74u, 0x69u, 0x4Eu, 0x53u, 0xE8u, 0xF5u, 0xD2u, 0xCFu, 0x9Cu, 0x81u, 0xA6u, 0xBBu,
     0xCDu, 0xD0u, 0xF7u, 0xEAu, 0xB9u, 0xA4u, 0x83u, 0x9Eu, 0x25u, 0x38u, 0x1Fu, 0x02u, 0x51u, 0x4Cu, 0x6Bu, 0x76u,
     0x87u, 0x9Au, 0xBDu, 0xA0u, 0xF3u, 0xEEu, 0xC9u, 0xD4u, 0x6Fu, 0x72u, 0x55u, 0x48u, 0x1Bu, 0x06u, 0x21u, 0x3Cu,
@@ -168,10 +127,7 @@ static const uint8_t crc8_table[256] = {
     0x7Fu, 0x62u, 0x45u, 0x58u, 0x0Bu, 0x16u, 0x31u, 0x2Cu, 0x97u, 0x8Au, 0xADu, 0xB0u, 0xE3u, 0xFEu, 0xD9u, 0xC4u,
 };
 
-BITS_INLINE uint8_t crc8_update(uint8_t crc, uint8_t b)
-{
-    return crc8_table[(uint8_t)(crc ^ b)];
-}
+#define crc8_update mehas_crc8_update_
 
 uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n)
 {
@@ -183,34 +139,16 @@ uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n)
     return (uint8_t)(crc ^ 0xFFu);
 }
 
-/* mehas_e2e_crc's body, inlined into the receive checks (one call less per frame) */
-BITS_INLINE uint8_t e2e_crc(uint32_t id, const uint8_t data[8])
-{
-    uint8_t crc = 0xFFu;
-    /* the id's two bytes, then data[1..7]: written out (-Os keeps a loop, whose compare and
-     * taken branch per byte cost as much as the look-up; every frame in and out pays it) */
-    crc = crc8_update(crc, (uint8_t)(id & 0xFFu));
-    crc = crc8_update(crc, (uint8_t)((id >> 8) & 0xFFu));
-    crc = crc8_update(crc, data[1]);
-    crc = crc8_update(crc, data[2]);
-    crc = crc8_update(crc, data[3]);
-    crc = crc8_update(crc, data[4]);
-    crc = crc8_update(crc, data[5]);
-    crc = crc8_update(crc, data[6]);
-    crc = crc8_update(crc, data[7]);
-    return (uint8_t)(crc ^ 0xFFu);
-}
-
 uint8_t mehas_e2e_crc(uint32_t id, const uint8_t data[8])
 {
-    return e2e_crc(id, data);
+    return mehas_e2e_crc_(id, data);
 }
 
 void mehas_e2e_protect(mehas_frame_t *f, uint8_t counter)
 {
     uint32_t c = (uint32_t)counter % MEHAS_COUNTER_MOD; /* 15 is never sent */
     f->data[1] = (uint8_t)(((uint32_t)f->data[1] & 0xF0u) | c);
-    f->data[0] = e2e_crc(f->id, f->data);
+    f->data[0] = mehas_e2e_crc_(f->id, f->data);
 }
 
 uint8_t mehas_frame_counter(const mehas_frame_t *f)
@@ -218,53 +156,7 @@ uint8_t mehas_frame_counter(const mehas_frame_t *f)
     return (uint8_t)(f->data[1] & 0x0Fu);
 }
 
-BITS_INLINE void sat_inc(uint32_t *c, uint32_t n)
-{
-    *c = (*c > 0xFFFFFFFFu - n) ? 0xFFFFFFFFu : (*c + n);
-}
-
-/* mehas_e2e_check's body for f and stats not NULL (track may be), inlined into the STATE and
- * STATE_S receive functions, which then test no pointer but track. */
-BITS_INLINE int e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
-{
-    uint32_t counter;
-    if (f->dlc != 8u) {
-        sat_inc(&stats->bad_dlc, 1u);
-        return MEHAS_RX_BAD_DLC;
-    }
-    if (e2e_crc(f->id, f->data) != f->data[0]) {
-        sat_inc(&stats->crc_errors, 1u);
-        return MEHAS_RX_CRC;
-    }
-    counter = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter */
-    if (counter >= MEHAS_COUNTER_MOD) {
-        sat_inc(&stats->bad_counter, 1u);
-        return MEHAS_RX_BAD_COUNTER;
-    }
-    if (track != 0) {
-        const uint32_t last = track->last_counter;
-        if (track->valid != 0u && last < MEHAS_COUNTER_MOD) {
-            uint32_t jump;
-            if (counter == last) {
-                sat_inc(&stats->repeated, 1u);
-                return MEHAS_RX_REPEATED;
-            }
-            /* (counter - last) mod 15 in 1..14, both in 0..14 and different: no division */
-            jump = counter - last;
-            if (counter < last) {
-                jump += MEHAS_COUNTER_MOD;
-            }
-            if (jump != 1u) { /* the common case, nothing lost, adds nothing */
-                sat_inc(&stats->lost, jump - 1u);
-            }
-        }
-        track->valid = 1u;
-        track->last_counter = (uint8_t)counter;
-    }
-    sat_inc(&stats->accepted, 1u);
-    return MEHAS_RX_OK;
-}
-
+#define sat_inc mehas_sat_inc_
 int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
 {
     mehas_rx_stats_t none; /* stats NULL: the outcome is counted nowhere */
@@ -282,7 +174,7 @@ int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_st
         sat_inc(&stats->bad_dlc, 1u);
         return MEHAS_RX_BAD_DLC;
     }
-    return e2e_check(f, track, stats);
+    return mehas_e2e_check_(f, track, stats);
 }
 
 /* ---- frames ---------------------------------------------------------------------------------
@@ -466,9 +358,12 @@ void mehas_pack_state(mehas_frame_t *f, uint8_t node, uint8_t counter, const meh
 }
 void mehas_unpack_state(const mehas_frame_t *f, mehas_state_wire_t *v)
 {
-#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state[SIG_IDX(i, MEHAS_SIG_STATE_COUNT)], v)
-    UNPACK_FRAME_UNROLLED(f, lay_state, MEHAS_SIG_STATE_COUNT, v);
-#undef UNPACK_ONE_
+    /* the same code as the receive path's (mehas_proto.h), so the two cannot differ */
+    mehas_state_msg_t m;
+    mehas_unpack_state_(f, &m);
+    v->z1_m_q24 = m.z1_m_q24;
+    v->z2_m_s_q24 = m.z2_m_s_q24;
+    v->z3_m_s2_q16 = m.z3_m_s2_q16;
 }
 void mehas_pack_state_s(mehas_frame_t *f, uint8_t node, uint8_t counter, const mehas_state_wire_t *v)
 {
@@ -483,27 +378,15 @@ void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v)
 #undef UNPACK_ONE_
 }
 
-/* The node's receive path of the consensus frames: the E2E check and the unpack in one call,
- * each inlined (the same code as mehas_e2e_check and mehas_unpack_state*). */
 int mehas_rx_state(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_msg_t *m)
 {
-    mehas_state_wire_t w;
-    int rc = e2e_check(f, track, stats);
-    if (rc != MEHAS_RX_OK) {
-        return rc;
-    }
-#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state[SIG_IDX(i, MEHAS_SIG_STATE_COUNT)], &w)
-    UNPACK_FRAME_UNROLLED(f, lay_state, MEHAS_SIG_STATE_COUNT, &w);
-#undef UNPACK_ONE_
-    m->z1_m_q24 = w.z1_m_q24;
-    m->z2_m_s_q24 = w.z2_m_s_q24;
-    m->z3_m_s2_q16 = w.z3_m_s2_q16;
-    return MEHAS_RX_OK;
+    return mehas_rx_state_(f, track, stats, m);
 }
 
+/* The E2E check inlined, then the unpack (one call for the node's STATE_S path). */
 int mehas_rx_state_s(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_wire_t *w)
 {
-    int rc = e2e_check(f, track, stats);
+    int rc = mehas_e2e_check_(f, track, stats);
     if (rc != MEHAS_RX_OK) {
         return rc;
     }

@@ -8,8 +8,15 @@
 #ifndef MEHAS_PROTO_H
 #define MEHAS_PROTO_H
 
+#include <stddef.h> /* offsetof, in the layout tables */
 #include <stdint.h>
 #include "mehas/mehas.h"
+
+#if defined(__GNUC__)
+#define MEHAS_PROTO_INLINE static inline __attribute__((always_inline))
+#else
+#define MEHAS_PROTO_INLINE static inline
+#endif
 
 /* Identifiers (ID = function << 7 | node), value codes and the signal layout of every frame:
  * generated from firmware/proto/mehas_proto.toml (tools/gen_proto.py, docs/protocol.md). */
@@ -101,6 +108,152 @@ void mehas_unpack_state_s(const mehas_frame_t *f, mehas_state_wire_t *v);    /* 
  * f, track and stats must not be NULL. */
 int mehas_rx_state(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_msg_t *m);
 int mehas_rx_state_s(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_wire_t *w);
+
+/* ---- the receive path of STATE, inline ----------------------------------------------------
+ * The code behind mehas_e2e_check, mehas_unpack_state and mehas_rx_state, in the header so that
+ * a node's receive loop runs it without a call per frame (mehas_node.h). Names ending in '_'
+ * are this header's internals; use the functions above. */
+extern const uint8_t mehas_crc8_table[256]; /* CRC-8 SAE J1850: [i] = the bitwise update of i */
+
+MEHAS_PROTO_INLINE uint8_t mehas_crc8_update_(uint8_t crc, uint8_t b)
+{
+    return mehas_crc8_table[(uint8_t)(crc ^ b)];
+}
+
+MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_(uint32_t id, const uint8_t data[8])
+{
+    uint8_t crc = 0xFFu;
+    /* the id's two bytes, then data[1..7]: written out (-Os keeps a loop, whose compare and
+     * taken branch per byte cost as much as the look-up; every frame in and out pays it) */
+    crc = mehas_crc8_update_(crc, (uint8_t)(id & 0xFFu));
+    crc = mehas_crc8_update_(crc, (uint8_t)((id >> 8) & 0xFFu));
+    crc = mehas_crc8_update_(crc, data[1]);
+    crc = mehas_crc8_update_(crc, data[2]);
+    crc = mehas_crc8_update_(crc, data[3]);
+    crc = mehas_crc8_update_(crc, data[4]);
+    crc = mehas_crc8_update_(crc, data[5]);
+    crc = mehas_crc8_update_(crc, data[6]);
+    crc = mehas_crc8_update_(crc, data[7]);
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
+MEHAS_PROTO_INLINE void mehas_sat_inc_(uint32_t *c, uint32_t n)
+{
+    *c = (*c > 0xFFFFFFFFu - n) ? 0xFFFFFFFFu : (*c + n);
+}
+
+/* mehas_e2e_check for f and stats not NULL (track may be). */
+MEHAS_PROTO_INLINE int mehas_e2e_check_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+{
+    uint32_t counter;
+    if (f->dlc != 8u) {
+        mehas_sat_inc_(&stats->bad_dlc, 1u);
+        return MEHAS_RX_BAD_DLC;
+    }
+    if (mehas_e2e_crc_(f->id, f->data) != f->data[0]) {
+        mehas_sat_inc_(&stats->crc_errors, 1u);
+        return MEHAS_RX_CRC;
+    }
+    counter = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter */
+    if (counter >= MEHAS_COUNTER_MOD) {
+        mehas_sat_inc_(&stats->bad_counter, 1u);
+        return MEHAS_RX_BAD_COUNTER;
+    }
+    if (track != 0) {
+        const uint32_t last = track->last_counter;
+        if (track->valid != 0u && last < MEHAS_COUNTER_MOD) {
+            uint32_t jump;
+            if (counter == last) {
+                mehas_sat_inc_(&stats->repeated, 1u);
+                return MEHAS_RX_REPEATED;
+            }
+            /* (counter - last) mod 15 in 1..14, both in 0..14 and different: no division */
+            jump = counter - last;
+            if (counter < last) {
+                jump += MEHAS_COUNTER_MOD;
+            }
+            if (jump != 1u) { /* the common case, nothing lost, adds nothing */
+                mehas_sat_inc_(&stats->lost, jump - 1u);
+            }
+        }
+        track->valid = 1u;
+        track->last_counter = (uint8_t)counter;
+    }
+    mehas_sat_inc_(&stats->accepted, 1u);
+    return MEHAS_RX_OK;
+}
+
+/* Bit fields (mehas_proto.c describes them): the low len bits (1..32), the field of len bits at
+ * start (start + len <= 64) of the little-endian payload read as one 32-bit window plus a fifth
+ * byte, with no loop (constant start and len fold the tests away), two's complement -> int32,
+ * and a wire value scaled back to the core's Q format (exact). */
+MEHAS_PROTO_INLINE uint32_t mehas_bits_mask_(uint32_t len)
+{
+    return (len >= 32u) ? 0xFFFFFFFFu : ((1u << len) - 1u);
+}
+
+MEHAS_PROTO_INLINE uint32_t mehas_bits_get_(const uint8_t d[8], uint32_t start, uint32_t len)
+{
+    const uint32_t byte = start >> 3, bit = start & 7u;
+    const uint32_t nbytes = (bit + len + 7u) >> 3; /* 1..5 */
+    uint32_t w = d[byte];
+    if (nbytes > 1u) {
+        w |= (uint32_t)d[byte + 1u] << 8;
+    }
+    if (nbytes > 2u) {
+        w |= (uint32_t)d[byte + 2u] << 16;
+    }
+    if (nbytes > 3u) {
+        w |= (uint32_t)d[byte + 3u] << 24;
+    }
+    w >>= bit;
+    if (nbytes > 4u) { /* bit > 0 */
+        w |= (uint32_t)d[byte + 4u] << (32u - bit);
+    }
+    return w & mehas_bits_mask_(len);
+}
+
+MEHAS_PROTO_INLINE int32_t mehas_bits_sign_extend_(uint32_t raw, uint32_t len)
+{
+    if (len < 32u) {
+        raw &= (1u << len) - 1u;
+        if ((raw >> (len - 1u)) & 1u) {
+            raw |= ~((1u << len) - 1u);
+        }
+    }
+    if (raw & 0x80000000u) {
+        return -(int32_t)(~raw) - 1; /* without implementation-defined casts */
+    }
+    return (int32_t)raw;
+}
+
+MEHAS_PROTO_INLINE int32_t mehas_bits_from_wire_(int32_t w, uint32_t k)
+{
+    return w * (int32_t)(1u << k);
+}
+
+/* z1..z3 of a STATE payload into m, by the generated layout (every STATE signal is signed). */
+MEHAS_PROTO_INLINE void mehas_unpack_state_(const mehas_frame_t *f, mehas_state_msg_t *m)
+{
+    static const mehas_sig_layout_t lay[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
+#define MEHAS_STATE_SIG_(i) \
+    mehas_bits_from_wire_(mehas_bits_sign_extend_(mehas_bits_get_(f->data, lay[i].start, lay[i].len), lay[i].len), lay[i].shift)
+    m->z1_m_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z1);
+    m->z2_m_s_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z2);
+    m->z3_m_s2_q16 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z3);
+#undef MEHAS_STATE_SIG_
+}
+
+/* mehas_rx_state. */
+MEHAS_PROTO_INLINE int mehas_rx_state_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats,
+                                       mehas_state_msg_t *m)
+{
+    const int rc = mehas_e2e_check_(f, track, stats);
+    if (rc == MEHAS_RX_OK) {
+        mehas_unpack_state_(f, m);
+    }
+    return rc;
+}
 
 /* The frames' fields of a core state message (z1..z3, s), with the sender's dhat and limit flags
  * (STATE_S only). Inline: the node calls it on every broadcast. */
