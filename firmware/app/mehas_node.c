@@ -687,12 +687,10 @@ void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocke
     }
 }
 
-int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
-                          uint8_t io_counter, mehas_node_out_t *out)
+int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, mehas_node_out_t *out)
 {
     int32_t u = 0;
     mehas_frame_t f;
-    mehas_valve_wire_t vw;
     if (n->state == MEHAS_NODE_RUNNING) {
         mehas_output_t o;
         mehas_state_msg_t st;
@@ -752,7 +750,16 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
             }
         }
     }
+    return u;
+}
+
+int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
+                          uint8_t io_counter, mehas_node_out_t *out)
+{
+    const int32_t u = mehas_node_step_period(n, k_run, s, out);
     if (!n->no_valve_frame) {
+        mehas_frame_t f;
+        mehas_valve_wire_t vw;
         vw.u_V_q24 = u;
         vw.dhat_m_s2_q16 = (n->state == MEHAS_NODE_RUNNING) ? n->last_out.dhat_m_s2_q16 : 0;
         vw.limit_flags = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? (n->last_out.limit_flags & 0x0Fu) : 0u);

@@ -186,6 +186,10 @@ int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensor
 int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
                           uint8_t io_counter, mehas_node_out_t *out);
 
+/* mehas_node_period without the IO_VALVE frame (whatever no_valve_frame says), for a port that
+ * writes the command to the valve itself (mehas_node_loop: the DAC). */
+int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, mehas_node_out_t *out);
+
 /* Time-driven work: heartbeat emission, supervisor-heartbeat timeout. Call often (>= 100 Hz). */
 void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
 

@@ -249,10 +249,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_RUNNING && tick >= n->t0_tick) {
         /* this loop writes the command to the DAC (below): no IO_VALVE frame to pack; a port
          * that drives mehas_node_period itself (the PIL lockstep loop) still gets its frame */
-        const uint8_t no_valve_frame = n->no_valve_frame;
-        n->no_valve_frame = 1u;
-        u = mehas_node_period(n, (uint32_t)(tick - n->t0_tick), &s, now_us, 0u, &out);
-        n->no_valve_frame = no_valve_frame;
+        u = mehas_node_step_period(n, (uint32_t)(tick - n->t0_tick), &s, &out);
     } else {
         u = 0; /* not running (or before t0): 0 V */
     }
