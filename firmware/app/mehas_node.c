@@ -48,12 +48,7 @@ static int32_t f32_to_u31(uint32_t b)
     return (int32_t)(m << (e - 23));
 }
 
-/* ms * 1000 as a 64-bit count, on 32 bits for the validated range (< 4,294,968 ms): no 64-bit
- * product each period on a core without a long multiply */
-static uint64_t ms_to_us(uint32_t ms)
-{
-    return ms < 4294967u ? (uint64_t)(ms * 1000u) : (uint64_t)ms * 1000u;
-}
+#define ms_to_us mehas_node_ms_to_us_ /* mehas_node.h */
 
 static uint8_t sat8(uint32_t v) { return (uint8_t)(v > 255u ? 255u : v); }
 
@@ -772,14 +767,10 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
 
 void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
 {
-    if (n->cfg.sup_timeout_ms > 0u && (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING)) {
-        const uint64_t ref = n->sup_ref_us;
-        if (now_us > ref && now_us - ref > ms_to_us(n->cfg.sup_timeout_ms)) {
-            mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
-            return;
-        }
-    }
-    if (now_us - n->last_status_us >= ms_to_us(n->cfg.heartbeat_period_ms)) {
-        queue_status(n, now_us, out);
-    }
+    mehas_node_poll_inline(n, now_us, out);
+}
+
+void mehas_node_status_now_(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    queue_status(n, now_us, out);
 }

@@ -192,6 +192,8 @@ int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sens
 
 /* Time-driven work: heartbeat emission, supervisor-heartbeat timeout. Call often (>= 100 Hz). */
 void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
+/* The same, inline (below), for a port's loop that calls it every period. */
+static inline void mehas_node_poll_inline(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
 
 /* Enters FAULT with `fault` (valve safe, STATUS queued). */
 void mehas_node_fault(mehas_node_t *n, uint8_t fault, mehas_node_out_t *out);
@@ -257,7 +259,10 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_on_state_frame(mehas_node_t *n,
         n->rx_field.unknown_id++; /* our own id: not a neighbour's frame */
         return;
     }
-    if (mehas_rx_state_(f, &n->trk_state[src], &n->rx_field, &m) != MEHAS_RX_OK) {
+    /* unpacked before the check (m is ours and unused when the check fails): the compiler then
+     * stores z1..z3 at once instead of keeping payload bytes across the CRC in spilled registers */
+    mehas_unpack_state_(f, &m);
+    if (mehas_e2e_check_(f, &n->trk_state[src], &n->rx_field) != MEHAS_RX_OK) {
         return;
     }
     slot = n->nbr_slot_of[src];
@@ -276,6 +281,30 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_on_state_frame(mehas_node_t *n,
         if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
             n->state_frames_rx++;
         }
+    }
+}
+
+/* ms * 1000 as a 64-bit count, on 32 bits for the validated range (< 4,294,968 ms): no 64-bit
+ * product each period on a core without a long multiply */
+static inline MEHAS_NODE_INLINE_ uint64_t mehas_node_ms_to_us_(uint32_t ms)
+{
+    return ms < 4294967u ? (uint64_t)(ms * 1000u) : (uint64_t)ms * 1000u;
+}
+
+/* Internal (mehas_node.c): queues STATUS now (the heartbeat). */
+void mehas_node_status_now_(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
+
+static inline MEHAS_NODE_INLINE_ void mehas_node_poll_inline(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    if (n->cfg.sup_timeout_ms > 0u && (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING)) {
+        const uint64_t ref = n->sup_ref_us;
+        if (now_us > ref && now_us - ref > mehas_node_ms_to_us_(n->cfg.sup_timeout_ms)) {
+            mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
+            return;
+        }
+    }
+    if (now_us - n->last_status_us >= mehas_node_ms_to_us_(n->cfg.heartbeat_period_ms)) {
+        mehas_node_status_now_(n, now_us, out);
     }
 }
 

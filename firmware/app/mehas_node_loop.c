@@ -260,7 +260,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
         (void)mehas_port_write_valve(u);
     }
     L->last_u_V_q24 = u;
-    mehas_node_poll(n, now_us, &out);
+    mehas_node_poll_inline(n, now_us, &out); /* mehas_node_poll */
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out);
     /* the bus: bus-off or a transmit queue full for too long faults a running node */
