@@ -2,6 +2,14 @@
 #include "mehas_node.h"
 #include "mehas/mehas_nofloat.h" /* fixed build: float and double do not compile */
 
+#if defined(__GNUC__)
+#define NODE_NOINLINE __attribute__((noinline))
+#define NODE_INLINE static inline __attribute__((always_inline))
+#else
+#define NODE_NOINLINE
+#define NODE_INLINE static inline
+#endif
+
 /* ---- small helpers: integer <-> binary32 without floating-point code ---------------------- */
 static uint32_t u32_to_f32(uint32_t v) /* exact for v < 2^24 */
 {
@@ -40,12 +48,7 @@ static int32_t f32_to_u31(uint32_t b)
     return (int32_t)(m << (e - 23));
 }
 
-/* ms * 1000 as a 64-bit count, on 32 bits for the validated range (< 4,294,968 ms): no 64-bit
- * product each period on a core without a long multiply */
-static uint64_t ms_to_us(uint32_t ms)
-{
-    return ms < 4294967u ? (uint64_t)(ms * 1000u) : (uint64_t)ms * 1000u;
-}
+#define ms_to_us mehas_node_ms_to_us_ /* mehas_node.h */
 
 static uint8_t sat8(uint32_t v) { return (uint8_t)(v > 255u ? 255u : v); }
 
@@ -365,6 +368,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         n->armed_us = now_us;
         n->armed_session = n->sup_session;
         n->sup_hb_seen = 0u;
+        n->sup_ref_us = now_us;
         queue_status(n, now_us, out);
         break;
     case MEHAS_CMD_START:
@@ -378,8 +382,17 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
                 n->trk_state[i].valid = 0u;
                 n->trk_state_s[i].valid = 0u;
                 n->nbr_seen_k[i] = 0u;
+                n->nbr_slot_of[i] = 0xFFu;
             }
             n->n_nbr_ids = (uint8_t)mehas_node_neighbours(n, n->nbr_ids);
+            for (i = n->n_nbr_ids; i-- > 0u;) { /* downwards: an id's first slot wins, as in a search */
+                n->nbr_slot_of[n->nbr_ids[i]] = (uint8_t)i;
+            }
+            n->rx_tick_now = 0u; /* not stepped yet: frames are read against period 0 */
+            n->rx_b = 0u;
+            n->rx_phase = 0u;
+            n->rx_bm = 0u;
+            n->any_pending = 0u;
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) {
                 n->pending_n[i] = 0u;
                 n->half_state_ctr[i] = MEHAS_COUNTER_MOD;
@@ -415,13 +428,22 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
     }
 }
 
-/* The configured-neighbour slot of node id src, or n_nbr_ids when src is not a neighbour. */
-static uint32_t nbr_slot(const mehas_node_t *n, uint32_t src)
+/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step),
+ * divided otherwise, so a period pays no division. */
+static void rx_tick_set(mehas_node_t *n, uint32_t t)
 {
-    uint32_t slot;
-    for (slot = 0; slot < n->n_nbr_ids && n->nbr_ids[slot] != src; slot++) {
+    if (t == n->rx_tick_now + 1u && t != 0u) {
+        if (++n->rx_phase == n->divider) {
+            n->rx_phase = 0u;
+            n->rx_b++;
+            n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
+        }
+    } else if (t != n->rx_tick_now) {
+        n->rx_b = t / n->divider;
+        n->rx_phase = t - n->rx_b * n->divider;
+        n->rx_bm = (uint8_t)(n->rx_b % MEHAS_COUNTER_MOD);
     }
-    return slot;
+    n->rx_tick_now = t;
 }
 
 /* A half pair left over (its partner lost) is dropped and counted. */
@@ -441,24 +463,77 @@ static void drop_half_s(mehas_node_t *n, uint32_t slot)
     }
 }
 
-/* A complete neighbour state (STATE with its s_j) for the core. */
-static void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_t *m)
+/* A complete neighbour state (STATE with its s_j) for the core. Inline: every STATE pays it. */
+NODE_INLINE void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state_msg_t *m)
 {
     n->nbr_seen_k[m->node_id] = m->tick + 1u;
     /* A state sampled at or after the period we are about to step is held back until the
      * next one: every neighbour's data is at least one period old, on any transport. */
-    if (m->tick >= (n->stepped ? n->k + 1u : 0u)) {
+    if (m->tick >= n->rx_tick_now) {
         if (n->pending_n[slot] == 2u) { /* keep the two newest */
             n->pending[slot][0] = n->pending[slot][1];
             n->pending_n[slot] = 1u;
         }
         n->pending[slot][n->pending_n[slot]++] = *m;
+        n->any_pending = 1u;
     } else if (n->core->nbr_update(n->ctl, m) == MEHAS_OK) {
         n->state_frames_rx++;
     }
 }
 
-void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+void mehas_node_state_rest_(mehas_node_t *n, uint32_t slot, uint32_t ctr, mehas_state_msg_t *m)
+{
+    if (!n->paper_observer) {
+        deliver_state(n, slot, m); /* no STATE_S is sent: held back (it is not due yet) */
+    } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m->tick) {
+        m->s_m_s3_q8 = n->half_s[slot];
+        n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
+        drop_half_state(n, slot);
+        deliver_state(n, slot, m);
+    } else {
+        drop_half_state(n, slot); /* its STATE_S never came */
+        n->half_state[slot] = *m;
+        n->half_state_ctr[slot] = (uint8_t)ctr;
+    }
+}
+
+/* STATE_S (s_j of broadcast b): paired with STATE(b) by the counter and period, either order. */
+static void on_state_s(mehas_node_t *n, const mehas_frame_t *f)
+{
+    const uint32_t src = MEHAS_CAN_NODE(f->id);
+    mehas_state_wire_t w;
+    uint32_t slot, ctr, tick;
+    if (src == n->node_id) {
+        n->rx_field.unknown_id++;
+        return;
+    }
+    if (mehas_rx_state_s(f, &n->trk_state_s[src], &n->rx_field, &w) != MEHAS_RX_OK) {
+        return;
+    }
+    slot = n->nbr_slot_of[src];
+    if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
+        return;
+    }
+    ctr = (uint32_t)f->data[1] & 0x0Fu;
+    tick = mehas_node_rx_tick_(n, ctr);
+    if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
+        mehas_state_msg_t m = n->half_state[slot];
+        m.s_m_s3_q8 = w.s_m_s3_q8;
+        n->half_state_ctr[slot] = MEHAS_COUNTER_MOD;
+        drop_half_s(n, slot);
+        deliver_state(n, slot, &m);
+    } else {
+        drop_half_s(n, slot); /* its STATE never came */
+        n->half_s[slot] = w.s_m_s3_q8;
+        n->half_s_tick[slot] = tick;
+        n->half_s_ctr[slot] = (uint8_t)ctr;
+    }
+}
+
+/* Every other field frame (commands, parameters, heartbeats, e-stop): kept out of line, so the
+ * STATE path does not pay its stack frame. */
+static NODE_NOINLINE void on_other_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us,
+                                         mehas_node_out_t *out)
 {
     const uint32_t fn = MEHAS_CAN_FN(f->id), src = MEHAS_CAN_NODE(f->id);
     mehas_rx_track_t *trk = 0;
@@ -490,8 +565,6 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
     }
     switch (fn) {
     case MEHAS_FN_RUN_CMD: trk = &n->trk_run_cmd; break;
-    case MEHAS_FN_STATE: trk = (src != n->node_id) ? &n->trk_state[src] : 0; break;
-    case MEHAS_FN_STATE_S: trk = (src != n->node_id) ? &n->trk_state_s[src] : 0; break;
     case MEHAS_FN_PARAM_REQ: trk = (src == n->node_id) ? &n->trk_param_req : 0; break;
     case MEHAS_FN_STATUS: trk = (src == 0u) ? &n->trk_sup_hb : 0; break;
     case MEHAS_FN_PARAM_RSP: return; /* other nodes' answers: not for us */
@@ -518,69 +591,27 @@ void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t
             (hb.session_id == n->armed_session && hb.run_id == n->run_id)) {
             n->last_sup_hb_us = now_us;
             n->sup_hb_seen = 1u;
+            n->sup_ref_us = now_us < n->armed_us ? n->armed_us : now_us;
         }
         break;
     }
     case MEHAS_FN_PARAM_REQ:
         handle_param_req(n, f, now_us, out);
         break;
-    case MEHAS_FN_STATE_S: {
-        /* s_j of broadcast b: paired with STATE(b) by the counter, in either order */
-        mehas_state_wire_t w;
-        uint32_t slot = nbr_slot(n, src);
-        const uint8_t ctr = mehas_frame_counter(f);
-        uint32_t tick;
-        if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
-            break;
-        }
-        mehas_unpack_state_s(f, &w);
-        tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, n->divider);
-        if (n->half_state_ctr[slot] == ctr && n->half_state[slot].tick == tick) {
-            mehas_state_msg_t m = n->half_state[slot];
-            m.s_m_s3_q8 = w.s_m_s3_q8;
-            n->half_state_ctr[slot] = MEHAS_COUNTER_MOD;
-            drop_half_s(n, slot);
-            deliver_state(n, slot, &m);
-        } else {
-            drop_half_s(n, slot); /* its STATE never came */
-            n->half_s[slot] = w.s_m_s3_q8;
-            n->half_s_tick[slot] = tick;
-            n->half_s_ctr[slot] = ctr;
-        }
-        break;
-    }
-    case MEHAS_FN_STATE: {
-        mehas_state_wire_t w;
-        mehas_state_msg_t m;
-        uint32_t div = n->divider, slot = nbr_slot(n, src);
-        const uint8_t ctr = mehas_frame_counter(f);
-        if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
-            break;
-        }
-        mehas_unpack_state(f, &w);
-        m.node_id = (uint8_t)src;
-        /* the sender's period: it may be one period ahead of our last step */
-        m.tick = mehas_state_tick(ctr, n->stepped ? n->k + 1u : 0u, div);
-        m.z1_m_q24 = w.z1_m_q24;
-        m.z2_m_s_q24 = w.z2_m_s_q24;
-        m.z3_m_s2_q16 = w.z3_m_s2_q16;
-        m.s_m_s3_q8 = 0;
-        if (!n->paper_observer) {
-            deliver_state(n, slot, &m); /* no STATE_S is sent */
-        } else if (n->half_s_ctr[slot] == ctr && n->half_s_tick[slot] == m.tick) {
-            m.s_m_s3_q8 = n->half_s[slot];
-            n->half_s_ctr[slot] = MEHAS_COUNTER_MOD;
-            drop_half_state(n, slot);
-            deliver_state(n, slot, &m);
-        } else {
-            drop_half_state(n, slot); /* its STATE_S never came */
-            n->half_state[slot] = m;
-            n->half_state_ctr[slot] = ctr;
-        }
-        break;
-    }
     default:
         break;
+    }
+}
+
+void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
+{
+    const uint32_t hi = f->id >> 7; /* the function code when the id has 11 bits */
+    if (hi == MEHAS_FN_STATE) {
+        mehas_node_on_state_frame(n, f);
+    } else if (hi == MEHAS_FN_STATE_S) {
+        on_state_s(n, f);
+    } else {
+        on_other_frame(n, f, now_us, out);
     }
 }
 
@@ -651,28 +682,31 @@ void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocke
     }
 }
 
-int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
-                          uint8_t io_counter, mehas_node_out_t *out)
+int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, mehas_node_out_t *out)
 {
     int32_t u = 0;
     mehas_frame_t f;
-    mehas_valve_wire_t vw;
     if (n->state == MEHAS_NODE_RUNNING) {
         mehas_output_t o;
         mehas_state_msg_t st;
         uint32_t i, j;
-        for (i = 0; i < n->n_nbr_ids; i++) {
-            uint8_t keep = 0u;
-            for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
-                if (n->pending[i][j].tick < k_run) {
-                    if (n->core->nbr_update(n->ctl, &n->pending[i][j]) == MEHAS_OK) {
-                        n->state_frames_rx++;
+        if (n->any_pending) { /* a held-back state (lockstep, a neighbour ahead): due now? */
+            uint32_t left = 0u;
+            for (i = 0; i < n->n_nbr_ids; i++) {
+                uint8_t keep = 0u;
+                for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
+                    if (n->pending[i][j].tick < k_run) {
+                        if (n->core->nbr_update(n->ctl, &n->pending[i][j]) == MEHAS_OK) {
+                            n->state_frames_rx++;
+                        }
+                    } else {
+                        n->pending[i][keep++] = n->pending[i][j];
                     }
-                } else {
-                    n->pending[i][keep++] = n->pending[i][j];
                 }
+                n->pending_n[i] = keep;
+                left += keep;
             }
-            n->pending_n[i] = keep;
+            n->any_pending = (uint8_t)(left != 0u);
         }
         if (n->core->step(n->ctl, k_run, s, &o, &st) != MEHAS_OK) {
             mehas_node_fault(n, MEHAS_FAULT_CORE, out);
@@ -680,6 +714,7 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
             n->last_out = o;
             n->k = k_run;
             n->stepped = 1u;
+            rx_tick_set(n, k_run + 1u);
             n->periods_run++;
             u = o.u_V_q24;
             if (check_neighbours(n, k_run, &o, out) != 0) {
@@ -710,7 +745,16 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
             }
         }
     }
+    return u;
+}
+
+int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
+                          uint8_t io_counter, mehas_node_out_t *out)
+{
+    const int32_t u = mehas_node_step_period(n, k_run, s, out);
     if (!n->no_valve_frame) {
+        mehas_frame_t f;
+        mehas_valve_wire_t vw;
         vw.u_V_q24 = u;
         vw.dhat_m_s2_q16 = (n->state == MEHAS_NODE_RUNNING) ? n->last_out.dhat_m_s2_q16 : 0;
         vw.limit_flags = (uint8_t)(n->state == MEHAS_NODE_RUNNING ? (n->last_out.limit_flags & 0x0Fu) : 0u);
@@ -723,17 +767,10 @@ int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t
 
 void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
 {
-    if (n->cfg.sup_timeout_ms > 0u && (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING)) {
-        uint64_t ref = n->sup_hb_seen ? n->last_sup_hb_us : n->armed_us;
-        if (ref < n->armed_us) {
-            ref = n->armed_us; /* a heartbeat from before ARM does not count against us */
-        }
-        if (now_us > ref && now_us - ref > ms_to_us(n->cfg.sup_timeout_ms)) {
-            mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
-            return;
-        }
-    }
-    if (now_us - n->last_status_us >= ms_to_us(n->cfg.heartbeat_period_ms)) {
-        queue_status(n, now_us, out);
-    }
+    mehas_node_poll_inline(n, now_us, out);
+}
+
+void mehas_node_status_now_(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    queue_status(n, now_us, out);
 }

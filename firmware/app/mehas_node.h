@@ -113,6 +113,7 @@ typedef struct {
     uint8_t nbr_ids[MEHAS_MAX_NEIGHBOURS];
     mehas_state_msg_t pending[MEHAS_MAX_NEIGHBOURS][2];
     uint8_t pending_n[MEHAS_MAX_NEIGHBOURS];
+    uint8_t any_pending;            /* some pending_n[] != 0 (a period without one skips the scan) */
     /* STATE + STATE_S pairing by counter (either may come first; a CAN controller that sends
      * by id priority sends STATE first), per neighbour slot; counter 15 = none held. The two
      * halves also have to name the same period (tick), so a half left over from a broadcast 15
@@ -124,6 +125,9 @@ typedef struct {
     uint32_t unpaired;              /* STATE or STATE_S replaced before its partner came */
     uint64_t last_sup_hb_us, last_status_us, armed_us;
     uint8_t sup_hb_seen;
+    /* the supervisor timeout runs from here: the latest heartbeat (sup_hb_seen) or ARM, whichever
+     * is later (a heartbeat from before ARM does not count against us); kept where those change */
+    uint64_t sup_ref_us;
     uint16_t sup_session;           /* session id of the latest supervisor heartbeat (0: none) */
     uint16_t armed_session;         /* the session current when the node was armed */
     uint8_t nbr_fault_armed;        /* neighbour-loss checks active (after nbr_timeout from t0) */
@@ -144,6 +148,13 @@ typedef struct {
     uint32_t bcast_k;               /* the run period of the last STATE broadcast, */
     uint8_t bcast_ctr;              /* its frame counter (bcast_k / divider) % MEHAS_COUNTER_MOD */
     uint8_t bcast_valid;            /* and whether there was one in this run */
+    /* The receive side of a run, kept so a STATE frame costs no search and no division:
+     * nbr_slot_of[id] is node id's slot in nbr_ids (0xFF: not a neighbour; set at START), and
+     * rx_tick_now = (stepped ? k + 1 : 0), the period a frame's counter is read against, with
+     * rx_b = rx_tick_now / divider, rx_phase = rx_tick_now % divider, rx_bm = rx_b % 15. */
+    uint8_t nbr_slot_of[128];
+    uint32_t rx_tick_now, rx_b, rx_phase;
+    uint8_t rx_bm;
     /* Set while a port that writes the valve itself calls mehas_node_period (mehas_node_loop:
      * the DAC); 0 (the default after init) queues the IO_VALVE frame each period for the I/O
      * bus (the HIL and PIL stand-in). */
@@ -159,6 +170,11 @@ void mehas_node_cfg_default(mehas_node_cfg_t *c);
 /* Handles one received field-bus frame at now_us; may queue responses in out. */
 void mehas_node_on_field_frame(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out);
 
+/* mehas_node_on_field_frame for a frame with (f->id >> 7) == MEHAS_FN_STATE (queues nothing),
+ * inline (below) so that a port's receive loop handles the frame of every consensus period
+ * without a call: the E2E check, the unpack and the on-time delivery to the core. */
+static inline void mehas_node_on_state_frame(mehas_node_t *n, const mehas_frame_t *f);
+
 /* Checks one received I/O-bus frame. Returns 1 for this node's IO_SENS_A, 2 for IO_SENS_B
  * (accepted, payload decoded into s), 0 otherwise (dropped or not ours). */
 int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensors_t *s);
@@ -170,8 +186,14 @@ int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensor
 int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,
                           uint8_t io_counter, mehas_node_out_t *out);
 
+/* mehas_node_period without the IO_VALVE frame (whatever no_valve_frame says), for a port that
+ * writes the command to the valve itself (mehas_node_loop: the DAC). */
+int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, mehas_node_out_t *out);
+
 /* Time-driven work: heartbeat emission, supervisor-heartbeat timeout. Call often (>= 100 Hz). */
 void mehas_node_poll(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
+/* The same, inline (below), for a port's loop that calls it every period. */
+static inline void mehas_node_poll_inline(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
 
 /* Enters FAULT with `fault` (valve safe, STATUS queued). */
 void mehas_node_fault(mehas_node_t *n, uint8_t fault, mehas_node_out_t *out);
@@ -207,5 +229,83 @@ int mehas_node_param_read(const mehas_node_t *n, uint32_t id, uint32_t index, ui
 uint32_t mehas_node_period_us(const mehas_node_t *n);
 /* Run-relative consensus divider (from the parameter set). */
 uint32_t mehas_node_divider(const mehas_node_t *n);
+
+/* ---- the STATE path, inline (mehas_node_on_state_frame) ------------------------------------ */
+#if defined(__GNUC__)
+#define MEHAS_NODE_INLINE_ __attribute__((always_inline))
+#else
+#define MEHAS_NODE_INLINE_
+#endif
+
+/* mehas_state_tick(ctr, rx_tick_now, divider) from the kept quotients (ctr < 15, E2E-checked):
+ * the period of the broadcast a STATE/STATE_S counter names. */
+static inline MEHAS_NODE_INLINE_ uint32_t mehas_node_rx_tick_(const mehas_node_t *n, uint32_t ctr)
+{
+    const uint32_t bm = n->rx_bm;
+    const uint32_t age = (bm >= ctr) ? bm - ctr : bm + MEHAS_COUNTER_MOD - ctr;
+    return (n->rx_b - age) * n->divider;
+}
+
+/* Internal (mehas_node.c): a checked neighbour STATE m of configured slot `slot` and counter ctr
+ * that is not delivered on time at once: paired with its STATE_S, or held back. */
+void mehas_node_state_rest_(mehas_node_t *n, uint32_t slot, uint32_t ctr, mehas_state_msg_t *m);
+
+static inline MEHAS_NODE_INLINE_ void mehas_node_on_state_frame(mehas_node_t *n, const mehas_frame_t *f)
+{
+    const uint32_t src = MEHAS_CAN_NODE(f->id);
+    mehas_state_msg_t m;
+    uint32_t slot, ctr;
+    if (src == n->node_id) {
+        n->rx_field.unknown_id++; /* our own id: not a neighbour's frame */
+        return;
+    }
+    /* unpacked before the check (m is ours and unused when the check fails): the compiler then
+     * stores z1..z3 at once instead of keeping payload bytes across the CRC in spilled registers */
+    mehas_unpack_state_(f, &m);
+    if (mehas_e2e_check_(f, &n->trk_state[src], &n->rx_field) != MEHAS_RX_OK) {
+        return;
+    }
+    slot = n->nbr_slot_of[src];
+    if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
+        return;
+    }
+    ctr = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter, checked < 15 */
+    m.node_id = (uint8_t)src;
+    m.tick = mehas_node_rx_tick_(n, ctr); /* the sender's period: maybe one ahead of our last step */
+    m.s_m_s3_q8 = 0;
+    if (n->paper_observer || m.tick >= n->rx_tick_now) {
+        mehas_node_state_rest_(n, slot, ctr, &m); /* pairs with STATE_S, or is held back */
+    } else {
+        /* on time, no STATE_S to wait for: the core has it now */
+        n->nbr_seen_k[src] = m.tick + 1u;
+        if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
+            n->state_frames_rx++;
+        }
+    }
+}
+
+/* ms * 1000 as a 64-bit count, on 32 bits for the validated range (< 4,294,968 ms): no 64-bit
+ * product each period on a core without a long multiply */
+static inline MEHAS_NODE_INLINE_ uint64_t mehas_node_ms_to_us_(uint32_t ms)
+{
+    return ms < 4294967u ? (uint64_t)(ms * 1000u) : (uint64_t)ms * 1000u;
+}
+
+/* Internal (mehas_node.c): queues STATUS now (the heartbeat). */
+void mehas_node_status_now_(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out);
+
+static inline MEHAS_NODE_INLINE_ void mehas_node_poll_inline(mehas_node_t *n, uint64_t now_us, mehas_node_out_t *out)
+{
+    if (n->cfg.sup_timeout_ms > 0u && (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING)) {
+        const uint64_t ref = n->sup_ref_us;
+        if (now_us > ref && now_us - ref > mehas_node_ms_to_us_(n->cfg.sup_timeout_ms)) {
+            mehas_node_fault(n, MEHAS_FAULT_SUP_HEARTBEAT, out);
+            return;
+        }
+    }
+    if (now_us - n->last_status_us >= mehas_node_ms_to_us_(n->cfg.heartbeat_period_ms)) {
+        mehas_node_status_now_(n, now_us, out);
+    }
+}
 
 #endif

@@ -216,7 +216,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     uint32_t i;
     int32_t u;
     out.n = 0;
-    period_us = mehas_node_period_us(n);
+    period_us = n->period_us; /* mehas_node_period_us, without the call */
     (void)mehas_port_wait_until_us(L->boundary_us);
     now_us = mehas_port_time_us();
     /* tick = boundary_us / period_us without a 64-bit division each period: the division only
@@ -229,8 +229,12 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     tick = L->tick;
     /* every pending field frame, bounded by what one period can carry at 1 Mbit/s */
     for (i = 0; i < 1024u && mehas_port_can_recv(MEHAS_PORT_BUS_FIELD, &f) == 1; i++) {
-        mehas_node_on_field_frame(n, &f, now_us, &out);
-        if (out.n >= MEHAS_NODE_OUT_MAX - 2u) send_queued(L, &out);
+        if ((f.id >> 7) == MEHAS_FN_STATE) {
+            mehas_node_on_state_frame(n, &f); /* most of the traffic: inline, queues nothing */
+        } else {
+            mehas_node_on_field_frame(n, &f, now_us, &out);
+            if (out.n >= MEHAS_NODE_OUT_MAX - 2u) send_queued(L, &out);
+        }
     }
     if (out.n != 0u) send_queued(L, &out);
     if (mehas_port_read_sensors(&s) != MEHAS_OK) {
@@ -245,10 +249,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_RUNNING && tick >= n->t0_tick) {
         /* this loop writes the command to the DAC (below): no IO_VALVE frame to pack; a port
          * that drives mehas_node_period itself (the PIL lockstep loop) still gets its frame */
-        const uint8_t no_valve_frame = n->no_valve_frame;
-        n->no_valve_frame = 1u;
-        u = mehas_node_period(n, (uint32_t)(tick - n->t0_tick), &s, now_us, 0u, &out);
-        n->no_valve_frame = no_valve_frame;
+        u = mehas_node_step_period(n, (uint32_t)(tick - n->t0_tick), &s, &out);
     } else {
         u = 0; /* not running (or before t0): 0 V */
     }
@@ -259,13 +260,22 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
         (void)mehas_port_write_valve(u);
     }
     L->last_u_V_q24 = u;
-    mehas_node_poll(n, now_us, &out);
+    mehas_node_poll_inline(n, now_us, &out); /* mehas_node_poll */
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out);
     /* the bus: bus-off or a transmit queue full for too long faults a running node */
     L->tx_blocked_periods = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
     L->tx_failed = 0u;
-    mehas_node_bus_state(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), L->tx_blocked_periods, &out);
+    {
+        /* mehas_node_bus_state, called only when it can fault: otherwise it only records */
+        const uint8_t bus_state = mehas_port_can_state(MEHAS_PORT_BUS_FIELD);
+        if (bus_state == MEHAS_BUS_STATE_OFF || L->tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS) {
+            mehas_node_bus_state(n, bus_state, L->tx_blocked_periods, &out);
+        } else {
+            n->bus_state = bus_state;
+            n->tx_blocked_periods = L->tx_blocked_periods;
+        }
+    }
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
