@@ -938,6 +938,80 @@ static void test_crc_table(void)
     }
 }
 
+/* mehas_rx_state / mehas_rx_state_s (the node's receive path in one call) against the two calls
+ * they replace, mehas_e2e_check then the unpack, on the same stream of frames: valid, corrupted,
+ * repeated, skipped counters and wrong lengths. The result, the tracker, every statistic and the
+ * values must agree, and the output stays untouched when the check fails. */
+static void test_rx_state(void)
+{
+    mehas_rx_track_t tr_ref = {0u, 0u}, tr_rx = {0u, 0u}, ts_ref = {0u, 0u}, ts_rx = {0u, 0u};
+    mehas_rx_stats_t st_ref, st_rx, ss_ref, ss_rx;
+    unsigned it, agree = 0, accepted = 0, refused = 0;
+    uint8_t c = 0u;
+    memset(&st_ref, 0, sizeof st_ref);
+    memset(&st_rx, 0, sizeof st_rx);
+    memset(&ss_ref, 0, sizeof ss_ref);
+    memset(&ss_rx, 0, sizeof ss_rx);
+    for (it = 0; it < 20000u; it++) {
+        mehas_state_wire_t v, o, w;
+        mehas_state_msg_t m;
+        mehas_frame_t f;
+        const uint32_t what = rnd() % 8u;
+        int r_ref, r_rx, s_frame = (int)(rnd() % 2u);
+        memset(&v, 0, sizeof v);
+        v.z1_m_q24 = rnd_i32();
+        v.z2_m_s_q24 = rnd_i32();
+        v.z3_m_s2_q16 = rnd_i32();
+        v.s_m_s3_q8 = rnd_i32();
+        v.dhat_m_s2_q16 = rnd_i32();
+        v.limit_flags = rnd_u8();
+        c = (what == 1u) ? c : (uint8_t)((c + ((what == 2u) ? 1u + rnd() % 3u : 1u)) % 15u); /* 1: repeat */
+        if (s_frame) {
+            mehas_pack_state_s(&f, 7u, c, &v);
+        } else {
+            mehas_pack_state(&f, 7u, c, &v);
+        }
+        if (what == 3u) {
+            f.data[rnd() % 8u] ^= (uint8_t)(1u << (rnd() % 8u)); /* a flipped bit */
+        } else if (what == 4u) {
+            f.dlc = (uint8_t)(rnd() % 8u);                       /* short */
+        } else if (what == 5u) {
+            f.data[1] = (uint8_t)((f.data[1] & 0xF0u) | 0x0Fu);  /* counter 15 */
+            f.data[0] = mehas_e2e_crc(f.id, f.data);
+        }
+        memset(&o, 0x55, sizeof o);
+        memset(&w, 0x55, sizeof w);
+        memset(&m, 0x55, sizeof m);
+        if (s_frame) {
+            r_ref = mehas_e2e_check(&f, &ts_ref, &ss_ref);
+            if (r_ref == MEHAS_RX_OK) {
+                mehas_unpack_state_s(&f, &o);
+            }
+            r_rx = mehas_rx_state_s(&f, &ts_rx, &ss_rx, &w);
+            agree += (r_ref == r_rx && memcmp(&o, &w, sizeof o) == 0 && memcmp(&ts_ref, &ts_rx, sizeof ts_ref) == 0 &&
+                      memcmp(&ss_ref, &ss_rx, sizeof ss_ref) == 0);
+        } else {
+            mehas_state_msg_t m_ref;
+            memset(&m_ref, 0x55, sizeof m_ref);
+            r_ref = mehas_e2e_check(&f, &tr_ref, &st_ref);
+            if (r_ref == MEHAS_RX_OK) {
+                mehas_unpack_state(&f, &o);
+                m_ref.z1_m_q24 = o.z1_m_q24;
+                m_ref.z2_m_s_q24 = o.z2_m_s_q24;
+                m_ref.z3_m_s2_q16 = o.z3_m_s2_q16;
+            }
+            r_rx = mehas_rx_state(&f, &tr_rx, &st_rx, &m);
+            agree += (r_ref == r_rx && memcmp(&m_ref, &m, sizeof m) == 0 && memcmp(&tr_ref, &tr_rx, sizeof tr_ref) == 0 &&
+                      memcmp(&st_ref, &st_rx, sizeof st_ref) == 0);
+        }
+        accepted += (r_ref == MEHAS_RX_OK);
+        refused += (r_ref != MEHAS_RX_OK);
+    }
+    CHECK_MSG(agree == 20000u, "mehas_rx_state(_s) and check + unpack disagree on %u of 20000 frames", 20000u - agree);
+    CHECK_MSG(accepted > 5000u && refused > 5000u, "the stream exercises both sides: %u accepted, %u refused",
+              accepted, refused);
+}
+
 int main(void)
 {
     test_crc();
@@ -951,6 +1025,7 @@ int main(void)
     test_supervisor_frames();
     test_param();
     test_bit_flips();
+    test_rx_state();
     test_e2e_counter();
     test_e2e_saturation();
     test_state_tick();
