@@ -251,6 +251,14 @@ static void test_word_helpers(void)
         a /= 2; /* a gain mantissa: |m| < 2^30 */
         CHECK_MSG(mh_acc_prod_words(acc, a, b, sh) == mh_clamp62(acc + mh_shift64((int64_t)a * (int64_t)b, sh)),
                   "acc_prod_words %lld %d %d %d", (long long)acc, a, b, sh);
+        /* an accumulator's first term (no add, no clamp) and its second (no clamp): |acc| <= 2^61 */
+        CHECK_MSG(mh_acc_prod_first(a, b, sh) == mh_clamp62(mh_shift64((int64_t)a * (int64_t)b, sh)),
+                  "acc_prod_first %d %d %d", a, b, sh);
+        {
+            const int64_t acc1 = (k < 4000) ? acc / 2 : mh_acc_prod_first(b / 2, a, sh); /* |acc1| <= 2^61 */
+            CHECK_MSG(mh_acc_prod_second(acc1, a, b, sh) == mh_clamp62(acc1 + mh_shift64((int64_t)a * (int64_t)b, sh)),
+                      "acc_prod_second %lld %d %d %d", (long long)acc1, a, b, sh);
+        }
     }
 }
 

@@ -497,14 +497,14 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
          * itself when it fits int32, fixed build) instead of three on e */
         mh_acc_t s = mh_acc_gmul(c->kvneg[0], ev1, Q_X1, Q_V);
         mehas_num_t sg;
-        s = mh_acc_gmac(s, c->kvneg[1], ev2, Q_X2, Q_V);
+        s = mh_acc_gmac2(s, c->kvneg[1], ev2, Q_X2, Q_V);
         s = mh_acc_gmac(s, c->kvneg[2], ev3, Q_Z3, Q_V);
         out->s = mh_acc_out(s, Q_V);
         if (CTL_VCONS_FROM_S && mh_acc_guarded(s, &sg)) {
             out->v_cons = mh_acc_out(mh_acc_gmul(c->negc, sg, Q_V + Q_ACC_GUARD, Q_V), Q_V);
         } else { /* |s| beyond the guarded format: the three products */
             mh_acc_t vc = mh_acc_gmul(c->ckv[0], ev1, Q_X1, Q_V);
-            vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
+            vc = mh_acc_gmac2(vc, c->ckv[1], ev2, Q_X2, Q_V);
             vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
             out->v_cons = mh_acc_out(vc, Q_V);
         }
@@ -526,7 +526,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
      * folded at configure time (5 products instead of 9 with every neighbour active, else 7) */
     const mehas_gain_t w = cs->lii;
     mh_acc_t vc = mh_acc_gmul(c->ckv[0], cs->e1, Q_X1, Q_V);
-    vc = mh_acc_gmac(vc, c->vm1, cs->e2, Q_X2, Q_V);
+    vc = mh_acc_gmac2(vc, c->vm1, cs->e2, Q_X2, Q_V);
     vc = mh_acc_gmac(vc, c->vm2, cs->e3, Q_Z3, Q_V);
     if (cs->stale_mask == 0u) { /* W = lii: its products folded at configure time */
         vc = mh_acc_gmac(vc, c->vmw_l, pt->zc3, Q_Z3, Q_V);
@@ -542,7 +542,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
 CTL_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
 {
     mh_acc_t a = mh_acc_gmul(c->th3, x3, Q_X3, Q_Z3);
-    a = mh_acc_gmac(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
+    a = mh_acc_gmac2(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
     a = mh_acc_gmac(a, c->th2, mh_neg(x2), Q_X2, Q_Z3);
     return mh_acc_out(a, Q_Z3);
 }
@@ -551,7 +551,7 @@ CTL_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x
 CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
 {
     mh_acc_t a = mh_acc_gmul(c->kp[0], pt->x1, Q_X1, Q_V);
-    a = mh_acc_gmac(a, c->kp[1], pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac2(a, c->kp[1], pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->kp[2], pt->zc3, Q_Z3, Q_V);
     a = mh_acc_add(a, v_cons, Q_V, Q_V);
     a = mh_acc_add(a, comp, Q_V, Q_V);
@@ -587,7 +587,7 @@ CTL_INLINE mehas_num_t lin_u(const mehas_ctl_t *c, const node_point_t *pt, mehas
 CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags)
 {
     mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
-    a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
+    a = mh_acc_gmac2(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
     a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
     return lin_u(c, pt, mh_acc_out(a, Q_V), flags);
@@ -604,7 +604,7 @@ CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt
 {
     mh_acc_t a = mh_acc_gmul(c->n1, pt->x1, Q_X1, Q_V);
     mehas_num_t num, pl, dp, f, fmax;
-    a = mh_acc_gmac(a, c->n2, pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac2(a, c->n2, pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->n3, pt->x3, Q_X3, Q_V);
     a = mh_acc_add(a, v_cons, Q_V, Q_V);
     a = mh_acc_add(a, dterm, Q_V, Q_V);
@@ -641,7 +641,7 @@ CTL_OUTLINE mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t 
         mehas_ref_t r;
         mehas_traj_eval(&c->traj, tick, half, &r);
         a = mh_acc_gmul(c->kpn[0], mh_from_raw(r.r_m_q24, Q_X1), Q_X1, Q_V);
-        a = mh_acc_gmac(a, c->kpn[1], mh_from_raw(r.rd_m_s_q24, Q_X2), Q_X2, Q_V);
+        a = mh_acc_gmac2(a, c->kpn[1], mh_from_raw(r.rd_m_s_q24, Q_X2), Q_X2, Q_V);
         a = mh_acc_gmac(a, c->kpn[2], mh_from_raw(r.rdd_m_s2_q16, Q_Z3), Q_Z3, Q_V);
         a = mh_acc_add(a, mh_from_raw(r.rddd_m_s3_q8, Q_V), Q_V, Q_V);
         return mh_acc_out(a, Q_V);
@@ -655,7 +655,7 @@ CTL_OUTLINE mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t 
         const mehas_num_t zb2 = mh_sub(pt->x2, mh_gmul(winv, cs->e2, Q_X2, Q_X2));
         const mehas_num_t zb3 = mh_sub(pt->zc3, mh_gmul(winv, cs->e3, Q_Z3, Q_Z3));
         a = mh_acc_gmul(c->kpn[0], zb1, Q_X1, Q_V);
-        a = mh_acc_gmac(a, (half != 0u) ? c->kpmn1 : c->kpn[1], zb2, Q_X2, Q_V);
+        a = mh_acc_gmac2(a, (half != 0u) ? c->kpmn1 : c->kpn[1], zb2, Q_X2, Q_V);
         a = mh_acc_gmac(a, (half != 0u) ? c->kpmn2 : c->kpn[2], zb3, Q_Z3, Q_V);
         return mh_acc_out(a, Q_V);
     }
@@ -710,9 +710,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
              * (1 - Md T), q T a_ij and (with every neighbour active) q T l_ii from configure */
             mh_acc_t a = mh_acc_gmul(c->omdt, dhat, Q_Z3, Q_Z3);
             if (cs.stale_mask == 0u) {
-                a = mh_acc_gmac(a, c->qtl_neg, c->s_prev, Q_V, Q_Z3);
+                a = mh_acc_gmac2(a, c->qtl_neg, c->s_prev, Q_V, Q_Z3);
             } else {
-                a = mh_acc_gmac(a, c->qt, mh_neg(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V)), Q_V, Q_Z3);
+                a = mh_acc_gmac2(a, c->qt, mh_neg(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V)), Q_V, Q_Z3);
             }
             a = mh_acc_sum(a, cs.qas);
             dhat = mh_acc_out(a, Q_Z3);
@@ -769,7 +769,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         /* x3 += h x3dot, x3dot = -th4 x2 - th5 x3 + th6 F (h folded into the gains) */
         mh_acc_t a = mh_acc_gmul(c->hth4n, pt.x2, Q_X2, Q_X3);
         mehas_num_t dx3, z3m;
-        a = mh_acc_gmac(a, c->hth5n, pt.x3, Q_X3, Q_X3);
+        a = mh_acc_gmac2(a, c->hth5n, pt.x3, Q_X3, Q_X3);
         a = mh_acc_gmac(a, c->hth6, flow, Q_FLOW, Q_X3);
         dx3 = mh_acc_out(a, Q_X3);
         mid.x1 = mh_add(pt.x1, mh_smul(h, Q_T, pt.x2, Q_X2, Q_X1));
@@ -781,7 +781,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
              * ckv2 W (z3' - z3) (constants m1..m3 from configure); then v' = num' + Lf^3 h'. */
             mehas_num_t num;
             mh_acc_t b = mh_acc_gmul(c->m1, mid.x1, Q_X1, Q_V);
-            b = mh_acc_gmac(b, c->m2, mid.x2, Q_X2, Q_V);
+            b = mh_acc_gmac2(b, c->m2, mid.x2, Q_X2, Q_V);
             b = mh_acc_gmac(b, c->m3, mid.x3, Q_X3, Q_V);
             if (!CTL_ZC3_ONE || c->observer == OBS_LOCAL) {
                 b = mh_acc_gmac(b, c->ckv2_l_neg, z3, Q_Z3, Q_V);
@@ -795,7 +795,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             b = mh_acc_add(b, dterm_mid, Q_V, Q_V);
             num = mh_acc_out(b, Q_V);
             b = mh_acc_from(num, Q_V, Q_V);
-            b = mh_acc_gmac(b, c->lf1, mid.x1, Q_X1, Q_V);
+            b = mh_acc_gmac2(b, c->lf1, mid.x1, Q_X1, Q_V);
             b = mh_acc_gmac(b, c->lf2, mh_neg(mid.x2), Q_X2, Q_V);
             b = mh_acc_gmac(b, c->lf3, mh_neg(mid.x3), Q_X3, Q_V);
             v = mh_acc_out(b, Q_V);

@@ -213,8 +213,9 @@ MH_INLINE int mh_in_clamp(int32_t hi)
 /* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
  * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
  * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
- * shifts 0 < sh < 32 (the others take that expression). The shifted term's high word is then
- * below 2^29 and the sum's at most 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
+ * shifts 0 < sh < 32 and, from the product's high word (mh_round_hi), 32 <= sh <= 62 (the others
+ * take that expression). The shifted term's high word is then below 2^29 and the sum's at most
+ * 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
 /* The words of acc + round((hi 2^32 + lo) 2^-sh), 0 < sh < 32, |hi| < 2^30 (a product as in
  * mh_acc_prod_words): *ahi, *alo. The sum's high word is at most 2^30 + 2^29 + 1 in magnitude,
  * so nothing overflows. Q: as mh_acc_prod_words; exact (no clamp here). */
@@ -265,6 +266,19 @@ MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t s
 }
 #endif
 
+/* round((hi 2^32 + lo) 2^-sh) for 32 <= sh <= 62 and |hi| <= 2^30 (any 32 x 32 product), from
+ * the high word and the low word's top bit b: with k = sh - 32 the rounding constant 2^(sh-1) is
+ * (2^k + b) / 2 in units of 2^32 (b alone for k = 0; 2^(k-1) for k >= 1, where b / 2 cannot carry
+ * an integer numerator past a multiple of 2^k), so the result is (hi + ((2^k + b) >> 1)) >> k.
+ * The same value as mh_rshr64 (which ignores lo for sh > 32). |hi + r| <= 2^30 + 2^29: no
+ * overflow, and the result fits int32 (no saturation). Q: any; exact. */
+MH_INLINE int32_t mh_round_hi(int32_t hi, uint32_t lo, int32_t sh)
+{
+    const int32_t k = sh - 32;
+    const int32_t r = (int32_t)((((uint32_t)1u << k) + (lo >> 31)) >> 1);
+    return (hi + r) >> k;
+}
+
 MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
@@ -277,7 +291,68 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
     }
+    if (sh >= 32 && sh <= 62) {
+        /* the term fits one word (|t| <= 2^29 + 1): the sum on words, its high word at most
+         * 2^30 + 1, then the clamp as above */
+        int32_t hi, t, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        t = mh_round_hi(hi, lo, sh);
+        alo = (uint32_t)acc + (uint32_t)t; /* modulo 2^32 */
+        ahi = (int32_t)(acc >> 32) + (t >> 31) + ((alo < (uint32_t)t) ? 1 : 0);
+        if (mh_in_clamp(ahi)) {
+            return mh_i64_words((uint32_t)ahi, alo);
+        }
+        return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
+    }
     return mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh));
+}
+
+/* round(m x 2^-sh) as an accumulator that starts with it: the same value as
+ * mh_acc_prod_words(0, m, x, sh) (|m| < 2^30). A single term is at most 2^61 in magnitude (2^60
+ * on the word paths), inside the +-2^62 clamp, so there is no add and no clamp test. Q: as
+ * mh_acc_gmac; exact. */
+MH_INLINE mh_acc_t mh_acc_prod_first(int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        mh_acc_round_add(0, hi, lo, sh, &ahi, &alo);
+        return mh_i64_words((uint32_t)ahi, alo);
+    }
+    if (sh >= 32 && sh <= 62) {
+        int32_t hi;
+        uint32_t lo;
+        mh_mul_words(m, x, &hi, &lo);
+        return (int64_t)mh_round_hi(hi, lo, sh);
+    }
+    return mh_shift64(mh_mul64(m, x), sh); /* |.| <= 2^61: the clamp cannot act */
+}
+
+/* acc + round(m x 2^-sh) for |acc| <= 2^61 (an accumulator holding one term: mh_acc_prod_first,
+ * mh_acc_from): the same value as mh_acc_prod_words(acc, m, x, sh), whose clamp cannot act on a
+ * sum of two terms of at most 2^61 each (|sum| <= 2^62), so it has no clamp test. Q: as
+ * mh_acc_gmac; exact. */
+MH_INLINE mh_acc_t mh_acc_prod_second(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        mh_acc_round_add(acc, hi, lo, sh, &ahi, &alo);
+        return mh_i64_words((uint32_t)ahi, alo);
+    }
+    if (sh >= 32 && sh <= 62) {
+        int32_t hi, t, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        t = mh_round_hi(hi, lo, sh);
+        alo = (uint32_t)acc + (uint32_t)t; /* modulo 2^32 */
+        ahi = (int32_t)(acc >> 32) + (t >> 31) + ((alo < (uint32_t)t) ? 1 : 0);
+        return mh_i64_words((uint32_t)ahi, alo);
+    }
+    return acc + mh_shift64(mh_mul64(m, x), sh); /* |.| <= 2^62: the clamp cannot act */
 }
 
 /* round((hi 2^32 + lo) 2^-sh) saturated to int32, 0 < sh < 32, |hi| < 2^30 (a product of a
@@ -298,8 +373,8 @@ MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
 }
 
 /* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
- * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
- * saturates. */
+ * on 32-bit words for 0 < sh < 32 and 32 <= sh <= 62 (a constant sh folds the tests away).
+ * Q: Q(m) + Q(x) - sh; saturates. */
 MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
@@ -307,6 +382,12 @@ MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
         uint32_t lo;
         mh_mul_words(m, x, &hi, &lo);
         return mh_round_words(hi, lo, sh);
+    }
+    if (sh >= 32 && sh <= 62) { /* the result fits int32 whatever a and b */
+        int32_t hi;
+        uint32_t lo;
+        mh_mul_words(m, x, &hi, &lo);
+        return mh_round_hi(hi, lo, sh);
     }
     return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
 }
@@ -420,11 +501,26 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
     }
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
-/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero().
- * Q: as mh_acc_gmac / mh_acc_add; clamps to +-2^62. */
+/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero() (a
+ * single term cannot reach the clamp: no add, no clamp test). Q: as mh_acc_gmac / mh_acc_add. */
 MH_INLINE mh_acc_t mh_acc_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_acc_prod_first(g.m, x, g.e + qx - (qr + Q_ACC_GUARD));
+#else
     return mh_acc_gmac(mh_acc_zero(), g, x, qx, qr);
+#endif
+}
+/* The second term of an accumulator: acc holds one term (mh_acc_gmul, mh_acc_from; |acc| <=
+ * 2^61), so the sum cannot reach the clamp: the same value as mh_acc_gmac without the clamp
+ * test. Q: as mh_acc_gmac. */
+MH_INLINE mh_acc_t mh_acc_gmac2(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mh_acc_prod_second(acc, g.m, x, g.e + qx - (qr + Q_ACC_GUARD));
+#else
+    return mh_acc_gmac(acc, g, x, qx, qr);
+#endif
 }
 MH_INLINE mh_acc_t mh_acc_from(int32_t x, int32_t qx, int32_t qr) { return mh_acc_add(mh_acc_zero(), x, qx, qr); }
 /* The sum of two accumulators of the same Q, clamped to +-2^62 (|a|, |b| <= 2^62; the tests
@@ -812,6 +908,10 @@ MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return g * x;
+}
+MH_INLINE mh_acc_t mh_acc_gmac2(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
+{
+    return mh_acc_gmac(acc, g, x, qx, qr);
 }
 MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
 MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b) { return a + b; }
