@@ -46,6 +46,15 @@ enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
  * - CTL_BC_PHASE: tick % consensus_divider counted from step to step;
  * - CTL_ZC3_ONE: without the local observer (zc3 = z3) the second pass's two z3 terms in one
  *   product. */
+/* Fixed build only: the extrapolation horizons of the short ages from a table filled at configure
+ * time (two signal products per step, or per distinct age, saved); the float build keeps its
+ * two multiplies. */
+#ifdef MEHAS_NUMERIC_FIXED
+#define CTL_TAU_TABLE 1
+#else
+#define CTL_TAU_TABLE 0
+#endif
+
 #ifdef MEHAS_NUMERIC_FIXED
 #define CTL_VCONS_FROM_S 1
 #define CTL_BC_PHASE 1
@@ -99,6 +108,17 @@ static int32_t int_param(const mehas_params_t *p, mehas_param_id_t id)
 static int gain_gt(mehas_gain_t a, mehas_gain_t b)
 {
     return mh_gain_sign(mh_gain_add(a, mh_gain_neg(b))) > 0;
+}
+
+/* A neighbour's extrapolation horizon over `age` periods, tau = 2 age (T/2), and tau^2/2, Q_TAU
+ * (the step's expressions; configure tabulates them for the short ages in the fixed build). */
+static mehas_num_t tau_of(mehas_num_t half_period_s, uint32_t age)
+{
+    return mh_smul(half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0, Q_TAU);
+}
+static mehas_num_t tau2h_of(mehas_num_t tau)
+{
+    return mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
 }
 
 /* ---- velocity from position (docs/arm.md, "The velocity estimator") ---------------------------
@@ -293,6 +313,12 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     one = mh_gain_from_int(1);
     c.period_s = mh_gain_to_sig(period, Q_T);
     c.half_period_s = mh_gain_to_sig(mh_gain_mul(period, half), Q_T);
+#if CTL_TAU_TABLE
+    for (k = 0; k < MEHAS_TAU_TABLE; k++) {
+        c.tau_tab[k] = tau_of(c.half_period_s, k);
+        c.tau2h_tab[k] = tau2h_of(c.tau_tab[k]);
+    }
+#endif
     {
         /* combined constants of the predictive step (docs/core.md) */
         const mehas_gain_t h = mh_gain_mul(period, half), h2h = mh_gain_mul(mh_gain_mul(h, h), half);
@@ -437,7 +463,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     mehas_num_t ev1, ev2, ev3;
     mehas_num_t tau = mh_zero(), tau2h = mh_zero(); /* extrapolation horizon for age tau_age */
     uint32_t tau_age = 0u, k;
-    int have_tau = 0;
+    int have_tau = 0, tau_short = 0;
     out->stale_mask = 0u;
     out->n_active = 0u;
     out->lii = c->lii;
@@ -456,12 +482,21 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         if (extrapolate) {
             /* chain of integrators: z1 += tau z2 + tau^2/2 z3, z2 += tau z3 */
             if (!CTL_SHARE_TAU || !have_tau || age != tau_age) {
-                tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0, Q_TAU);
-                tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
+#if CTL_TAU_TABLE
+                if (age < MEHAS_TAU_TABLE) { /* the same values, from configure */
+                    tau = c->tau_tab[age];
+                    tau2h = c->tau2h_tab[age];
+                } else
+#endif
+                {
+                    tau = tau_of(c->half_period_s, age);
+                    tau2h = tau2h_of(tau);
+                }
+                tau_short = mh_fits16(tau) && mh_fits16(tau2h);
                 tau_age = age;
                 have_tau = 1;
             }
-            if (mh_fits16(tau) && mh_fits16(tau2h)) { /* a horizon below 2 ms (Q_TAU): short products */
+            if (tau_short) { /* a horizon below 2 ms (Q_TAU): short products */
                 z1 = mh_add(z1, mh_add(mh_smul16(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul16(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
                 z2 = mh_add(z2, mh_smul16(tau, Q_TAU, z3, Q_Z3, Q_X2));
             } else {

@@ -180,6 +180,7 @@ typedef struct {
 } mehas_output_t;
 
 /* ---- controller instance --------------------------------------------------------------------- */
+#define MEHAS_TAU_TABLE 16u /* fixed build: ages (periods) whose extrapolation horizon is tabulated */
 #ifdef MEHAS_NUMERIC_FIXED
 typedef int32_t mehas_num_t;
 typedef struct { int32_t m; int32_t e; } mehas_gain_t; /* value = m * 2^-e, |m| in [2^29, 2^30) */
@@ -238,6 +239,11 @@ typedef struct {
     mehas_gain_t omdt, qtl_neg;          /* paper observer: 1 - Md T, -q T lii */
     mehas_gain_t negc, zc3m, umax_g;     /* -c (c Kv e = -c s); vmw lii - ckv2 lii (zc3 = z3); umax [V] */
     uint32_t bc_tick; uint16_t bc_phase; /* the last step's tick and tick % consensus_divider */
+#ifdef MEHAS_NUMERIC_FIXED
+    /* a neighbour's extrapolation horizon tau = age T and tau^2/2 (Q_TAU) for the ages below
+     * MEHAS_TAU_TABLE, from configure (the step's own expression) */
+    mehas_num_t tau_tab[MEHAS_TAU_TABLE], tau2h_tab[MEHAS_TAU_TABLE];
+#endif
     mehas_gain_t qtw[MEHAS_MAX_NEIGHBOURS]; /* q T a_ij, in the order of nbr[] */
     /* run-time state */
     mehas_num_t xi, dhat, z3_prev, s_prev;
