@@ -462,14 +462,22 @@ MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t 
 #endif
 }
 
-/* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
-MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+/* round(m x 2^-sh) saturated to int32, for a gain mantissa m and its shift at the call site (the
+ * body of mh_gmul; the compiler decides whether to call it, and then it takes three register
+ * arguments). Q: Q(m) + Q(x) - sh; rounds, saturates. */
+MH_INLINE_BIG int32_t mh_gmul_sh(int32_t m, int32_t x, int32_t sh)
 {
 #if defined(__ARM_ARCH_6M__)
-    return mh_gmul_words(g.m, x, g.e + qx - qr);
+    return mh_gmul_words(m, x, sh);
 #else
-    return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
+    return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
 #endif
+}
+
+/* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
+MH_INLINE int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_gmul_sh(g.m, x, g.e + qx - qr);
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
