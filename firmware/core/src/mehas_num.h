@@ -28,6 +28,13 @@
 #endif
 #define MH_INLINE_BIG static inline
 
+/* A branch hint for the layout (the clamp is the rare side); no effect on any value. */
+#if defined(__GNUC__)
+#define MH_LIKELY(x) __builtin_expect(!!(x), 1)
+#else
+#define MH_LIKELY(x) (x)
+#endif
+
 /* Internal formats beyond the API ones. */
 #define Q_X1 MEHAS_Q_X1
 #define Q_X2 MEHAS_Q_X2
@@ -286,7 +293,7 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         uint32_t lo, alo;
         mh_mul_words(m, x, &hi, &lo);
         mh_acc_round_add(acc, hi, lo, sh, &ahi, &alo); /* |ahi| <= 2^30 + 2^29 + 1 */
-        if (mh_in_clamp(ahi)) { /* -2^62 <= sum < 2^62: inside the clamp */
+        if (MH_LIKELY(mh_in_clamp(ahi))) { /* -2^62 <= sum < 2^62: inside the clamp */
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
@@ -300,7 +307,7 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         t = mh_round_hi(hi, lo, sh);
         alo = (uint32_t)acc + (uint32_t)t; /* modulo 2^32 */
         ahi = (int32_t)(acc >> 32) + (t >> 31) + ((alo < (uint32_t)t) ? 1 : 0);
-        if (mh_in_clamp(ahi)) {
+        if (MH_LIKELY(mh_in_clamp(ahi))) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
@@ -426,6 +433,26 @@ MH_INLINE int32_t mh_smul16(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_
  * two words): the sum wraps modulo 2^32, and it overflowed when both operands have the sign
  * opposite to it (a - b: when a and b differ in sign and the result differs from a); the rail
  * then has a's sign. */
+#if defined(__GNUC__) && (__GNUC__ >= 5)
+/* With GCC the overflow test is the builtin (ADDS/SUBS and a branch on the V flag on ARMv6-M);
+ * the same values as the word forms below. */
+MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_add_overflow(a, b, &r)) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_sub_overflow(a, b, &r)) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+#else
 MH_INLINE int32_t mh_add(int32_t a, int32_t b)
 {
     const uint32_t r = (uint32_t)a + (uint32_t)b;
@@ -442,6 +469,7 @@ MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
     }
     return (int32_t)r;
 }
+#endif
 MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
 /* a / 2 (same Q), rounded. */
 MH_INLINE int32_t mh_half(int32_t a) { return (a >> 1) + (a & 1); } /* floor((a + 1) / 2): no overflow */
@@ -502,7 +530,7 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
         /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
         const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
         const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
-        if (mh_in_clamp(ahi)) {
+        if (MH_LIKELY(mh_in_clamp(ahi))) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
