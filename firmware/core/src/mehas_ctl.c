@@ -464,8 +464,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     mehas_num_t tau = mh_zero(), tau2h = mh_zero(); /* extrapolation horizon for age tau_age */
     uint32_t tau_age = 0u, k;
     int have_tau = 0, tau_short = 0;
-    out->stale_mask = 0u;
-    out->n_active = 0u;
+    uint32_t stale = 0u, n_active = 0u; /* out->stale_mask, out->n_active, stored once */
     out->lii = c->lii;
     for (k = 0; k < c->n_nbrs; k++) {
         const mehas_nbr_t *n = &c->nbr[k];
@@ -473,7 +472,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         uint32_t age = (dt > 0) ? (uint32_t)dt : 0u;
         mehas_num_t z1, z2, z3;
         if (n->valid == 0u || age > c->timeout_ticks) { /* extrapolated at most timeout_ticks */
-            out->stale_mask |= (uint32_t)1u << k;
+            stale |= (uint32_t)1u << k;
             continue;
         }
         z1 = mh_from_raw(n->msg.z1_m_q24, Q_X1);
@@ -510,13 +509,15 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         if (want_paper) {
             as = mh_acc_gmac(as, c->qtw[k], mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_Z3);
         }
-        out->n_active++;
+        n_active++;
     }
-    if (out->stale_mask != 0u) {
+    out->stale_mask = stale;
+    out->n_active = (uint8_t)n_active;
+    if (stale != 0u) {
         /* the weights of the neighbours in the sum, added in slot order as configure does */
         out->lii = mh_gain_from_int(0);
         for (k = 0; k < c->n_nbrs; k++) {
-            if ((out->stale_mask & ((uint32_t)1u << k)) == 0u) {
+            if ((stale & ((uint32_t)1u << k)) == 0u) {
                 out->lii = mh_gain_add(out->lii, c->nbr[k].weight);
             }
         }
