@@ -236,30 +236,26 @@ MH_INLINE void mh_acc_round_add_c(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t
     *ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((*alo < tlo) ? 1 : 0);
 }
 
-/* The same on ARMv6-M with GCC, in Thumb-1: the carries through ADCS (C has no carry flag, and
- * the compiler's compare-and-negate per carry costs three instructions each), fifteen
- * instructions in seven low registers. Checked against mh_acc_round_add_c like mh_mul_words. */
+/* The same on ARMv6-M with GCC, in Thumb-1, nine instructions in seven low registers. The
+ * rounding needs no add of 2^(sh-1) with its carry: round(P 2^-sh) = floor(P 2^-sh) + bit sh-1
+ * of P, and LSRS by sh leaves that bit in the carry flag (ORRS keeps it), so the accumulator's
+ * low-word ADCS adds it, and the high-word ADCS carries on. Checked against mh_acc_round_add_c
+ * like mh_mul_words (bench_prims.c). */
 #if MH_ASM_ARMV6M
 MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t sh, int32_t *ahi, uint32_t *alo)
 {
     uint32_t rh = (uint32_t)hi, rl = lo, al = (uint32_t)acc, ah = (uint32_t)(acc >> 32), t, u;
     const uint32_t rs = (uint32_t)sh;
     __asm__(".syntax unified\n\t"
-            "subs %[t], %[s], #1\n\t"
-            "movs %[u], #1\n\t"
-            "lsls %[u], %[t]\n\t"        /* 2^(sh-1) */
-            "movs %[t], #0\n\t"
-            "adds %[l], %[l], %[u]\n\t"  /* lo + 2^(sh-1) */
-            "adcs %[h], %[t]\n\t"        /* and its carry */
             "movs %[t], #32\n\t"
             "subs %[t], %[t], %[s]\n\t"
             "movs %[u], %[h]\n\t"
             "lsls %[u], %[t]\n\t"        /* hi << (32 - sh) */
-            "lsrs %[l], %[s]\n\t"
-            "orrs %[l], %[u]\n\t"        /* the term's low word */
-            "asrs %[h], %[s]\n\t"        /* its high word */
-            "adds %[al], %[al], %[l]\n\t"
-            "adcs %[ah], %[h]"             /* acc + term */
+            "asrs %[h], %[s]\n\t"        /* the term's high word, floor */
+            "lsrs %[l], %[s]\n\t"        /* C = bit sh-1 of lo: the rounding bit */
+            "orrs %[l], %[u]\n\t"        /* the term's low word, floor (C unchanged) */
+            "adcs %[al], %[l]\n\t"       /* acc + term + rounding bit */
+            "adcs %[ah], %[h]"
             : [h] "+l"(rh), [l] "+l"(rl), [al] "+l"(al), [ah] "+l"(ah), [t] "=&l"(t), [u] "=&l"(u)
             : [s] "l"(rs)
             : "cc");

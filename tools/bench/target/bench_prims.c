@@ -1,7 +1,7 @@
 /* bench_prims.c - the fixed build's hand-written ARMv6-M primitives against their C references,
  * run on the Cortex-M0 model by tools/bench/target_bench.py (the host cannot execute Thumb-1):
- * mh_mul_words (four MULS) against mh_mul_words_c, and mh_acc_round_add (ADCS carries) against
- * mh_acc_round_add_c, over edge values and a pseudo-random sweep on the target itself. In the
+ * mh_mul_words (four MULS) against mh_mul_words_c, and mh_acc_round_add (the rounding bit through
+ * the carry flag, ADCS carries) against mh_acc_round_add_c, over edge values and a pseudo-random sweep on the target itself. In the
  * float image (no fixed-point primitives) the entry point reports 0 cases. */
 #include <stdint.h>
 
