@@ -429,9 +429,65 @@ MH_INLINE int32_t mh_smul16(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_
  * two words): the sum wraps modulo 2^32, and it overflowed when both operands have the sign
  * opposite to it (a - b: when a and b differ in sign and the result differs from a); the rail
  * then has a's sign. */
-#if defined(__GNUC__) && (__GNUC__ >= 5)
-/* With GCC the overflow test is the builtin (ADDS/SUBS and a branch on the V flag on ARMv6-M);
- * the same values as the word forms below. */
+MH_INLINE int32_t mh_add_c(int32_t a, int32_t b)
+{
+    const uint32_t r = (uint32_t)a + (uint32_t)b;
+    if (((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) != 0u) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return (int32_t)r;
+}
+MH_INLINE int32_t mh_sub_c(int32_t a, int32_t b)
+{
+    const uint32_t r = (uint32_t)a - (uint32_t)b;
+    if (((((uint32_t)a ^ (uint32_t)b) & ((uint32_t)a ^ r)) >> 31) != 0u) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return (int32_t)r;
+}
+#if MH_ASM_ARMV6M
+/* The same on ARMv6-M with GCC, in Thumb-1: ADDS or SUBS and a branch on the overflow flag (the
+ * compiler forms the test from the sign bits, four more instructions and their operand moves);
+ * the rail, on the rare side, by a's sign. Checked against mh_add_c and mh_sub_c like
+ * mh_mul_words (bench_prims.c). */
+MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+{
+    int32_t r;
+    __asm__(".syntax unified\n\t"
+            "adds %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "movs %[r], #1\n\t"
+            "lsls %[r], %[r], #31\n\t"
+            "subs %[r], #1\n\t"          /* INT32_MAX */
+            "cmp %[a], #0\n\t"
+            "bge 1f\n\t"
+            "adds %[r], #1\n"             /* INT32_MIN */
+            "1:"
+            : [r] "=&l"(r)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+{
+    int32_t r;
+    __asm__(".syntax unified\n\t"
+            "subs %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "movs %[r], #1\n\t"
+            "lsls %[r], %[r], #31\n\t"
+            "subs %[r], #1\n\t"          /* INT32_MAX */
+            "cmp %[a], #0\n\t"
+            "bge 1f\n\t"
+            "adds %[r], #1\n"             /* INT32_MIN */
+            "1:"
+            : [r] "=&l"(r)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+#elif defined(__GNUC__) && (__GNUC__ >= 5)
+/* With GCC elsewhere the overflow test is the builtin; the same values as the word forms. */
 MH_INLINE int32_t mh_add(int32_t a, int32_t b)
 {
     int32_t r;
@@ -449,22 +505,8 @@ MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
     return r;
 }
 #else
-MH_INLINE int32_t mh_add(int32_t a, int32_t b)
-{
-    const uint32_t r = (uint32_t)a + (uint32_t)b;
-    if (((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) != 0u) {
-        return (a < 0) ? INT32_MIN : INT32_MAX;
-    }
-    return (int32_t)r;
-}
-MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
-{
-    const uint32_t r = (uint32_t)a - (uint32_t)b;
-    if (((((uint32_t)a ^ (uint32_t)b) & ((uint32_t)a ^ r)) >> 31) != 0u) {
-        return (a < 0) ? INT32_MIN : INT32_MAX;
-    }
-    return (int32_t)r;
-}
+MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_add_c(a, b); }
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sub_c(a, b); }
 #endif
 MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
 /* a / 2 (same Q), rounded. */

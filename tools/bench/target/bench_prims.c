@@ -1,7 +1,8 @@
 /* bench_prims.c - the fixed build's hand-written ARMv6-M primitives against their C references,
  * run on the Cortex-M0 model by tools/bench/target_bench.py (the host cannot execute Thumb-1):
- * mh_mul_words (four MULS) against mh_mul_words_c, and mh_acc_round_add (the rounding bit through
- * the carry flag, ADCS carries) against mh_acc_round_add_c, over edge values and a pseudo-random sweep on the target itself. In the
+ * mh_mul_words (four MULS) against mh_mul_words_c, mh_acc_round_add (the rounding bit through the
+ * carry flag, ADCS carries) against mh_acc_round_add_c, and mh_add and mh_sub (the overflow flag)
+ * against mh_add_c and mh_sub_c, over edge values and a pseudo-random sweep on the target itself. In the
  * float image (no fixed-point primitives) the entry point reports 0 cases. */
 #include <stdint.h>
 
@@ -10,7 +11,7 @@
 typedef struct {
     uint32_t n_cases;   /* out: cases compared */
     uint32_t bad_mul;   /* out: mh_mul_words != mh_mul_words_c */
-    uint32_t bad_acc;   /* out: mh_acc_round_add != mh_acc_round_add_c */
+    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_add or mh_sub != its C form */
     uint32_t asm_used;  /* out: 1 when the image has the hand-written forms (MH_ASM_ARMV6M) */
 } bench_prims_t;
 
@@ -57,6 +58,8 @@ static void check_pair(int32_t a, int32_t b, uint32_t sh, uint32_t acc_hi, uint3
         mh_acc_round_add_c(acc, h2, l2, (int32_t)sh, &ah2, &al2);
         if (ah1 != ah2 || al1 != al2) bench_prims.bad_acc++;
     }
+    /* the saturating add and subtract (Thumb-1: the overflow flag) */
+    if (mh_add(a, b) != mh_add_c(a, b) || mh_sub(a, b) != mh_sub_c(a, b)) bench_prims.bad_acc++;
 }
 
 void bench_prims_check(void)
