@@ -615,7 +615,7 @@ MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b)
  * int64's high word is hi >> Q_ACC_GUARD; it fits int32 when that is the low word's sign).
  * Q: qr (from qr + Q_ACC_GUARD); saturates. */
 typedef char mehas_acc_guard_check_[(Q_ACC_GUARD > 0 && Q_ACC_GUARD < 32) ? 1 : -1];
-MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+MH_INLINE int32_t mh_acc_out_c(mh_acc_t acc, int32_t qr)
 {
     const uint32_t lo = (uint32_t)acc, l2 = lo + ((uint32_t)1u << (Q_ACC_GUARD - 1));
     const int32_t hi = (int32_t)(acc >> 32) + ((l2 < lo) ? 1 : 0); /* |hi| <= 2^30 + 1 */
@@ -626,6 +626,34 @@ MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
     }
     return (hi < 0) ? INT32_MIN : INT32_MAX;
 }
+#if MH_ASM_ARMV6M
+/* The same on ARMv6-M with GCC: the rounded words in Thumb-1, round(acc 2^-G) = floor(acc 2^-G)
+ * + bit G-1 of acc with that bit from LSRS in the carry flag (as mh_acc_round_add), then the
+ * same fit test and rails in C: the rounded int64's high word h and low word r, which fits int32
+ * when h is r's sign, and has the sign of h. Checked against mh_acc_out_c (bench_prims.c). */
+MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+{
+    uint32_t h = (uint32_t)(acc >> 32), l = (uint32_t)acc, t;
+    (void)qr;
+    __asm__(".syntax unified\n\t"
+            "lsls %[t], %[h], %[g2]\n\t"  /* hi << (32 - G) */
+            "asrs %[h], %[h], %[g]\n\t"   /* the high word, floor */
+            "lsrs %[l], %[l], %[g]\n\t"   /* C = bit G-1: the rounding bit */
+            "orrs %[l], %[t]\n\t"         /* the low word, floor (C unchanged) */
+            "movs %[t], #0\n\t"           /* (C unchanged) */
+            "adcs %[l], %[t]\n\t"
+            "adcs %[h], %[t]"
+            : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t)
+            : [g] "i"(Q_ACC_GUARD), [g2] "i"(32 - Q_ACC_GUARD)
+            : "cc");
+    if (MH_LIKELY((int32_t)h == ((int32_t)l >> 31))) {
+        return (int32_t)l;
+    }
+    return ((int32_t)h < 0) ? INT32_MIN : INT32_MAX;
+}
+#else
+MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr) { return mh_acc_out_c(acc, qr); }
+#endif
 /* The accumulator as a signal in Q (qr + Q_ACC_GUARD), exact, when it fits int32 (returns 1);
  * else 0 and *x untouched. Q: qr + Q_ACC_GUARD; no rounding, no saturation. */
 MH_INLINE int mh_acc_guarded(mh_acc_t acc, int32_t *x)
