@@ -508,7 +508,26 @@ MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
 MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_add_c(a, b); }
 MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sub_c(a, b); }
 #endif
-MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
+MH_INLINE int32_t mh_neg_c(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
+#if MH_ASM_ARMV6M
+/* The same in Thumb-1: NEGS sets the overflow flag for INT32_MIN only, whose rail INT32_MAX is
+ * the wrapped result minus one. Checked against mh_neg_c (bench_prims.c). */
+MH_INLINE int32_t mh_neg(int32_t a)
+{
+    int32_t r;
+    __asm__(".syntax unified\n\t"
+            "negs %[r], %[a]\n\t"
+            "bvc 1f\n\t"
+            "subs %[r], #1\n"
+            "1:"
+            : [r] "=&l"(r)
+            : [a] "l"(a)
+            : "cc");
+    return r;
+}
+#else
+MH_INLINE int32_t mh_neg(int32_t a) { return mh_neg_c(a); }
+#endif
 /* a / 2 (same Q), rounded. */
 MH_INLINE int32_t mh_half(int32_t a) { return (a >> 1) + (a & 1); } /* floor((a + 1) / 2): no overflow */
 

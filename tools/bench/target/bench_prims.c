@@ -1,8 +1,8 @@
 /* bench_prims.c - the fixed build's hand-written ARMv6-M primitives against their C references,
  * run on the Cortex-M0 model by tools/bench/target_bench.py (the host cannot execute Thumb-1):
  * mh_mul_words (four MULS) against mh_mul_words_c, mh_acc_round_add (the rounding bit through the
- * carry flag, ADCS carries) against mh_acc_round_add_c, mh_add and mh_sub (the overflow flag)
- * against mh_add_c and mh_sub_c, and mh_acc_out against mh_acc_out_c, over edge values and a pseudo-random sweep on the target itself. In the
+ * carry flag, ADCS carries) against mh_acc_round_add_c, mh_add, mh_sub and mh_neg (the overflow
+ * flag) against mh_add_c, mh_sub_c and mh_neg_c, and mh_acc_out against mh_acc_out_c, over edge values and a pseudo-random sweep on the target itself. In the
  * float image (no fixed-point primitives) the entry point reports 0 cases. */
 #include <stdint.h>
 
@@ -11,7 +11,7 @@
 typedef struct {
     uint32_t n_cases;   /* out: cases compared */
     uint32_t bad_mul;   /* out: mh_mul_words != mh_mul_words_c */
-    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_add, mh_sub or mh_acc_out != its C form */
+    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_add, mh_sub, mh_neg or mh_acc_out != its C form */
     uint32_t asm_used;  /* out: 1 when the image has the hand-written forms (MH_ASM_ARMV6M) */
 } bench_prims_t;
 
@@ -60,7 +60,9 @@ static void check_pair(int32_t a, int32_t b, uint32_t sh, uint32_t acc_hi, uint3
     }
     /* the saturating add and subtract (Thumb-1: the overflow flag), the accumulator's output
      * (an accumulator inside +-2^62) */
-    if (mh_add(a, b) != mh_add_c(a, b) || mh_sub(a, b) != mh_sub_c(a, b)) bench_prims.bad_acc++;
+    if (mh_add(a, b) != mh_add_c(a, b) || mh_sub(a, b) != mh_sub_c(a, b) || mh_neg(a) != mh_neg_c(a)) {
+        bench_prims.bad_acc++;
+    }
     {
         /* |hi| <= 2^30: half of them below 2^7 (the output fits int32), half wide (the rails) */
         const uint32_t n = (acc_lo & 1u) ? 24u + ((acc_lo >> 1) & 7u) : 1u + ((acc_lo >> 1) & 15u);
