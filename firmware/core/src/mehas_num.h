@@ -361,7 +361,7 @@ MH_INLINE mh_acc_t mh_acc_prod_second(mh_acc_t acc, int32_t m, int32_t x, int32_
 /* round((hi 2^32 + lo) 2^-sh) saturated to int32, 0 < sh < 32, |hi| < 2^30 (a product of a
  * gain mantissa or a 16-bit value with an int32, or two int32 below 2^31 in magnitude but for
  * INT32_MIN^2, whose hi = 2^30 has lo = 0 and no carry). Q: any; saturates. */
-MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
+MH_INLINE int32_t mh_round_words_c(int32_t hi, uint32_t lo, int32_t sh)
 {
     int32_t rh;
     uint32_t rl;
@@ -374,6 +374,53 @@ MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
     }
     return (rh < 0) ? INT32_MIN : INT32_MAX;
 }
+#if MH_ASM_ARMV6M
+/* The same on ARMv6-M with GCC: the rounded words in Thumb-1 with the rounding bit from LSRS in
+ * the carry flag (as mh_acc_round_add), immediate shifts when sh is a constant at the call site
+ * (a signal product) and register shifts otherwise, then the fit test and rails in C (the
+ * rounded int64's words h, r: it fits int32 when h is r's sign; the rail has h's sign). Checked
+ * against mh_round_words_c (bench_prims.c). */
+MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
+{
+    uint32_t h = (uint32_t)hi, l = lo, t;
+    if (__builtin_constant_p(sh)) {
+        __asm__(".syntax unified\n\t"
+                "lsls %[t], %[h], %[s2]\n\t"  /* hi << (32 - sh) */
+                "asrs %[h], %[h], %[s]\n\t"   /* the high word, floor */
+                "lsrs %[l], %[l], %[s]\n\t"   /* C = bit sh-1: the rounding bit */
+                "orrs %[l], %[t]\n\t"         /* the low word, floor (C unchanged) */
+                "movs %[t], #0\n\t"           /* (C unchanged) */
+                "adcs %[l], %[t]\n\t"
+                "adcs %[h], %[t]"
+                : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t)
+                : [s] "i"(sh), [s2] "i"(32 - sh)
+                : "cc");
+    } else {
+        uint32_t u;
+        const uint32_t rs = (uint32_t)sh;
+        __asm__(".syntax unified\n\t"
+                "movs %[t], #32\n\t"
+                "subs %[t], %[t], %[s]\n\t"
+                "movs %[u], %[h]\n\t"
+                "lsls %[u], %[t]\n\t"         /* hi << (32 - sh) */
+                "asrs %[h], %[s]\n\t"         /* the high word, floor */
+                "lsrs %[l], %[s]\n\t"         /* C = bit sh-1: the rounding bit */
+                "orrs %[l], %[u]\n\t"         /* the low word, floor (C unchanged) */
+                "movs %[u], #0\n\t"           /* (C unchanged) */
+                "adcs %[l], %[u]\n\t"
+                "adcs %[h], %[u]"
+                : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t), [u] "=&l"(u)
+                : [s] "l"(rs)
+                : "cc");
+    }
+    if (MH_LIKELY((int32_t)h == ((int32_t)l >> 31))) {
+        return (int32_t)l;
+    }
+    return ((int32_t)h < 0) ? INT32_MIN : INT32_MAX;
+}
+#else
+MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh) { return mh_round_words_c(hi, lo, sh); }
+#endif
 
 /* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
  * on 32-bit words for 0 < sh < 32 and 32 <= sh <= 62 (a constant sh folds the tests away).
