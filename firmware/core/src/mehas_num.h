@@ -275,12 +275,34 @@ MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t s
  * an integer numerator past a multiple of 2^k), so the result is (hi + ((2^k + b) >> 1)) >> k.
  * The same value as mh_rshr64 (which ignores lo for sh > 32). |hi + r| <= 2^30 + 2^29: no
  * overflow, and the result fits int32 (no saturation). Q: any; exact. */
-MH_INLINE int32_t mh_round_hi(int32_t hi, uint32_t lo, int32_t sh)
+MH_INLINE int32_t mh_round_hi_c(int32_t hi, uint32_t lo, int32_t sh)
 {
     const int32_t k = sh - 32;
     const int32_t r = (int32_t)((((uint32_t)1u << k) + (lo >> 31)) >> 1);
     return (hi + r) >> k;
 }
+#if MH_ASM_ARMV6M
+/* The same in Thumb-1: round = floor(hi 2^-k) + the bit below it, which is bit 31 of lo for k = 0
+ * (LSLS by one puts it in the carry flag, and ASRS by a register holding 0 leaves the flag) and
+ * bit k-1 of hi for k >= 1 (ASRS puts it there); ADCS adds it. Checked against mh_round_hi_c
+ * (bench_prims.c). */
+MH_INLINE int32_t mh_round_hi(int32_t hi, uint32_t lo, int32_t sh)
+{
+    uint32_t h = (uint32_t)hi, t;
+    const uint32_t rk = (uint32_t)(sh - 32);
+    __asm__(".syntax unified\n\t"
+            "lsls %[t], %[l], #1\n\t"  /* C = bit 31 of lo */
+            "asrs %[h], %[k]\n\t"      /* floor(hi 2^-k); C = bit k-1 of hi for k >= 1 */
+            "movs %[t], #0\n\t"        /* (C unchanged) */
+            "adcs %[h], %[t]"
+            : [h] "+l"(h), [t] "=&l"(t)
+            : [l] "l"(lo), [k] "l"(rk)
+            : "cc");
+    return (int32_t)h;
+}
+#else
+MH_INLINE int32_t mh_round_hi(int32_t hi, uint32_t lo, int32_t sh) { return mh_round_hi_c(hi, lo, sh); }
+#endif
 
 MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
 {

@@ -2,10 +2,10 @@
  * run on the Cortex-M0 model by tools/bench/target_bench.py (the host cannot execute Thumb-1):
  * mh_mul_words (four MULS) against mh_mul_words_c, mh_acc_round_add (the rounding bit through the
  * carry flag, ADCS carries) against mh_acc_round_add_c, mh_round_words (the same rounding, register
- * and immediate shifts) against mh_round_words_c, mh_add, mh_sub and mh_neg (the overflow flag)
- * against mh_add_c, mh_sub_c and mh_neg_c, and mh_acc_out against mh_acc_out_c, over edge values
- * and a pseudo-random sweep on the target itself. In the float image (no fixed-point primitives)
- * the entry point reports 0 cases. */
+ * and immediate shifts) and mh_round_hi against their C forms, mh_add, mh_sub and mh_neg (the
+ * overflow flag) against mh_add_c, mh_sub_c and mh_neg_c, and mh_acc_out against mh_acc_out_c,
+ * over edge values and a pseudo-random sweep on the target itself. In the float image (no
+ * fixed-point primitives) the entry point reports 0 cases. */
 #include <stdint.h>
 
 #include "mehas_num.h"
@@ -13,8 +13,8 @@
 typedef struct {
     uint32_t n_cases;   /* out: cases compared */
     uint32_t bad_mul;   /* out: mh_mul_words != mh_mul_words_c */
-    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_round_words, mh_add, mh_sub, mh_neg or mh_acc_out
-                         * != its C form */
+    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_round_words, mh_round_hi, mh_add, mh_sub, mh_neg
+                         * or mh_acc_out != its C form */
     uint32_t asm_used;  /* out: 1 when the image has the hand-written forms (MH_ASM_ARMV6M) */
 } bench_prims_t;
 
@@ -67,7 +67,9 @@ static void check_pair(int32_t a, int32_t b, uint32_t sh, uint32_t acc_hi, uint3
             mh_round_words(h2, l2, 7) != mh_round_words_c(h2, l2, 7) ||
             mh_round_words(h2, l2, 16) != mh_round_words_c(h2, l2, 16) ||
             mh_round_words(h2, l2, 24) != mh_round_words_c(h2, l2, 24) ||
-            mh_round_words(h2, l2, 31) != mh_round_words_c(h2, l2, 31)) {
+            mh_round_words(h2, l2, 31) != mh_round_words_c(h2, l2, 31) ||
+            mh_round_hi(h2, l2, 31 + (int32_t)sh) != mh_round_hi_c(h2, l2, 31 + (int32_t)sh) ||
+            mh_round_hi(h2, l2, 62) != mh_round_hi_c(h2, l2, 62)) {
             bench_prims.bad_acc++;
         }
     }
