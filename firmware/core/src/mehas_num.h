@@ -217,6 +217,35 @@ MH_INLINE int mh_in_clamp(int32_t hi)
     return ((((uint32_t)hi ^ ((uint32_t)hi << 1)) & 0x80000000u) == 0u);
 }
 
+/* acc + (thi 2^32 + tlo) on 32-bit words: *ahi, *alo. The callers bound the sum's high word
+ * (below 2^31 in magnitude), so nothing overflows. Q: any; exact. */
+MH_INLINE void mh_add_words_c(mh_acc_t acc, int32_t thi, uint32_t tlo, int32_t *ahi, uint32_t *alo)
+{
+    *alo = (uint32_t)acc + tlo; /* modulo 2^32 */
+    *ahi = (int32_t)(acc >> 32) + thi + ((*alo < tlo) ? 1 : 0);
+}
+#if MH_ASM_ARMV6M
+/* The same in Thumb-1, ADDS and ADCS (the compiler forms the carry with a compare and a negate).
+ * Checked against mh_add_words_c (bench_prims.c). */
+MH_INLINE void mh_add_words(mh_acc_t acc, int32_t thi, uint32_t tlo, int32_t *ahi, uint32_t *alo)
+{
+    uint32_t al = (uint32_t)acc, ah = (uint32_t)(acc >> 32);
+    __asm__(".syntax unified\n\t"
+            "adds %[al], %[al], %[tl]\n\t"
+            "adcs %[ah], %[th]"
+            : [al] "+l"(al), [ah] "+l"(ah)
+            : [tl] "l"(tlo), [th] "l"((uint32_t)thi)
+            : "cc");
+    *ahi = (int32_t)ah;
+    *alo = al;
+}
+#else
+MH_INLINE void mh_add_words(mh_acc_t acc, int32_t thi, uint32_t tlo, int32_t *ahi, uint32_t *alo)
+{
+    mh_add_words_c(acc, thi, tlo, ahi, alo);
+}
+#endif
+
 /* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
  * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
  * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
@@ -323,8 +352,7 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         uint32_t lo, alo;
         mh_mul_words(m, x, &hi, &lo);
         t = mh_round_hi(hi, lo, sh);
-        alo = (uint32_t)acc + (uint32_t)t; /* modulo 2^32 */
-        ahi = (int32_t)(acc >> 32) + (t >> 31) + ((alo < (uint32_t)t) ? 1 : 0);
+        mh_add_words(acc, t >> 31, (uint32_t)t, &ahi, &alo);
         if (MH_LIKELY(mh_in_clamp(ahi))) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
@@ -373,8 +401,7 @@ MH_INLINE mh_acc_t mh_acc_prod_second(mh_acc_t acc, int32_t m, int32_t x, int32_
         uint32_t lo, alo;
         mh_mul_words(m, x, &hi, &lo);
         t = mh_round_hi(hi, lo, sh);
-        alo = (uint32_t)acc + (uint32_t)t; /* modulo 2^32 */
-        ahi = (int32_t)(acc >> 32) + (t >> 31) + ((alo < (uint32_t)t) ? 1 : 0);
+        mh_add_words(acc, t >> 31, (uint32_t)t, &ahi, &alo);
         return mh_i64_words((uint32_t)ahi, alo);
     }
     return acc + mh_shift64(mh_mul64(m, x), sh); /* |.| <= 2^62: the clamp cannot act */
@@ -654,8 +681,9 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
     const int32_t n = (qr + Q_ACC_GUARD) - qx; /* a constant at every call site */
     if (n > 0 && n < 31) {
         /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
-        const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
-        const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
+        int32_t ahi;
+        uint32_t alo;
+        mh_add_words(acc, x >> (32 - n), (uint32_t)x << n, &ahi, &alo);
         if (MH_LIKELY(mh_in_clamp(ahi))) {
             return mh_i64_words((uint32_t)ahi, alo);
         }

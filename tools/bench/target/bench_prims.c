@@ -3,8 +3,8 @@
  * mh_mul_words (four MULS) against mh_mul_words_c, mh_acc_round_add (the rounding bit through the
  * carry flag, ADCS carries) against mh_acc_round_add_c, mh_round_words (the same rounding, register
  * and immediate shifts) and mh_round_hi against their C forms, mh_add, mh_sub and mh_neg (the
- * overflow flag) against mh_add_c, mh_sub_c and mh_neg_c, and mh_acc_out against mh_acc_out_c,
- * over edge values and a pseudo-random sweep on the target itself. In the float image (no
+ * overflow flag) against mh_add_c, mh_sub_c and mh_neg_c, mh_acc_out and mh_add_words (ADDS, ADCS)
+ * against mh_acc_out_c and mh_add_words_c, over edge values and a pseudo-random sweep on the target itself. In the float image (no
  * fixed-point primitives) the entry point reports 0 cases. */
 #include <stdint.h>
 
@@ -13,8 +13,8 @@
 typedef struct {
     uint32_t n_cases;   /* out: cases compared */
     uint32_t bad_mul;   /* out: mh_mul_words != mh_mul_words_c */
-    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_round_words, mh_round_hi, mh_add, mh_sub, mh_neg
-                         * or mh_acc_out != its C form */
+    uint32_t bad_acc;   /* out: mh_acc_round_add, mh_round_words, mh_round_hi, mh_add, mh_sub, mh_neg,
+                         * mh_acc_out or mh_add_words != its C form */
     uint32_t asm_used;  /* out: 1 when the image has the hand-written forms (MH_ASM_ARMV6M) */
 } bench_prims_t;
 
@@ -84,6 +84,14 @@ static void check_pair(int32_t a, int32_t b, uint32_t sh, uint32_t acc_hi, uint3
         acc = mh_i64_words((uint32_t)(as_i32(acc_hi) >> n), (uint32_t)b ^ acc_lo);
     }
     if (mh_acc_out(acc, 0) != mh_acc_out_c(acc, 0)) bench_prims.bad_acc++;
+    {
+        /* the two-word add: a term below 2^30 in magnitude on an accumulator inside +-2^62 */
+        int32_t wh1, wh2;
+        uint32_t wl1, wl2;
+        mh_add_words(acc, a >> 2, (uint32_t)b, &wh1, &wl1);
+        mh_add_words_c(acc, a >> 2, (uint32_t)b, &wh2, &wl2);
+        if (wh1 != wh2 || wl1 != wl2) bench_prims.bad_acc++;
+    }
 }
 
 void bench_prims_check(void)
