@@ -46,6 +46,15 @@ enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
  * - CTL_BC_PHASE: tick % consensus_divider counted from step to step;
  * - CTL_ZC3_ONE: without the local observer (zc3 = z3) the second pass's two z3 terms in one
  *   product. */
+/* Fixed build only: the extrapolation horizons of the short ages from a table filled at configure
+ * time (two signal products per step, or per distinct age, saved); the float build keeps its
+ * two multiplies. */
+#ifdef MEHAS_NUMERIC_FIXED
+#define CTL_TAU_TABLE 1
+#else
+#define CTL_TAU_TABLE 0
+#endif
+
 #ifdef MEHAS_NUMERIC_FIXED
 #define CTL_VCONS_FROM_S 1
 #define CTL_BC_PHASE 1
@@ -99,6 +108,17 @@ static int32_t int_param(const mehas_params_t *p, mehas_param_id_t id)
 static int gain_gt(mehas_gain_t a, mehas_gain_t b)
 {
     return mh_gain_sign(mh_gain_add(a, mh_gain_neg(b))) > 0;
+}
+
+/* A neighbour's extrapolation horizon over `age` periods, tau = 2 age (T/2), and tau^2/2, Q_TAU
+ * (the step's expressions; configure tabulates them for the short ages in the fixed build). */
+static mehas_num_t tau_of(mehas_num_t half_period_s, uint32_t age)
+{
+    return mh_smul(half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0, Q_TAU);
+}
+static mehas_num_t tau2h_of(mehas_num_t tau)
+{
+    return mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
 }
 
 /* ---- velocity from position (docs/arm.md, "The velocity estimator") ---------------------------
@@ -293,6 +313,12 @@ int mehas_ctl_configure(mehas_ctl_t *ctl, const mehas_params_t *p)
     one = mh_gain_from_int(1);
     c.period_s = mh_gain_to_sig(period, Q_T);
     c.half_period_s = mh_gain_to_sig(mh_gain_mul(period, half), Q_T);
+#if CTL_TAU_TABLE
+    for (k = 0; k < MEHAS_TAU_TABLE; k++) {
+        c.tau_tab[k] = tau_of(c.half_period_s, k);
+        c.tau2h_tab[k] = tau2h_of(c.tau_tab[k]);
+    }
+#endif
     {
         /* combined constants of the predictive step (docs/core.md) */
         const mehas_gain_t h = mh_gain_mul(period, half), h2h = mh_gain_mul(mh_gain_mul(h, h), half);
@@ -437,9 +463,8 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
     mehas_num_t ev1, ev2, ev3;
     mehas_num_t tau = mh_zero(), tau2h = mh_zero(); /* extrapolation horizon for age tau_age */
     uint32_t tau_age = 0u, k;
-    int have_tau = 0;
-    out->stale_mask = 0u;
-    out->n_active = 0u;
+    int have_tau = 0, tau_short = 0;
+    uint32_t stale = 0u, n_active = 0u; /* out->stale_mask, out->n_active, stored once */
     out->lii = c->lii;
     for (k = 0; k < c->n_nbrs; k++) {
         const mehas_nbr_t *n = &c->nbr[k];
@@ -447,7 +472,7 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         uint32_t age = (dt > 0) ? (uint32_t)dt : 0u;
         mehas_num_t z1, z2, z3;
         if (n->valid == 0u || age > c->timeout_ticks) { /* extrapolated at most timeout_ticks */
-            out->stale_mask |= (uint32_t)1u << k;
+            stale |= (uint32_t)1u << k;
             continue;
         }
         z1 = mh_from_raw(n->msg.z1_m_q24, Q_X1);
@@ -456,12 +481,21 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         if (extrapolate) {
             /* chain of integrators: z1 += tau z2 + tau^2/2 z3, z2 += tau z3 */
             if (!CTL_SHARE_TAU || !have_tau || age != tau_age) {
-                tau = mh_smul(c->half_period_s, Q_T, mh_from_raw((int32_t)(2u * age), 0), 0, Q_TAU);
-                tau2h = mh_half(mh_smul(tau, Q_TAU, tau, Q_TAU, Q_TAU));
+#if CTL_TAU_TABLE
+                if (age < MEHAS_TAU_TABLE) { /* the same values, from configure */
+                    tau = c->tau_tab[age];
+                    tau2h = c->tau2h_tab[age];
+                } else
+#endif
+                {
+                    tau = tau_of(c->half_period_s, age);
+                    tau2h = tau2h_of(tau);
+                }
+                tau_short = mh_fits16(tau) && mh_fits16(tau2h);
                 tau_age = age;
                 have_tau = 1;
             }
-            if (mh_fits16(tau) && mh_fits16(tau2h)) { /* a horizon below 2 ms (Q_TAU): short products */
+            if (tau_short) { /* a horizon below 2 ms (Q_TAU): short products */
                 z1 = mh_add(z1, mh_add(mh_smul16(tau, Q_TAU, z2, Q_X2, Q_X1), mh_smul16(tau2h, Q_TAU, z3, Q_Z3, Q_X1)));
                 z2 = mh_add(z2, mh_smul16(tau, Q_TAU, z3, Q_Z3, Q_X2));
             } else {
@@ -475,13 +509,15 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
         if (want_paper) {
             as = mh_acc_gmac(as, c->qtw[k], mh_from_raw(n->msg.s_m_s3_q8, Q_V), Q_V, Q_Z3);
         }
-        out->n_active++;
+        n_active++;
     }
-    if (out->stale_mask != 0u) {
+    out->stale_mask = stale;
+    out->n_active = (uint8_t)n_active;
+    if (stale != 0u) {
         /* the weights of the neighbours in the sum, added in slot order as configure does */
         out->lii = mh_gain_from_int(0);
         for (k = 0; k < c->n_nbrs; k++) {
-            if ((out->stale_mask & ((uint32_t)1u << k)) == 0u) {
+            if ((stale & ((uint32_t)1u << k)) == 0u) {
                 out->lii = mh_gain_add(out->lii, c->nbr[k].weight);
             }
         }
@@ -497,14 +533,14 @@ static void consensus(const mehas_ctl_t *c, uint32_t tick, const node_point_t *p
          * itself when it fits int32, fixed build) instead of three on e */
         mh_acc_t s = mh_acc_gmul(c->kvneg[0], ev1, Q_X1, Q_V);
         mehas_num_t sg;
-        s = mh_acc_gmac(s, c->kvneg[1], ev2, Q_X2, Q_V);
+        s = mh_acc_gmac2(s, c->kvneg[1], ev2, Q_X2, Q_V);
         s = mh_acc_gmac(s, c->kvneg[2], ev3, Q_Z3, Q_V);
         out->s = mh_acc_out(s, Q_V);
         if (CTL_VCONS_FROM_S && mh_acc_guarded(s, &sg)) {
             out->v_cons = mh_acc_out(mh_acc_gmul(c->negc, sg, Q_V + Q_ACC_GUARD, Q_V), Q_V);
         } else { /* |s| beyond the guarded format: the three products */
             mh_acc_t vc = mh_acc_gmul(c->ckv[0], ev1, Q_X1, Q_V);
-            vc = mh_acc_gmac(vc, c->ckv[1], ev2, Q_X2, Q_V);
+            vc = mh_acc_gmac2(vc, c->ckv[1], ev2, Q_X2, Q_V);
             vc = mh_acc_gmac(vc, c->ckv[2], ev3, Q_Z3, Q_V);
             out->v_cons = mh_acc_out(vc, Q_V);
         }
@@ -526,7 +562,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
      * folded at configure time (5 products instead of 9 with every neighbour active, else 7) */
     const mehas_gain_t w = cs->lii;
     mh_acc_t vc = mh_acc_gmul(c->ckv[0], cs->e1, Q_X1, Q_V);
-    vc = mh_acc_gmac(vc, c->vm1, cs->e2, Q_X2, Q_V);
+    vc = mh_acc_gmac2(vc, c->vm1, cs->e2, Q_X2, Q_V);
     vc = mh_acc_gmac(vc, c->vm2, cs->e3, Q_Z3, Q_V);
     if (cs->stale_mask == 0u) { /* W = lii: its products folded at configure time */
         vc = mh_acc_gmac(vc, c->vmw_l, pt->zc3, Q_Z3, Q_V);
@@ -542,7 +578,7 @@ static mehas_num_t v_cons_mid(const mehas_ctl_t *c, const cons_t *cs, const node
 CTL_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x2, mehas_num_t x3)
 {
     mh_acc_t a = mh_acc_gmul(c->th3, x3, Q_X3, Q_Z3);
-    a = mh_acc_gmac(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
+    a = mh_acc_gmac2(a, c->th1, mh_neg(x1), Q_X1, Q_Z3);
     a = mh_acc_gmac(a, c->th2, mh_neg(x2), Q_X2, Q_Z3);
     return mh_acc_out(a, Q_Z3);
 }
@@ -551,7 +587,7 @@ CTL_INLINE mehas_num_t z3_of(const mehas_ctl_t *c, mehas_num_t x1, mehas_num_t x
 CTL_INLINE mehas_num_t v_of(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v_cons, mehas_num_t comp)
 {
     mh_acc_t a = mh_acc_gmul(c->kp[0], pt->x1, Q_X1, Q_V);
-    a = mh_acc_gmac(a, c->kp[1], pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac2(a, c->kp[1], pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->kp[2], pt->zc3, Q_Z3, Q_V);
     a = mh_acc_add(a, v_cons, Q_V, Q_V);
     a = mh_acc_add(a, comp, Q_V, Q_V);
@@ -587,7 +623,7 @@ CTL_INLINE mehas_num_t lin_u(const mehas_ctl_t *c, const node_point_t *pt, mehas
 CTL_INLINE mehas_num_t linearize(const mehas_ctl_t *c, const node_point_t *pt, mehas_num_t v, uint32_t *flags)
 {
     mh_acc_t a = mh_acc_from(v, Q_V, Q_V);
-    a = mh_acc_gmac(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
+    a = mh_acc_gmac2(a, c->lf1, mh_neg(pt->x1), Q_X1, Q_V);
     a = mh_acc_gmac(a, c->lf2, pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->lf3, pt->x3, Q_X3, Q_V);
     return lin_u(c, pt, mh_acc_out(a, Q_V), flags);
@@ -604,7 +640,7 @@ CTL_INLINE mehas_num_t predict_flow(const mehas_ctl_t *c, const node_point_t *pt
 {
     mh_acc_t a = mh_acc_gmul(c->n1, pt->x1, Q_X1, Q_V);
     mehas_num_t num, pl, dp, f, fmax;
-    a = mh_acc_gmac(a, c->n2, pt->x2, Q_X2, Q_V);
+    a = mh_acc_gmac2(a, c->n2, pt->x2, Q_X2, Q_V);
     a = mh_acc_gmac(a, c->n3, pt->x3, Q_X3, Q_V);
     a = mh_acc_add(a, v_cons, Q_V, Q_V);
     a = mh_acc_add(a, dterm, Q_V, Q_V);
@@ -641,7 +677,7 @@ CTL_OUTLINE mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t 
         mehas_ref_t r;
         mehas_traj_eval(&c->traj, tick, half, &r);
         a = mh_acc_gmul(c->kpn[0], mh_from_raw(r.r_m_q24, Q_X1), Q_X1, Q_V);
-        a = mh_acc_gmac(a, c->kpn[1], mh_from_raw(r.rd_m_s_q24, Q_X2), Q_X2, Q_V);
+        a = mh_acc_gmac2(a, c->kpn[1], mh_from_raw(r.rd_m_s_q24, Q_X2), Q_X2, Q_V);
         a = mh_acc_gmac(a, c->kpn[2], mh_from_raw(r.rdd_m_s2_q16, Q_Z3), Q_Z3, Q_V);
         a = mh_acc_add(a, mh_from_raw(r.rddd_m_s3_q8, Q_V), Q_V, Q_V);
         return mh_acc_out(a, Q_V);
@@ -655,7 +691,7 @@ CTL_OUTLINE mehas_num_t role_term(const mehas_ctl_t *c, uint32_t tick, uint32_t 
         const mehas_num_t zb2 = mh_sub(pt->x2, mh_gmul(winv, cs->e2, Q_X2, Q_X2));
         const mehas_num_t zb3 = mh_sub(pt->zc3, mh_gmul(winv, cs->e3, Q_Z3, Q_Z3));
         a = mh_acc_gmul(c->kpn[0], zb1, Q_X1, Q_V);
-        a = mh_acc_gmac(a, (half != 0u) ? c->kpmn1 : c->kpn[1], zb2, Q_X2, Q_V);
+        a = mh_acc_gmac2(a, (half != 0u) ? c->kpmn1 : c->kpn[1], zb2, Q_X2, Q_V);
         a = mh_acc_gmac(a, (half != 0u) ? c->kpmn2 : c->kpn[2], zb3, Q_Z3, Q_V);
         return mh_acc_out(a, Q_V);
     }
@@ -710,9 +746,9 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
              * (1 - Md T), q T a_ij and (with every neighbour active) q T l_ii from configure */
             mh_acc_t a = mh_acc_gmul(c->omdt, dhat, Q_Z3, Q_Z3);
             if (cs.stale_mask == 0u) {
-                a = mh_acc_gmac(a, c->qtl_neg, c->s_prev, Q_V, Q_Z3);
+                a = mh_acc_gmac2(a, c->qtl_neg, c->s_prev, Q_V, Q_Z3);
             } else {
-                a = mh_acc_gmac(a, c->qt, mh_neg(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V)), Q_V, Q_Z3);
+                a = mh_acc_gmac2(a, c->qt, mh_neg(mh_gmul(cs.lii, c->s_prev, Q_V, Q_V)), Q_V, Q_Z3);
             }
             a = mh_acc_sum(a, cs.qas);
             dhat = mh_acc_out(a, Q_Z3);
@@ -769,7 +805,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
         /* x3 += h x3dot, x3dot = -th4 x2 - th5 x3 + th6 F (h folded into the gains) */
         mh_acc_t a = mh_acc_gmul(c->hth4n, pt.x2, Q_X2, Q_X3);
         mehas_num_t dx3, z3m;
-        a = mh_acc_gmac(a, c->hth5n, pt.x3, Q_X3, Q_X3);
+        a = mh_acc_gmac2(a, c->hth5n, pt.x3, Q_X3, Q_X3);
         a = mh_acc_gmac(a, c->hth6, flow, Q_FLOW, Q_X3);
         dx3 = mh_acc_out(a, Q_X3);
         mid.x1 = mh_add(pt.x1, mh_smul(h, Q_T, pt.x2, Q_X2, Q_X1));
@@ -781,7 +817,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
              * ckv2 W (z3' - z3) (constants m1..m3 from configure); then v' = num' + Lf^3 h'. */
             mehas_num_t num;
             mh_acc_t b = mh_acc_gmul(c->m1, mid.x1, Q_X1, Q_V);
-            b = mh_acc_gmac(b, c->m2, mid.x2, Q_X2, Q_V);
+            b = mh_acc_gmac2(b, c->m2, mid.x2, Q_X2, Q_V);
             b = mh_acc_gmac(b, c->m3, mid.x3, Q_X3, Q_V);
             if (!CTL_ZC3_ONE || c->observer == OBS_LOCAL) {
                 b = mh_acc_gmac(b, c->ckv2_l_neg, z3, Q_Z3, Q_V);
@@ -795,7 +831,7 @@ int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in, m
             b = mh_acc_add(b, dterm_mid, Q_V, Q_V);
             num = mh_acc_out(b, Q_V);
             b = mh_acc_from(num, Q_V, Q_V);
-            b = mh_acc_gmac(b, c->lf1, mid.x1, Q_X1, Q_V);
+            b = mh_acc_gmac2(b, c->lf1, mid.x1, Q_X1, Q_V);
             b = mh_acc_gmac(b, c->lf2, mh_neg(mid.x2), Q_X2, Q_V);
             b = mh_acc_gmac(b, c->lf3, mh_neg(mid.x3), Q_X3, Q_V);
             v = mh_acc_out(b, Q_V);

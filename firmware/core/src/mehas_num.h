@@ -28,6 +28,13 @@
 #endif
 #define MH_INLINE_BIG static inline
 
+/* A branch hint for the layout (the clamp is the rare side); no effect on any value. */
+#if defined(__GNUC__)
+#define MH_LIKELY(x) __builtin_expect(!!(x), 1)
+#else
+#define MH_LIKELY(x) (x)
+#endif
+
 /* Internal formats beyond the API ones. */
 #define Q_X1 MEHAS_Q_X1
 #define Q_X2 MEHAS_Q_X2
@@ -210,11 +217,41 @@ MH_INLINE int mh_in_clamp(int32_t hi)
     return ((((uint32_t)hi ^ ((uint32_t)hi << 1)) & 0x80000000u) == 0u);
 }
 
+/* acc + (thi 2^32 + tlo) on 32-bit words: *ahi, *alo. The callers bound the sum's high word
+ * (below 2^31 in magnitude), so nothing overflows. Q: any; exact. */
+MH_INLINE void mh_add_words_c(mh_acc_t acc, int32_t thi, uint32_t tlo, int32_t *ahi, uint32_t *alo)
+{
+    *alo = (uint32_t)acc + tlo; /* modulo 2^32 */
+    *ahi = (int32_t)(acc >> 32) + thi + ((*alo < tlo) ? 1 : 0);
+}
+#if MH_ASM_ARMV6M
+/* The same in Thumb-1, ADDS and ADCS (the compiler forms the carry with a compare and a negate).
+ * Checked against mh_add_words_c (bench_prims.c). */
+MH_INLINE void mh_add_words(mh_acc_t acc, int32_t thi, uint32_t tlo, int32_t *ahi, uint32_t *alo)
+{
+    uint32_t al = (uint32_t)acc, ah = (uint32_t)(acc >> 32);
+    __asm__(".syntax unified\n\t"
+            "adds %[al], %[al], %[tl]\n\t"
+            "adcs %[ah], %[th]"
+            : [al] "+l"(al), [ah] "+l"(ah)
+            : [tl] "l"(tlo), [th] "l"((uint32_t)thi)
+            : "cc");
+    *ahi = (int32_t)ah;
+    *alo = al;
+}
+#else
+MH_INLINE void mh_add_words(mh_acc_t acc, int32_t thi, uint32_t tlo, int32_t *ahi, uint32_t *alo)
+{
+    mh_add_words_c(acc, thi, tlo, ahi, alo);
+}
+#endif
+
 /* acc + round(m x 2^-sh), clamped to +-2^62: the same value as
  * mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh)) for |acc| <= 2^62 and a gain mantissa m
  * (|m| < 2^30, so the term is below 2^61 and no add overflows), on 32-bit words for the common
- * shifts 0 < sh < 32 (the others take that expression). The shifted term's high word is then
- * below 2^29 and the sum's at most 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
+ * shifts 0 < sh < 32 and, from the product's high word (mh_round_hi), 32 <= sh <= 62 (the others
+ * take that expression). The shifted term's high word is then below 2^29 and the sum's at most
+ * 2^30 + 2^29 + 1. Q: as mh_acc_gmac; clamps. */
 /* The words of acc + round((hi 2^32 + lo) 2^-sh), 0 < sh < 32, |hi| < 2^30 (a product as in
  * mh_acc_prod_words): *ahi, *alo. The sum's high word is at most 2^30 + 2^29 + 1 in magnitude,
  * so nothing overflows. Q: as mh_acc_prod_words; exact (no clamp here). */
@@ -228,30 +265,26 @@ MH_INLINE void mh_acc_round_add_c(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t
     *ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((*alo < tlo) ? 1 : 0);
 }
 
-/* The same on ARMv6-M with GCC, in Thumb-1: the carries through ADCS (C has no carry flag, and
- * the compiler's compare-and-negate per carry costs three instructions each), fifteen
- * instructions in seven low registers. Checked against mh_acc_round_add_c like mh_mul_words. */
+/* The same on ARMv6-M with GCC, in Thumb-1, nine instructions in seven low registers. The
+ * rounding needs no add of 2^(sh-1) with its carry: round(P 2^-sh) = floor(P 2^-sh) + bit sh-1
+ * of P, and LSRS by sh leaves that bit in the carry flag (ORRS keeps it), so the accumulator's
+ * low-word ADCS adds it, and the high-word ADCS carries on. Checked against mh_acc_round_add_c
+ * like mh_mul_words (bench_prims.c). */
 #if MH_ASM_ARMV6M
 MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t sh, int32_t *ahi, uint32_t *alo)
 {
     uint32_t rh = (uint32_t)hi, rl = lo, al = (uint32_t)acc, ah = (uint32_t)(acc >> 32), t, u;
     const uint32_t rs = (uint32_t)sh;
     __asm__(".syntax unified\n\t"
-            "subs %[t], %[s], #1\n\t"
-            "movs %[u], #1\n\t"
-            "lsls %[u], %[t]\n\t"        /* 2^(sh-1) */
-            "movs %[t], #0\n\t"
-            "adds %[l], %[l], %[u]\n\t"  /* lo + 2^(sh-1) */
-            "adcs %[h], %[t]\n\t"        /* and its carry */
             "movs %[t], #32\n\t"
             "subs %[t], %[t], %[s]\n\t"
             "movs %[u], %[h]\n\t"
             "lsls %[u], %[t]\n\t"        /* hi << (32 - sh) */
-            "lsrs %[l], %[s]\n\t"
-            "orrs %[l], %[u]\n\t"        /* the term's low word */
-            "asrs %[h], %[s]\n\t"        /* its high word */
-            "adds %[al], %[al], %[l]\n\t"
-            "adcs %[ah], %[h]"             /* acc + term */
+            "asrs %[h], %[s]\n\t"        /* the term's high word, floor */
+            "lsrs %[l], %[s]\n\t"        /* C = bit sh-1 of lo: the rounding bit */
+            "orrs %[l], %[u]\n\t"        /* the term's low word, floor (C unchanged) */
+            "adcs %[al], %[l]\n\t"       /* acc + term + rounding bit */
+            "adcs %[ah], %[h]"
             : [h] "+l"(rh), [l] "+l"(rl), [al] "+l"(al), [ah] "+l"(ah), [t] "=&l"(t), [u] "=&l"(u)
             : [s] "l"(rs)
             : "cc");
@@ -265,6 +298,41 @@ MH_INLINE void mh_acc_round_add(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t s
 }
 #endif
 
+/* round((hi 2^32 + lo) 2^-sh) for 32 <= sh <= 62 and |hi| <= 2^30 (any 32 x 32 product), from
+ * the high word and the low word's top bit b: with k = sh - 32 the rounding constant 2^(sh-1) is
+ * (2^k + b) / 2 in units of 2^32 (b alone for k = 0; 2^(k-1) for k >= 1, where b / 2 cannot carry
+ * an integer numerator past a multiple of 2^k), so the result is (hi + ((2^k + b) >> 1)) >> k.
+ * The same value as mh_rshr64 (which ignores lo for sh > 32). |hi + r| <= 2^30 + 2^29: no
+ * overflow, and the result fits int32 (no saturation). Q: any; exact. */
+MH_INLINE int32_t mh_round_hi_c(int32_t hi, uint32_t lo, int32_t sh)
+{
+    const int32_t k = sh - 32;
+    const int32_t r = (int32_t)((((uint32_t)1u << k) + (lo >> 31)) >> 1);
+    return (hi + r) >> k;
+}
+#if MH_ASM_ARMV6M
+/* The same in Thumb-1: round = floor(hi 2^-k) + the bit below it, which is bit 31 of lo for k = 0
+ * (LSLS by one puts it in the carry flag, and ASRS by a register holding 0 leaves the flag) and
+ * bit k-1 of hi for k >= 1 (ASRS puts it there); ADCS adds it. Checked against mh_round_hi_c
+ * (bench_prims.c). */
+MH_INLINE int32_t mh_round_hi(int32_t hi, uint32_t lo, int32_t sh)
+{
+    uint32_t h = (uint32_t)hi, t;
+    const uint32_t rk = (uint32_t)(sh - 32);
+    __asm__(".syntax unified\n\t"
+            "lsls %[t], %[l], #1\n\t"  /* C = bit 31 of lo */
+            "asrs %[h], %[k]\n\t"      /* floor(hi 2^-k); C = bit k-1 of hi for k >= 1 */
+            "movs %[t], #0\n\t"        /* (C unchanged) */
+            "adcs %[h], %[t]"
+            : [h] "+l"(h), [t] "=&l"(t)
+            : [l] "l"(lo), [k] "l"(rk)
+            : "cc");
+    return (int32_t)h;
+}
+#else
+MH_INLINE int32_t mh_round_hi(int32_t hi, uint32_t lo, int32_t sh) { return mh_round_hi_c(hi, lo, sh); }
+#endif
+
 MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
@@ -272,7 +340,20 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
         uint32_t lo, alo;
         mh_mul_words(m, x, &hi, &lo);
         mh_acc_round_add(acc, hi, lo, sh, &ahi, &alo); /* |ahi| <= 2^30 + 2^29 + 1 */
-        if (mh_in_clamp(ahi)) { /* -2^62 <= sum < 2^62: inside the clamp */
+        if (MH_LIKELY(mh_in_clamp(ahi))) { /* -2^62 <= sum < 2^62: inside the clamp */
+            return mh_i64_words((uint32_t)ahi, alo);
+        }
+        return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
+    }
+    if (sh >= 32 && sh <= 62) {
+        /* the term fits one word (|t| <= 2^29 + 1): the sum on words, its high word at most
+         * 2^30 + 1, then the clamp as above */
+        int32_t hi, t, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        t = mh_round_hi(hi, lo, sh);
+        mh_add_words(acc, t >> 31, (uint32_t)t, &ahi, &alo);
+        if (MH_LIKELY(mh_in_clamp(ahi))) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
@@ -280,10 +361,56 @@ MH_INLINE mh_acc_t mh_acc_prod_words(mh_acc_t acc, int32_t m, int32_t x, int32_t
     return mh_clamp62(acc + mh_shift64(mh_mul64(m, x), sh));
 }
 
+/* round(m x 2^-sh) as an accumulator that starts with it: the same value as
+ * mh_acc_prod_words(0, m, x, sh) (|m| < 2^30). A single term is at most 2^61 in magnitude (2^60
+ * on the word paths), inside the +-2^62 clamp, so there is no add and no clamp test. Q: as
+ * mh_acc_gmac; exact. */
+MH_INLINE mh_acc_t mh_acc_prod_first(int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        mh_acc_round_add(0, hi, lo, sh, &ahi, &alo);
+        return mh_i64_words((uint32_t)ahi, alo);
+    }
+    if (sh >= 32 && sh <= 62) {
+        int32_t hi;
+        uint32_t lo;
+        mh_mul_words(m, x, &hi, &lo);
+        return (int64_t)mh_round_hi(hi, lo, sh);
+    }
+    return mh_shift64(mh_mul64(m, x), sh); /* |.| <= 2^61: the clamp cannot act */
+}
+
+/* acc + round(m x 2^-sh) for |acc| <= 2^61 (an accumulator holding one term: mh_acc_prod_first,
+ * mh_acc_from): the same value as mh_acc_prod_words(acc, m, x, sh), whose clamp cannot act on a
+ * sum of two terms of at most 2^61 each (|sum| <= 2^62), so it has no clamp test. Q: as
+ * mh_acc_gmac; exact. */
+MH_INLINE mh_acc_t mh_acc_prod_second(mh_acc_t acc, int32_t m, int32_t x, int32_t sh)
+{
+    if (sh > 0 && sh < 32) {
+        int32_t hi, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        mh_acc_round_add(acc, hi, lo, sh, &ahi, &alo);
+        return mh_i64_words((uint32_t)ahi, alo);
+    }
+    if (sh >= 32 && sh <= 62) {
+        int32_t hi, t, ahi;
+        uint32_t lo, alo;
+        mh_mul_words(m, x, &hi, &lo);
+        t = mh_round_hi(hi, lo, sh);
+        mh_add_words(acc, t >> 31, (uint32_t)t, &ahi, &alo);
+        return mh_i64_words((uint32_t)ahi, alo);
+    }
+    return acc + mh_shift64(mh_mul64(m, x), sh); /* |.| <= 2^62: the clamp cannot act */
+}
+
 /* round((hi 2^32 + lo) 2^-sh) saturated to int32, 0 < sh < 32, |hi| < 2^30 (a product of a
  * gain mantissa or a 16-bit value with an int32, or two int32 below 2^31 in magnitude but for
  * INT32_MIN^2, whose hi = 2^30 has lo = 0 and no carry). Q: any; saturates. */
-MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
+MH_INLINE int32_t mh_round_words_c(int32_t hi, uint32_t lo, int32_t sh)
 {
     int32_t rh;
     uint32_t rl;
@@ -296,10 +423,57 @@ MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
     }
     return (rh < 0) ? INT32_MIN : INT32_MAX;
 }
+#if MH_ASM_ARMV6M
+/* The same on ARMv6-M with GCC: the rounded words in Thumb-1 with the rounding bit from LSRS in
+ * the carry flag (as mh_acc_round_add), immediate shifts when sh is a constant at the call site
+ * (a signal product) and register shifts otherwise, then the fit test and rails in C (the
+ * rounded int64's words h, r: it fits int32 when h is r's sign; the rail has h's sign). Checked
+ * against mh_round_words_c (bench_prims.c). */
+MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh)
+{
+    uint32_t h = (uint32_t)hi, l = lo, t;
+    if (__builtin_constant_p(sh)) {
+        __asm__(".syntax unified\n\t"
+                "lsls %[t], %[h], %[s2]\n\t"  /* hi << (32 - sh) */
+                "asrs %[h], %[h], %[s]\n\t"   /* the high word, floor */
+                "lsrs %[l], %[l], %[s]\n\t"   /* C = bit sh-1: the rounding bit */
+                "orrs %[l], %[t]\n\t"         /* the low word, floor (C unchanged) */
+                "movs %[t], #0\n\t"           /* (C unchanged) */
+                "adcs %[l], %[t]\n\t"
+                "adcs %[h], %[t]"
+                : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t)
+                : [s] "i"(sh), [s2] "i"(32 - sh)
+                : "cc");
+    } else {
+        uint32_t u;
+        const uint32_t rs = (uint32_t)sh;
+        __asm__(".syntax unified\n\t"
+                "movs %[t], #32\n\t"
+                "subs %[t], %[t], %[s]\n\t"
+                "movs %[u], %[h]\n\t"
+                "lsls %[u], %[t]\n\t"         /* hi << (32 - sh) */
+                "asrs %[h], %[s]\n\t"         /* the high word, floor */
+                "lsrs %[l], %[s]\n\t"         /* C = bit sh-1: the rounding bit */
+                "orrs %[l], %[u]\n\t"         /* the low word, floor (C unchanged) */
+                "movs %[u], #0\n\t"           /* (C unchanged) */
+                "adcs %[l], %[u]\n\t"
+                "adcs %[h], %[u]"
+                : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t), [u] "=&l"(u)
+                : [s] "l"(rs)
+                : "cc");
+    }
+    if (MH_LIKELY((int32_t)h == ((int32_t)l >> 31))) {
+        return (int32_t)l;
+    }
+    return ((int32_t)h < 0) ? INT32_MIN : INT32_MAX;
+}
+#else
+MH_INLINE int32_t mh_round_words(int32_t hi, uint32_t lo, int32_t sh) { return mh_round_words_c(hi, lo, sh); }
+#endif
 
 /* round(m x 2^-sh) saturated to int32: the same value as mh_sat32(mh_shift64(mh_mul64(m, x), sh)),
- * on 32-bit words for 0 < sh < 32 (a constant sh folds the test away). Q: Q(m) + Q(x) - sh;
- * saturates. */
+ * on 32-bit words for 0 < sh < 32 and 32 <= sh <= 62 (a constant sh folds the tests away).
+ * Q: Q(m) + Q(x) - sh; saturates. */
 MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
 {
     if (sh > 0 && sh < 32) {
@@ -307,6 +481,12 @@ MH_INLINE int32_t mh_gmul_words(int32_t m, int32_t x, int32_t sh)
         uint32_t lo;
         mh_mul_words(m, x, &hi, &lo);
         return mh_round_words(hi, lo, sh);
+    }
+    if (sh >= 32 && sh <= 62) { /* the result fits int32 whatever a and b */
+        int32_t hi;
+        uint32_t lo;
+        mh_mul_words(m, x, &hi, &lo);
+        return mh_round_hi(hi, lo, sh);
     }
     return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
 }
@@ -345,7 +525,7 @@ MH_INLINE int32_t mh_smul16(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_
  * two words): the sum wraps modulo 2^32, and it overflowed when both operands have the sign
  * opposite to it (a - b: when a and b differ in sign and the result differs from a); the rail
  * then has a's sign. */
-MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+MH_INLINE int32_t mh_add_c(int32_t a, int32_t b)
 {
     const uint32_t r = (uint32_t)a + (uint32_t)b;
     if (((((uint32_t)a ^ r) & ((uint32_t)b ^ r)) >> 31) != 0u) {
@@ -353,7 +533,7 @@ MH_INLINE int32_t mh_add(int32_t a, int32_t b)
     }
     return (int32_t)r;
 }
-MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+MH_INLINE int32_t mh_sub_c(int32_t a, int32_t b)
 {
     const uint32_t r = (uint32_t)a - (uint32_t)b;
     if (((((uint32_t)a ^ (uint32_t)b) & ((uint32_t)a ^ r)) >> 31) != 0u) {
@@ -361,7 +541,89 @@ MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
     }
     return (int32_t)r;
 }
-MH_INLINE int32_t mh_neg(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
+#if MH_ASM_ARMV6M
+/* The same on ARMv6-M with GCC, in Thumb-1: ADDS or SUBS and a branch on the overflow flag (the
+ * compiler forms the test from the sign bits, four more instructions and their operand moves);
+ * the rail, on the rare side, by a's sign. Checked against mh_add_c and mh_sub_c like
+ * mh_mul_words (bench_prims.c). */
+MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+{
+    int32_t r;
+    __asm__(".syntax unified\n\t"
+            "adds %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "movs %[r], #1\n\t"
+            "lsls %[r], %[r], #31\n\t"
+            "subs %[r], #1\n\t"          /* INT32_MAX */
+            "cmp %[a], #0\n\t"
+            "bge 1f\n\t"
+            "adds %[r], #1\n"             /* INT32_MIN */
+            "1:"
+            : [r] "=&l"(r)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+{
+    int32_t r;
+    __asm__(".syntax unified\n\t"
+            "subs %[r], %[a], %[b]\n\t"
+            "bvc 1f\n\t"
+            "movs %[r], #1\n\t"
+            "lsls %[r], %[r], #31\n\t"
+            "subs %[r], #1\n\t"          /* INT32_MAX */
+            "cmp %[a], #0\n\t"
+            "bge 1f\n\t"
+            "adds %[r], #1\n"             /* INT32_MIN */
+            "1:"
+            : [r] "=&l"(r)
+            : [a] "l"(a), [b] "l"(b)
+            : "cc");
+    return r;
+}
+#elif defined(__GNUC__) && (__GNUC__ >= 5)
+/* With GCC elsewhere the overflow test is the builtin; the same values as the word forms. */
+MH_INLINE int32_t mh_add(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_add_overflow(a, b, &r)) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
+{
+    int32_t r;
+    if (__builtin_sub_overflow(a, b, &r)) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+}
+#else
+MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_add_c(a, b); }
+MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sub_c(a, b); }
+#endif
+MH_INLINE int32_t mh_neg_c(int32_t a) { return (a == INT32_MIN) ? INT32_MAX : -a; }
+#if MH_ASM_ARMV6M
+/* The same in Thumb-1: NEGS sets the overflow flag for INT32_MIN only, whose rail INT32_MAX is
+ * the wrapped result minus one. Checked against mh_neg_c (bench_prims.c). */
+MH_INLINE int32_t mh_neg(int32_t a)
+{
+    int32_t r;
+    __asm__(".syntax unified\n\t"
+            "negs %[r], %[a]\n\t"
+            "bvc 1f\n\t"
+            "subs %[r], #1\n"
+            "1:"
+            : [r] "=&l"(r)
+            : [a] "l"(a)
+            : "cc");
+    return r;
+}
+#else
+MH_INLINE int32_t mh_neg(int32_t a) { return mh_neg_c(a); }
+#endif
 /* a / 2 (same Q), rounded. */
 MH_INLINE int32_t mh_half(int32_t a) { return (a >> 1) + (a & 1); } /* floor((a + 1) / 2): no overflow */
 
@@ -381,14 +643,22 @@ MH_INLINE int32_t mh_smul(int32_t a, int32_t qa, int32_t b, int32_t qb, int32_t 
 #endif
 }
 
-/* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
-MH_INLINE_BIG int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+/* round(m x 2^-sh) saturated to int32, for a gain mantissa m and its shift at the call site (the
+ * body of mh_gmul; the compiler decides whether to call it, and then it takes three register
+ * arguments). Q: Q(m) + Q(x) - sh; rounds, saturates. */
+MH_INLINE_BIG int32_t mh_gmul_sh(int32_t m, int32_t x, int32_t sh)
 {
 #if defined(__ARM_ARCH_6M__)
-    return mh_gmul_words(g.m, x, g.e + qx - qr);
+    return mh_gmul_words(m, x, sh);
 #else
-    return mh_sat32(mh_shift64(mh_mul64(g.m, x), g.e + qx - qr));
+    return mh_sat32(mh_shift64(mh_mul64(m, x), sh));
 #endif
+}
+
+/* Gain * signal: (m 2^-e) * Q qx -> Q qr; rounds, saturates. */
+MH_INLINE int32_t mh_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+    return mh_gmul_sh(g.m, x, g.e + qx - qr);
 }
 
 /* Signal with a small integer factor n (|n| < 2^31), Q unchanged; saturates. */
@@ -411,20 +681,36 @@ MH_INLINE mh_acc_t mh_acc_add(mh_acc_t acc, int32_t x, int32_t qx, int32_t qr)
     const int32_t n = (qr + Q_ACC_GUARD) - qx; /* a constant at every call site */
     if (n > 0 && n < 31) {
         /* x 2^n < 2^61 never saturates; the sum is formed on words and clamped as below */
-        const uint32_t tlo = (uint32_t)x << n, alo = (uint32_t)acc + tlo;
-        const int32_t ahi = (int32_t)(acc >> 32) + (x >> (32 - n)) + ((alo < tlo) ? 1 : 0);
-        if (mh_in_clamp(ahi)) {
+        int32_t ahi;
+        uint32_t alo;
+        mh_add_words(acc, x >> (32 - n), (uint32_t)x << n, &ahi, &alo);
+        if (MH_LIKELY(mh_in_clamp(ahi))) {
             return mh_i64_words((uint32_t)ahi, alo);
         }
         return mh_clamp62(mh_i64_words((uint32_t)ahi, alo));
     }
     return mh_clamp62(acc + mh_shift64((int64_t)x, qx - (qr + Q_ACC_GUARD)));
 }
-/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero().
- * Q: as mh_acc_gmac / mh_acc_add; clamps to +-2^62. */
+/* An accumulator that starts with its first term: the same as adding it to mh_acc_zero() (a
+ * single term cannot reach the clamp: no add, no clamp test). Q: as mh_acc_gmac / mh_acc_add. */
 MH_INLINE mh_acc_t mh_acc_gmul(mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
 {
+#if defined(__ARM_ARCH_6M__)
+    return mh_acc_prod_first(g.m, x, g.e + qx - (qr + Q_ACC_GUARD));
+#else
     return mh_acc_gmac(mh_acc_zero(), g, x, qx, qr);
+#endif
+}
+/* The second term of an accumulator: acc holds one term (mh_acc_gmul, mh_acc_from; |acc| <=
+ * 2^61), so the sum cannot reach the clamp: the same value as mh_acc_gmac without the clamp
+ * test. Q: as mh_acc_gmac. */
+MH_INLINE mh_acc_t mh_acc_gmac2(mh_acc_t acc, mehas_gain_t g, int32_t x, int32_t qx, int32_t qr)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mh_acc_prod_second(acc, g.m, x, g.e + qx - (qr + Q_ACC_GUARD));
+#else
+    return mh_acc_gmac(acc, g, x, qx, qr);
+#endif
 }
 MH_INLINE mh_acc_t mh_acc_from(int32_t x, int32_t qx, int32_t qr) { return mh_acc_add(mh_acc_zero(), x, qx, qr); }
 /* The sum of two accumulators of the same Q, clamped to +-2^62 (|a|, |b| <= 2^62; the tests
@@ -445,7 +731,7 @@ MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b)
  * int64's high word is hi >> Q_ACC_GUARD; it fits int32 when that is the low word's sign).
  * Q: qr (from qr + Q_ACC_GUARD); saturates. */
 typedef char mehas_acc_guard_check_[(Q_ACC_GUARD > 0 && Q_ACC_GUARD < 32) ? 1 : -1];
-MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+MH_INLINE int32_t mh_acc_out_c(mh_acc_t acc, int32_t qr)
 {
     const uint32_t lo = (uint32_t)acc, l2 = lo + ((uint32_t)1u << (Q_ACC_GUARD - 1));
     const int32_t hi = (int32_t)(acc >> 32) + ((l2 < lo) ? 1 : 0); /* |hi| <= 2^30 + 1 */
@@ -456,6 +742,34 @@ MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
     }
     return (hi < 0) ? INT32_MIN : INT32_MAX;
 }
+#if MH_ASM_ARMV6M
+/* The same on ARMv6-M with GCC: the rounded words in Thumb-1, round(acc 2^-G) = floor(acc 2^-G)
+ * + bit G-1 of acc with that bit from LSRS in the carry flag (as mh_acc_round_add), then the
+ * same fit test and rails in C: the rounded int64's high word h and low word r, which fits int32
+ * when h is r's sign, and has the sign of h. Checked against mh_acc_out_c (bench_prims.c). */
+MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
+{
+    uint32_t h = (uint32_t)(acc >> 32), l = (uint32_t)acc, t;
+    (void)qr;
+    __asm__(".syntax unified\n\t"
+            "lsls %[t], %[h], %[g2]\n\t"  /* hi << (32 - G) */
+            "asrs %[h], %[h], %[g]\n\t"   /* the high word, floor */
+            "lsrs %[l], %[l], %[g]\n\t"   /* C = bit G-1: the rounding bit */
+            "orrs %[l], %[t]\n\t"         /* the low word, floor (C unchanged) */
+            "movs %[t], #0\n\t"           /* (C unchanged) */
+            "adcs %[l], %[t]\n\t"
+            "adcs %[h], %[t]"
+            : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t)
+            : [g] "i"(Q_ACC_GUARD), [g2] "i"(32 - Q_ACC_GUARD)
+            : "cc");
+    if (MH_LIKELY((int32_t)h == ((int32_t)l >> 31))) {
+        return (int32_t)l;
+    }
+    return ((int32_t)h < 0) ? INT32_MIN : INT32_MAX;
+}
+#else
+MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr) { return mh_acc_out_c(acc, qr); }
+#endif
 /* The accumulator as a signal in Q (qr + Q_ACC_GUARD), exact, when it fits int32 (returns 1);
  * else 0 and *x untouched. Q: qr + Q_ACC_GUARD; no rounding, no saturation. */
 MH_INLINE int mh_acc_guarded(mh_acc_t acc, int32_t *x)
@@ -812,6 +1126,10 @@ MH_INLINE mh_acc_t mh_acc_gmul(float g, float x, int32_t qx, int32_t qr)
 {
     (void)qx; (void)qr;
     return g * x;
+}
+MH_INLINE mh_acc_t mh_acc_gmac2(mh_acc_t acc, float g, float x, int32_t qx, int32_t qr)
+{
+    return mh_acc_gmac(acc, g, x, qx, qr);
 }
 MH_INLINE mh_acc_t mh_acc_from(float x, int32_t qx, int32_t qr) { (void)qx; (void)qr; return x; }
 MH_INLINE mh_acc_t mh_acc_sum(mh_acc_t a, mh_acc_t b) { return a + b; }
