@@ -2,7 +2,7 @@
 # instruction on the Cortex-M images (docs/targets-perf.md).
 #
 #   make bench-target        measure, print the table, write build/bench/target.json
-#   make test-bench-target   fail when a step's instruction count grows > 10 % over the baseline
+#   make test-bench-target   fail when a step's or the period's instruction count grows > 10 % over the baseline
 #
 # The bench images are built from the shipped sources with the flags of `make cross`
 # (ARM_WARN, M0_FLAGS, M4_FLAGS); only the blank port is replaced by the bench port
@@ -42,7 +42,7 @@ bench-target: bench-target-images venv ## count the step and node-loop instructi
 	@$(PY) tools/bench/target_bench.py --out $(BENCH_TGT)/target.json
 
 test: test-bench-target
-test-bench-target: bench-target-images venv ## instruction counts of the step within 10 % of tools/bench/target_baseline.json
+test-bench-target: bench-target-images venv ## instruction counts of the step and the node-loop period within 10 % of tools/bench/target_baseline.json
 	@$(PY) tools/bench/target_bench.py --out $(BENCH_TGT)/target-check.json --check tools/bench/target_baseline.json
 
 # the codec's bit-field helpers against their bitwise definition (every start and length)

@@ -635,10 +635,20 @@ def check(result: dict, baseline: Path, tol: float) -> int:
                 n += 1
                 if c[m] > b[m] * (1.0 + tol):
                     fails.append(f"{key} {name} {m} {c[m]} > {b[m]} + {tol:.0%}")
+        # the node-loop period too: its budget is twice the step, and the frame path is its own code
+        p, b = result[key].get("period"), base.get(key, {}).get("period")
+        if p is not None:
+            if b is None:
+                fails.append(f"{key} node-loop period: not in the baseline")
+            else:
+                for m in ("instructions_mean", "instructions_max"):
+                    n += 1
+                    if p[m] > b[m] * (1.0 + tol):
+                        fails.append(f"{key} node-loop period {m} {p[m]} > {b[m]} + {tol:.0%}")
     if fails:
         print("test-bench-target: FAIL: " + "; ".join(fails))
         return 1
-    print(f"test-bench-target: {n} passed, 0 failed (step instruction counts within {tol:.0%} of {baseline})")
+    print(f"test-bench-target: {n} passed, 0 failed (step and period instruction counts within {tol:.0%} of {baseline})")
     return 0
 
 
