@@ -542,64 +542,45 @@ MH_INLINE int32_t mh_sub_c(int32_t a, int32_t b)
     return (int32_t)r;
 }
 #if MH_ASM_ARMV6M
-/* The same on ARMv6-M with GCC, in Thumb-1: ADDS or SUBS and a branch on the overflow flag (the
- * compiler forms the test from the sign bits, four more instructions and their operand moves);
- * the rail, on the rare side, by a's sign. Checked against mh_add_c and mh_sub_c like
- * mh_mul_words (bench_prims.c). */
-MH_INLINE int32_t mh_add(int32_t a, int32_t b)
-{
-    int32_t r;
-    __asm__(".syntax unified\n\t"
-            "adds %[r], %[a], %[b]\n\t"
-            "bvc 1f\n\t"
-            "movs %[r], #1\n\t"
-            "lsls %[r], %[r], #31\n\t"
-            "subs %[r], #1\n\t"          /* INT32_MAX */
-            "cmp %[a], #0\n\t"
-            "bge 1f\n\t"
-            "adds %[r], #1\n"             /* INT32_MIN */
-            "1:"
-            : [r] "=&l"(r)
-            : [a] "l"(a), [b] "l"(b)
-            : "cc");
-    return r;
-}
-MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
-{
-    int32_t r;
-    __asm__(".syntax unified\n\t"
-            "subs %[r], %[a], %[b]\n\t"
-            "bvc 1f\n\t"
-            "movs %[r], #1\n\t"
-            "lsls %[r], %[r], #31\n\t"
-            "subs %[r], #1\n\t"          /* INT32_MAX */
-            "cmp %[a], #0\n\t"
-            "bge 1f\n\t"
-            "adds %[r], #1\n"             /* INT32_MIN */
-            "1:"
-            : [r] "=&l"(r)
-            : [a] "l"(a), [b] "l"(b)
-            : "cc");
-    return r;
-}
+/* The same on ARMv6-M with GCC, in Thumb-1: ADDS or SUBS (insn) and a branch on the overflow flag
+ * (the compiler forms the test from the sign bits, four more instructions and their operand
+ * moves); the rail, on the rare side, by a's sign. One body for both, so they cannot drift.
+ * Checked against mh_add_c and mh_sub_c like mh_mul_words (bench_prims.c). */
+#define MH_SAT_ADDSUB_(name, insn)                                       \
+    MH_INLINE int32_t name(int32_t a, int32_t b)                         \
+    {                                                                    \
+        int32_t r;                                                       \
+        __asm__(".syntax unified\n\t" insn " %[r], %[a], %[b]\n\t"      \
+                "bvc 1f\n\t"                                             \
+                "movs %[r], #1\n\t"                                      \
+                "lsls %[r], %[r], #31\n\t"                               \
+                "subs %[r], #1\n\t" /* INT32_MAX */                      \
+                "cmp %[a], #0\n\t"                                       \
+                "bge 1f\n\t"                                             \
+                "adds %[r], #1\n" /* INT32_MIN */                         \
+                "1:"                                                     \
+                : [r] "=&l"(r)                                           \
+                : [a] "l"(a), [b] "l"(b)                                 \
+                : "cc");                                                 \
+        return r;                                                        \
+    }
+MH_SAT_ADDSUB_(mh_add, "adds")
+MH_SAT_ADDSUB_(mh_sub, "subs")
+#undef MH_SAT_ADDSUB_
 #elif defined(__GNUC__) && (__GNUC__ >= 5)
 /* With GCC elsewhere the overflow test is the builtin; the same values as the word forms. */
-MH_INLINE int32_t mh_add(int32_t a, int32_t b)
-{
-    int32_t r;
-    if (__builtin_add_overflow(a, b, &r)) {
-        return (a < 0) ? INT32_MIN : INT32_MAX;
+#define MH_SAT_ADDSUB_(name, overflows)                                  \
+    MH_INLINE int32_t name(int32_t a, int32_t b)                         \
+    {                                                                    \
+        int32_t r;                                                       \
+        if (overflows(a, b, &r)) {                                       \
+            return (a < 0) ? INT32_MIN : INT32_MAX;                      \
+        }                                                                \
+        return r;                                                        \
     }
-    return r;
-}
-MH_INLINE int32_t mh_sub(int32_t a, int32_t b)
-{
-    int32_t r;
-    if (__builtin_sub_overflow(a, b, &r)) {
-        return (a < 0) ? INT32_MIN : INT32_MAX;
-    }
-    return r;
-}
+MH_SAT_ADDSUB_(mh_add, __builtin_add_overflow)
+MH_SAT_ADDSUB_(mh_sub, __builtin_sub_overflow)
+#undef MH_SAT_ADDSUB_
 #else
 MH_INLINE int32_t mh_add(int32_t a, int32_t b) { return mh_add_c(a, b); }
 MH_INLINE int32_t mh_sub(int32_t a, int32_t b) { return mh_sub_c(a, b); }
