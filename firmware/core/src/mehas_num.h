@@ -724,29 +724,14 @@ MH_INLINE int32_t mh_acc_out_c(mh_acc_t acc, int32_t qr)
     return (hi < 0) ? INT32_MIN : INT32_MAX;
 }
 #if MH_ASM_ARMV6M
-/* The same on ARMv6-M with GCC: the rounded words in Thumb-1, round(acc 2^-G) = floor(acc 2^-G)
- * + bit G-1 of acc with that bit from LSRS in the carry flag (as mh_acc_round_add), then the
- * same fit test and rails in C: the rounded int64's high word h and low word r, which fits int32
- * when h is r's sign, and has the sign of h. Checked against mh_acc_out_c (bench_prims.c). */
+/* The same on ARMv6-M with GCC: the accumulator's words rounded by mh_round_words at the constant
+ * shift G, its Thumb-1 form with immediate shifts and the rounding bit from the carry flag (|hi| <=
+ * 2^30 for |acc| <= 2^62, and hi = 2^30 only with lo = 0, as it requires). Checked against
+ * mh_acc_out_c (bench_prims.c). */
 MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr)
 {
-    uint32_t h = (uint32_t)(acc >> 32), l = (uint32_t)acc, t;
     (void)qr;
-    __asm__(".syntax unified\n\t"
-            "lsls %[t], %[h], %[g2]\n\t"  /* hi << (32 - G) */
-            "asrs %[h], %[h], %[g]\n\t"   /* the high word, floor */
-            "lsrs %[l], %[l], %[g]\n\t"   /* C = bit G-1: the rounding bit */
-            "orrs %[l], %[t]\n\t"         /* the low word, floor (C unchanged) */
-            "movs %[t], #0\n\t"           /* (C unchanged) */
-            "adcs %[l], %[t]\n\t"
-            "adcs %[h], %[t]"
-            : [h] "+l"(h), [l] "+l"(l), [t] "=&l"(t)
-            : [g] "i"(Q_ACC_GUARD), [g2] "i"(32 - Q_ACC_GUARD)
-            : "cc");
-    if (MH_LIKELY((int32_t)h == ((int32_t)l >> 31))) {
-        return (int32_t)l;
-    }
-    return ((int32_t)h < 0) ? INT32_MIN : INT32_MAX;
+    return mh_round_words((int32_t)(acc >> 32), (uint32_t)acc, Q_ACC_GUARD);
 }
 #else
 MH_INLINE int32_t mh_acc_out(mh_acc_t acc, int32_t qr) { return mh_acc_out_c(acc, qr); }
