@@ -48,8 +48,6 @@ static int32_t f32_to_u31(uint32_t b)
     return (int32_t)(m << (e - 23));
 }
 
-#define ms_to_us mehas_node_ms_to_us_ /* mehas_node.h */
-
 static uint8_t sat8(uint32_t v) { return (uint8_t)(v > 255u ? 255u : v); }
 
 static void out_push(mehas_node_out_t *out, uint8_t bus, const mehas_frame_t *f)
@@ -345,6 +343,24 @@ static int node_has_nbr_zero(const mehas_node_t *n)
     return 0;
 }
 
+/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step),
+ * divided otherwise, so a period pays no division. */
+static void rx_tick_set(mehas_node_t *n, uint32_t t)
+{
+    if (t == n->rx_tick_now + 1u && t != 0u) {
+        if (++n->rx_phase == n->divider) {
+            n->rx_phase = 0u;
+            n->rx_b++;
+            n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
+        }
+    } else if (t != n->rx_tick_now) {
+        n->rx_b = t / n->divider;
+        n->rx_phase = t - n->rx_b * n->divider;
+        n->rx_bm = (uint8_t)(n->rx_b % MEHAS_COUNTER_MOD);
+    }
+    n->rx_tick_now = t;
+}
+
 static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
 {
     mehas_run_cmd_wire_t c;
@@ -367,8 +383,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         n->state = MEHAS_NODE_ARMED;
         n->armed_us = now_us;
         n->armed_session = n->sup_session;
-        n->sup_hb_seen = 0u;
-        n->sup_ref_us = now_us;
+        n->sup_ref_us = now_us; /* the timeout runs from ARM until a heartbeat of this session */
         queue_status(n, now_us, out);
         break;
     case MEHAS_CMD_START:
@@ -388,10 +403,6 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
             for (i = n->n_nbr_ids; i-- > 0u;) { /* downwards: an id's first slot wins, as in a search */
                 n->nbr_slot_of[n->nbr_ids[i]] = (uint8_t)i;
             }
-            n->rx_tick_now = 0u; /* not stepped yet: frames are read against period 0 */
-            n->rx_b = 0u;
-            n->rx_phase = 0u;
-            n->rx_bm = 0u;
             n->any_pending = 0u;
             for (i = 0; i < MEHAS_MAX_NEIGHBOURS; i++) {
                 n->pending_n[i] = 0u;
@@ -406,6 +417,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         n->t0_tick = c.t0_tick;
         n->k = 0u;
         n->stepped = 0u;
+        rx_tick_set(n, 0u); /* not stepped yet: frames are read against period 0 */
         n->periods_run = 0u;
         n->state = MEHAS_NODE_RUNNING;
         queue_status(n, now_us, out);
@@ -426,24 +438,6 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
     default:
         break;
     }
-}
-
-/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step),
- * divided otherwise, so a period pays no division. */
-static void rx_tick_set(mehas_node_t *n, uint32_t t)
-{
-    if (t == n->rx_tick_now + 1u && t != 0u) {
-        if (++n->rx_phase == n->divider) {
-            n->rx_phase = 0u;
-            n->rx_b++;
-            n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
-        }
-    } else if (t != n->rx_tick_now) {
-        n->rx_b = t / n->divider;
-        n->rx_phase = t - n->rx_b * n->divider;
-        n->rx_bm = (uint8_t)(n->rx_b % MEHAS_COUNTER_MOD);
-    }
-    n->rx_tick_now = t;
 }
 
 /* A half pair left over (its partner lost) is dropped and counted. */
@@ -589,8 +583,6 @@ static NODE_NOINLINE void on_other_frame(mehas_node_t *n, const mehas_frame_t *f
         mehas_unpack_sup_heartbeat(f, &hb);
         if ((n->state != MEHAS_NODE_ARMED && n->state != MEHAS_NODE_RUNNING) ||
             (hb.session_id == n->armed_session && hb.run_id == n->run_id)) {
-            n->last_sup_hb_us = now_us;
-            n->sup_hb_seen = 1u;
             n->sup_ref_us = now_us < n->armed_us ? n->armed_us : now_us;
         }
         break;
@@ -669,17 +661,20 @@ static int check_neighbours(mehas_node_t *n, uint32_t k_run, const mehas_output_
     return 1;
 }
 
-void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocked_periods, mehas_node_out_t *out)
+void mehas_node_bus_fault_(mehas_node_t *n, mehas_node_out_t *out)
 {
-    n->bus_state = bus_state;
-    n->tx_blocked_periods = tx_blocked_periods;
     if (n->state == MEHAS_NODE_ARMED || n->state == MEHAS_NODE_RUNNING) {
-        if (bus_state == MEHAS_BUS_STATE_OFF) {
+        if (n->bus_state == MEHAS_BUS_STATE_OFF) {
             mehas_node_fault(n, MEHAS_FAULT_BUS_OFF, out);
-        } else if (tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS) {
+        } else if (n->tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS) {
             mehas_node_fault(n, MEHAS_FAULT_TX_BLOCKED, out);
         }
     }
+}
+
+void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocked_periods, mehas_node_out_t *out)
+{
+    mehas_node_bus_state_inline(n, bus_state, tx_blocked_periods, out);
 }
 
 int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, mehas_node_out_t *out)

@@ -123,10 +123,9 @@ typedef struct {
     uint32_t half_s_tick[MEHAS_MAX_NEIGHBOURS];
     uint8_t half_state_ctr[MEHAS_MAX_NEIGHBOURS], half_s_ctr[MEHAS_MAX_NEIGHBOURS];
     uint32_t unpaired;              /* STATE or STATE_S replaced before its partner came */
-    uint64_t last_sup_hb_us, last_status_us, armed_us;
-    uint8_t sup_hb_seen;
-    /* the supervisor timeout runs from here: the latest heartbeat (sup_hb_seen) or ARM, whichever
-     * is later (a heartbeat from before ARM does not count against us); kept where those change */
+    uint64_t last_status_us, armed_us;
+    /* the supervisor timeout runs from here: the latest counted heartbeat or ARM, whichever is
+     * later (a heartbeat from before ARM does not count against us); kept where those change */
     uint64_t sup_ref_us;
     uint16_t sup_session;           /* session id of the latest supervisor heartbeat (0: none) */
     uint16_t armed_session;         /* the session current when the node was armed */
@@ -208,6 +207,9 @@ void mehas_node_fault(mehas_node_t *n, uint8_t fault, mehas_node_out_t *out);
  * while ARMED or RUNNING faults the node with the valve safe. A RESET_FAULT of such a fault is
  * refused while the bus is still off or the last period still failed to send. */
 void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocked_periods, mehas_node_out_t *out);
+/* The same, inline (below), for a port's loop that calls it every period. */
+static inline void mehas_node_bus_state_inline(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocked_periods,
+                                               mehas_node_out_t *out);
 
 /* Whether, in lockstep, the STATE of neighbour slot `id` for run period `k_due` has arrived. */
 int mehas_node_has_state(const mehas_node_t *n, uint8_t id, uint32_t k_due);
@@ -305,6 +307,20 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_poll_inline(mehas_node_t *n, ui
     }
     if (now_us - n->last_status_us >= mehas_node_ms_to_us_(n->cfg.heartbeat_period_ms)) {
         mehas_node_status_now_(n, now_us, out);
+    }
+}
+
+/* Internal (mehas_node.c): the fault of a bus that is off or refuses to send (n->bus_state and
+ * n->tx_blocked_periods already recorded), in ARMED or RUNNING. */
+void mehas_node_bus_fault_(mehas_node_t *n, mehas_node_out_t *out);
+
+static inline MEHAS_NODE_INLINE_ void mehas_node_bus_state_inline(mehas_node_t *n, uint8_t bus_state,
+                                                                  uint32_t tx_blocked_periods, mehas_node_out_t *out)
+{
+    n->bus_state = bus_state;
+    n->tx_blocked_periods = tx_blocked_periods;
+    if (bus_state == MEHAS_BUS_STATE_OFF || tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS) {
+        mehas_node_bus_fault_(n, out); /* the rare side, out of line */
     }
 }
 

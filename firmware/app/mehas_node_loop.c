@@ -266,16 +266,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     /* the bus: bus-off or a transmit queue full for too long faults a running node */
     L->tx_blocked_periods = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
     L->tx_failed = 0u;
-    {
-        /* mehas_node_bus_state, called only when it can fault: otherwise it only records */
-        const uint8_t bus_state = mehas_port_can_state(MEHAS_PORT_BUS_FIELD);
-        if (bus_state == MEHAS_BUS_STATE_OFF || L->tx_blocked_periods >= MEHAS_TX_BLOCKED_PERIODS) {
-            mehas_node_bus_state(n, bus_state, L->tx_blocked_periods, &out);
-        } else {
-            n->bus_state = bus_state;
-            n->tx_blocked_periods = L->tx_blocked_periods;
-        }
-    }
+    mehas_node_bus_state_inline(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), L->tx_blocked_periods, &out);
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
