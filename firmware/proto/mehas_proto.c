@@ -22,12 +22,8 @@
  * a Cortex-M4). Same result as that loop for every start and len (tests/c/test_proto.c). */
 #define BITS_INLINE MEHAS_PROTO_INLINE
 
-/* field_mask, get_bits, sign_extend, q_from_wire: mehas_proto.h (the inline receive path of
- * STATE uses them too), under these names here */
-#define field_mask mehas_bits_mask_
-#define get_bits mehas_bits_get_
-#define sign_extend mehas_bits_sign_extend_
-#define q_from_wire mehas_bits_from_wire_
+/* The readers (mehas_bits_mask_, _get_, _sign_extend_, _from_wire_) are in mehas_proto.h: the
+ * inline receive path of STATE uses them too. */
 
 /* byte i of the window: the bits bm of it become those of bv */
 BITS_INLINE void merge_byte(uint8_t *b, uint32_t bm, uint32_t bv)
@@ -39,7 +35,7 @@ BITS_INLINE void put_bits(uint8_t d[8], uint32_t start, uint32_t len, uint32_t v
 {
     const uint32_t byte = start >> 3, bit = start & 7u;
     const uint32_t nbytes = (bit + len + 7u) >> 3; /* 1..5 */
-    const uint32_t m = field_mask(len);
+    const uint32_t m = mehas_bits_mask_(len);
     const uint32_t wm = m << bit, wv = (v & m) << bit; /* the 32-bit window's bits */
     /* written out, not a loop: -Os does not unroll one */
     merge_byte(&d[byte], wm & 0xFFu, wv);
@@ -66,7 +62,7 @@ BITS_INLINE void put_signed(uint8_t d[8], uint32_t start, uint32_t len, int32_t 
 
 BITS_INLINE int32_t get_signed(const uint8_t d[8], uint32_t start, uint32_t len)
 {
-    return sign_extend(get_bits(d, start, len), len);
+    return mehas_bits_sign_extend_(mehas_bits_get_(d, start, len), len);
 }
 
 /* Unsigned field: saturates at 2^len - 1. */
@@ -102,7 +98,7 @@ BITS_INLINE int32_t q_to_wire(int32_t v, uint32_t k, uint32_t len)
 /* A signal's C value -> wire -> C value: the rounding and saturation the wire applies. */
 static int32_t quant(int32_t v, const mehas_sig_layout_t *s)
 {
-    return q_from_wire(q_to_wire(v, s->shift, s->len), s->shift);
+    return mehas_bits_from_wire_(q_to_wire(v, s->shift, s->len), s->shift);
 }
 
 /* ---- end-to-end protection ------------------------------------------------------------------ */
@@ -127,14 +123,13 @@ const uint8_t mehas_crc8_table[256] = {
     0x7Fu, 0x62u, 0x45u, 0x58u, 0x0Bu, 0x16u, 0x31u, 0x2Cu, 0x97u, 0x8Au, 0xADu, 0xB0u, 0xE3u, 0xFEu, 0xD9u, 0xC4u,
 };
 
-#define crc8_update mehas_crc8_update_
 
 uint8_t mehas_crc8_j1850(const uint8_t *p, uint32_t n)
 {
     uint8_t crc = 0xFFu;
     uint32_t i;
     for (i = 0u; i < n; i++) {
-        crc = crc8_update(crc, p[i]);
+        crc = mehas_crc8_update_(crc, p[i]);
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
@@ -156,22 +151,14 @@ uint8_t mehas_frame_counter(const mehas_frame_t *f)
     return (uint8_t)(f->data[1] & 0x0Fu);
 }
 
-#define sat_inc mehas_sat_inc_
 int mehas_e2e_check(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
 {
-    mehas_rx_stats_t none; /* stats NULL: the outcome is counted nowhere */
+    mehas_rx_stats_t none = {0}; /* stats NULL: the outcome is counted nowhere */
     if (stats == 0) {
-        none.accepted = 0u;
-        none.bad_dlc = 0u;
-        none.unknown_id = 0u;
-        none.crc_errors = 0u;
-        none.bad_counter = 0u;
-        none.repeated = 0u;
-        none.lost = 0u;
         stats = &none;
     }
     if (f == 0) {
-        sat_inc(&stats->bad_dlc, 1u);
+        mehas_sat_inc_(&stats->bad_dlc, 1u);
         return MEHAS_RX_BAD_DLC;
     }
     return mehas_e2e_check_(f, track, stats);
@@ -260,9 +247,9 @@ BITS_INLINE void pack_sig(uint8_t d[8], const mehas_sig_layout_t *s, const void 
 BITS_INLINE void unpack_sig(const uint8_t d[8], const mehas_sig_layout_t *s, void *v)
 {
     if (s->kind == MEHAS_SIG_SIGNED) {
-        field_set_signed(v, s, q_from_wire(get_signed(d, s->start, s->len), s->shift));
+        field_set_signed(v, s, mehas_bits_from_wire_(get_signed(d, s->start, s->len), s->shift));
     } else {
-        field_set_unsigned(v, s, get_bits(d, s->start, s->len));
+        field_set_unsigned(v, s, mehas_bits_get_(d, s->start, s->len));
     }
 }
 
@@ -383,17 +370,14 @@ int mehas_rx_state(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_sta
     return mehas_rx_state_(f, track, stats, m);
 }
 
-/* The E2E check inlined, then the unpack (one call for the node's STATE_S path). */
+/* The E2E check inlined, then mehas_unpack_state_s (one call for the node's STATE_S path). */
 int mehas_rx_state_s(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats, mehas_state_wire_t *w)
 {
-    int rc = mehas_e2e_check_(f, track, stats);
-    if (rc != MEHAS_RX_OK) {
-        return rc;
+    const int rc = mehas_e2e_check_(f, track, stats);
+    if (rc == MEHAS_RX_OK) {
+        mehas_unpack_state_s(f, w);
     }
-#define UNPACK_ONE_(i) unpack_sig(f->data, &lay_state_s[SIG_IDX(i, MEHAS_SIG_STATE_S_COUNT)], w)
-    UNPACK_FRAME_UNROLLED(f, lay_state_s, MEHAS_SIG_STATE_S_COUNT, w);
-#undef UNPACK_ONE_
-    return MEHAS_RX_OK;
+    return rc;
 }
 
 /* z1..z3 and s, as STATE and STATE_S carry them (the core's message has the same fields). */

@@ -55,7 +55,7 @@ int main(void)
                 put_bits(a, start, len, v);
                 ref_put(b, start, len, v);
                 bad_put += (memcmp(a, b, 8) != 0) ? 1u : 0u;
-                bad_get += (get_bits(a, start, len) != ref_get(a, start, len)) ? 1u : 0u;
+                bad_get += (mehas_bits_get_(a, start, len) != ref_get(a, start, len)) ? 1u : 0u;
                 /* a signed field reads back as the value's low len bits, sign-extended */
                 sv = get_signed(a, start, len);
                 if (len < 32u) {
@@ -70,7 +70,7 @@ int main(void)
         }
     }
     CHECK_MSG(bad_put == 0u, "put_bits differs from the bitwise definition in %u of %u cases", bad_put, cases);
-    CHECK_MSG(bad_get == 0u, "get_bits differs from the bitwise definition in %u of %u cases", bad_get, cases);
+    CHECK_MSG(bad_get == 0u, "mehas_bits_get_ differs from the bitwise definition in %u of %u cases", bad_get, cases);
     CHECK_MSG(bad_signed == 0u, "get_signed differs in %u of %u cases", bad_signed, cases);
     {
         /* q_to_wire for every shift 0..16 and length 2..32: the int32 edges, the rounding ties
