@@ -45,24 +45,19 @@ enum { OBS_PAPER = 0, OBS_LOCAL = 1, OBS_NONE = 2 };
  * - CTL_VCONS_FROM_S: c Kv e = -c s from the guarded accumulator of s (one product, not three);
  * - CTL_BC_PHASE: tick % consensus_divider counted from step to step;
  * - CTL_ZC3_ONE: without the local observer (zc3 = z3) the second pass's two z3 terms in one
- *   product. */
-/* Fixed build only: the extrapolation horizons of the short ages from a table filled at configure
- * time (two signal products per step, or per distinct age, saved); the float build keeps its
- * two multiplies. */
-#ifdef MEHAS_NUMERIC_FIXED
-#define CTL_TAU_TABLE 1
-#else
-#define CTL_TAU_TABLE 0
-#endif
-
+ *   product;
+ * - CTL_TAU_TABLE: the extrapolation horizons of the short ages from a table filled at configure
+ *   time (two signal products per step, or per distinct age, saved). */
 #ifdef MEHAS_NUMERIC_FIXED
 #define CTL_VCONS_FROM_S 1
 #define CTL_BC_PHASE 1
 #define CTL_ZC3_ONE 1
+#define CTL_TAU_TABLE 1
 #else
 #define CTL_VCONS_FROM_S 0
 #define CTL_BC_PHASE 0
 #define CTL_ZC3_ONE 0
+#define CTL_TAU_TABLE 0
 #endif
 
 const char *mehas_numeric_name(void)
