@@ -134,16 +134,29 @@ $(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC)
 # ---- cross build: Cortex-M0+ fixed (no FPU, no float code allowed), Cortex-M4F float ----------
 ARM_WARN := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic -Os -ffunction-sections -fdata-sections
 M0_FLAGS := -mcpu=cortex-m0plus -mthumb -DMEHAS_NUMERIC_FIXED
+# The Cortex-M0+ objects are compiled by M0_CC and linked by arm-none-eabi-gcc (newlib-nano,
+# libgcc). The default is clang (target thumbv6m-none-eabi, newlib's headers, the AAPCS's short
+# enums of arm-none-eabi): for the fixed step its Thumb-1 code is about 9 % fewer estimated
+# cycles than GCC 12's (docs/targets-perf.md, round 7). `make cross M0_CC=arm-none-eabi-gcc`
+# builds them with GCC; the fixed core compiles warning-free with both (test-cross).
+M0_CC ?= clang
+ARM_SYSROOT = $(realpath $(dir $(shell $(ARM_CC) -print-file-name=libc.a))..)
+M0_CCX = $(M0_CC) $(if $(findstring clang,$(notdir $(M0_CC))),--target=thumbv6m-none-eabi --sysroot=$(ARM_SYSROOT) -fshort-enums)
+# an M0+ object's first prerequisite (order-only): the compiler is there, or the build says how
+.PHONY: m0-cc-check
+m0-cc-check:
+	@command -v $(firstword $(M0_CC)) >/dev/null 2>&1 || { echo "cross: FAIL: M0_CC=$(M0_CC) not found: install it" \
+	  "(Debian: clang; \`make setup\` as root installs it) or build the M0+ objects with GCC: make cross M0_CC=$(ARM_CC)"; exit 1; }
 M4_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -fno-math-errno -Wdouble-promotion
 CROSS_SRC := $(CORE_SRC) $(PROTO_SRC) $(APP_SRC) $(LOOP_SRC) firmware/port/host/mehas_core_vt_impl.c firmware/port/blank/mehas_port_blank.c
 CROSS_INC := -Ifirmware/core/include -Ifirmware/port -Ifirmware/port/host -Ifirmware/proto -Ifirmware/app
 
 cross: $(BUILD)/arm/m0plus-fixed.elf $(BUILD)/arm/m4f-float.elf ## cross-build: the blank-port links (M0+ fixed, M4F float) and the bootable board images (docs/targets.md)
 
-$(BUILD)/arm/m0plus-fixed.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h
+$(BUILD)/arm/m0plus-fixed.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h | m0-cc-check
 	@mkdir -p $(BUILD)/arm/m0plus
-	@for f in $(CROSS_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) -c $$f -o $(BUILD)/arm/m0plus/$$(basename $$f .c).o || exit 1; done
-	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BUILD)/arm/m0plus/*.o -o $@
+	@for f in $(CROSS_SRC); do $(M0_CCX) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) -c $$f -o $(BUILD)/arm/m0plus/$$(basename $$f .c).o || exit 1; done
+	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections -Wl,-z,noexecstack $(BUILD)/arm/m0plus/*.o -o $@
 	@arm-none-eabi-size $@ | tail -1 | awk '{printf "cross: %s text %d B, data %d B, bss %d B\n", "$@", $$1, $$2, $$3}'
 
 $(BUILD)/arm/m4f-float.elf: $(CROSS_SRC) $(ALL_HDR) firmware/port/port.h

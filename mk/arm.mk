@@ -48,7 +48,7 @@ test-c: test-vel-est
 # cross-compiled for the M0+ (no FPU) and the M4F: no floating-point symbol, no FPU instruction
 $(BUILD)/arm/vel/m0plus_vel_est.o: $(VEL_SRC) $(VEL_HDR)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_WARN) $(M0_FLAGS) $(CROSS_INC) -c $(VEL_SRC) -o $@
+	$(M0_CCX) $(ARM_WARN) $(M0_FLAGS) $(CROSS_INC) -c $(VEL_SRC) -o $@
 $(BUILD)/arm/vel/m4f_vel_est.o: $(VEL_SRC) $(VEL_HDR)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_WARN) $(M4_FLAGS) $(CROSS_INC) -c $(VEL_SRC) -o $@

@@ -5,7 +5,7 @@
 #   make test-bench-target   fail when a step's or the period's instruction count grows > 10 % over the baseline
 #
 # The bench images are built from the shipped sources with the flags of `make cross`
-# (ARM_WARN, M0_FLAGS, M4_FLAGS); only the blank port is replaced by the bench port
+# (ARM_WARN, M0_FLAGS with M0_CC, M4_FLAGS); only the blank port is replaced by the bench port
 # (tools/bench/target/bench_port.c), which feeds a trajectory recorded from a SIL run.
 
 BENCH_TGT      := $(BUILD)/bench
@@ -18,11 +18,11 @@ BENCH_TGT_ELFS := $(BENCH_TGT)/m0plus-fixed-bench.elf $(BENCH_TGT)/m4f-float-ben
 
 .PHONY: bench-target test-bench-target bench-target-images
 
-$(BENCH_TGT)/m0plus-fixed-bench.elf: $(BENCH_TGT_SRC) $(ALL_HDR) firmware/port/port.h
+$(BENCH_TGT)/m0plus-fixed-bench.elf: $(BENCH_TGT_SRC) $(ALL_HDR) firmware/port/port.h | m0-cc-check
 	@mkdir -p $(BENCH_TGT)/m0plus
-	@for f in $(BENCH_TGT_SRC); do $(ARM_CC) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) -Ifirmware/core/src \
+	@for f in $(BENCH_TGT_SRC); do $(M0_CCX) $(ARM_WARN) $(M0_FLAGS) -DMEHAS_VT_NAME=mehas_core_fixed $(CROSS_INC) -Ifirmware/core/src \
 	  -c $$f -o $(BENCH_TGT)/m0plus/$$(basename $$f .c).o || exit 1; done
-	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections $(BENCH_TGT_ENTRY) $(BENCH_TGT)/m0plus/*.o -o $@
+	$(ARM_CC) $(M0_FLAGS) --specs=nosys.specs -Wl,--gc-sections -Wl,-z,noexecstack $(BENCH_TGT_ENTRY) $(BENCH_TGT)/m0plus/*.o -o $@
 
 $(BENCH_TGT)/m4f-float-bench.elf: $(BENCH_TGT_SRC) $(ALL_HDR) firmware/port/port.h
 	@mkdir -p $(BENCH_TGT)/m4f

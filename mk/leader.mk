@@ -14,7 +14,7 @@ test-c: test-traj
 
 $(BUILD)/arm/traj/m0plus_traj.o: $(TRAJ_SRC) $(TRAJ_HDR)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(ARM_WARN) $(M0_FLAGS) $(CROSS_INC) -c $(TRAJ_SRC) -o $@
+	$(M0_CCX) $(ARM_WARN) $(M0_FLAGS) $(CROSS_INC) -c $(TRAJ_SRC) -o $@
 $(BUILD)/arm/traj/m4f_traj.o: $(TRAJ_SRC) $(TRAJ_HDR)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(ARM_WARN) $(M4_FLAGS) $(CROSS_INC) -c $(TRAJ_SRC) -o $@

@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # link_allowlist.sh MAP... - the library symbols a linked fixed-point (Cortex-M0+) image may pull
-# in: the integer run-time helpers of libgcc, memcpy and memset. Reads the linker map's
+# in: the integer run-time helpers of libgcc, memcpy and memset (and their run-time ABI entry
+# points __aeabi_memcpy/memset/memclr, which clang calls for struct copies and clears). Reads the linker map's
 # "Archive member included to satisfy reference by file (symbol)" section, so it sees what the
 # final link really took, transitive members included. Prints each map's verdict; exit 1 when
 # any map names a symbol outside the list (for example __aeabi_ui2f, __aeabi_l2d, sinf).
 set -euo pipefail
 allow=(
   memcpy memset
+  __aeabi_memcpy __aeabi_memcpy4 __aeabi_memcpy8 __aeabi_memset __aeabi_memset4 __aeabi_memset8
+  __aeabi_memclr __aeabi_memclr4 __aeabi_memclr8
   __aeabi_uidiv __aeabi_uidivmod __aeabi_idiv __aeabi_idivmod __aeabi_idiv0 __aeabi_ldiv0
   __aeabi_ldivmod __aeabi_uldivmod __aeabi_lmul __aeabi_llsl __aeabi_llsr __aeabi_lasr __aeabi_lcmp __aeabi_ulcmp
   __udivmoddi4 __divdi3 __udivdi3 __moddi3 __umoddi3 __muldi3 __ashldi3 __ashrdi3 __lshrdi3
