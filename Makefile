@@ -141,7 +141,7 @@ M0_FLAGS := -mcpu=cortex-m0plus -mthumb -DMEHAS_NUMERIC_FIXED
 # builds them with GCC; the fixed core compiles warning-free with both (test-cross).
 M0_CC ?= clang
 ARM_SYSROOT = $(realpath $(dir $(shell $(ARM_CC) -print-file-name=libc.a))..)
-M0_CCX = $(M0_CC) $(if $(findstring clang,$(notdir $(M0_CC))),--target=thumbv6m-none-eabi --sysroot=$(ARM_SYSROOT) -fshort-enums)
+M0_CCX = $(M0_CC) $(if $(findstring clang,$(notdir $(M0_CC))),--target=thumbv6m-none-eabi --sysroot=$(ARM_SYSROOT) -fshort-enums -fomit-frame-pointer)
 # an M0+ object's first prerequisite (order-only): the compiler is there, or the build says how
 .PHONY: m0-cc-check
 m0-cc-check:
