@@ -142,7 +142,7 @@ MH_INLINE void mh_mul_words_c(int32_t a, int32_t b, int32_t *hi, uint32_t *lo)
     *lo = ((uint32_t)t2 << 16) | (ll & 0xFFFFu);
 }
 
-/* The same product on ARMv6-M with GCC: the steps of mh_mul_words_c (the reference) written
+/* The same product on ARMv6-M with GCC or clang: the steps of mh_mul_words_c (the reference) written
  * out in Thumb-1, four MULS and sixteen data-processing instructions in five low registers. The
  * compiler's version of the same C spills partial products to the stack inside the step's
  * loops (register pressure on eight low registers). Same value for every a, b: the bench checks
@@ -259,7 +259,7 @@ MH_INLINE void mh_acc_round_add_c(mh_acc_t acc, int32_t hi, uint32_t lo, int32_t
     *ahi = (int32_t)(acc >> 32) + (hi >> sh) + ((*alo < tlo) ? 1 : 0);
 }
 
-/* The same on ARMv6-M with GCC, in Thumb-1, nine instructions in seven low registers. The
+/* The same on ARMv6-M with GCC or clang, in Thumb-1, nine instructions in seven low registers. The
  * rounding needs no add of 2^(sh-1) with its carry: round(P 2^-sh) = floor(P 2^-sh) + bit sh-1
  * of P, and LSRS by sh leaves that bit in the carry flag (ORRS keeps it), so the accumulator's
  * low-word ADCS adds it, and the high-word ADCS carries on. Checked against mh_acc_round_add_c
@@ -426,7 +426,7 @@ MH_INLINE int32_t mh_round_words_c(int32_t hi, uint32_t lo, int32_t sh)
     return (rh < 0) ? INT32_MIN : INT32_MAX;
 }
 #if MH_ASM_ARMV6M
-/* The same on ARMv6-M with GCC: the rounded words in Thumb-1 with the rounding bit from LSRS in
+/* The same on ARMv6-M with GCC or clang: the rounded words in Thumb-1 with the rounding bit from LSRS in
  * the carry flag (as mh_acc_round_add), immediate shifts when sh is a constant at the call site
  * (a signal product) and register shifts otherwise, then the fit test and rails in C (the
  * rounded int64's words h, r: it fits int32 when h is r's sign; the rail has h's sign). Checked
@@ -544,7 +544,7 @@ MH_INLINE int32_t mh_sub_c(int32_t a, int32_t b)
     return (int32_t)r;
 }
 #if MH_ASM_ARMV6M
-/* The same on ARMv6-M with GCC, in Thumb-1: ADDS or SUBS (insn) and a branch on the overflow flag
+/* The same on ARMv6-M with GCC or clang, in Thumb-1: ADDS or SUBS (insn) and a branch on the overflow flag
  * (the compiler forms the test from the sign bits, four more instructions and their operand
  * moves); the rail, on the rare side, by a's sign. One body for both, so they cannot drift.
  * Checked against mh_add_c and mh_sub_c like mh_mul_words (bench_prims.c). */
@@ -726,7 +726,7 @@ MH_INLINE int32_t mh_acc_out_c(mh_acc_t acc, int32_t qr)
     return (hi < 0) ? INT32_MIN : INT32_MAX;
 }
 #if MH_ASM_ARMV6M
-/* The same on ARMv6-M with GCC: the accumulator's words rounded by mh_round_words at the constant
+/* The same on ARMv6-M with GCC or clang: the accumulator's words rounded by mh_round_words at the constant
  * shift G, its Thumb-1 form with immediate shifts and the rounding bit from the carry flag (|hi| <=
  * 2^30 for |acc| <= 2^62, and hi = 2^30 only with lo = 0, as it requires). Checked against
  * mh_acc_out_c (bench_prims.c). */

@@ -14,6 +14,7 @@ SECTIONS
     .bss (NOLOAD) : { . = ALIGN(4); _sbss = .; *(.bss*) *(COMMON) . = ALIGN(4); _ebss = .; } > RAM
     .noinit (NOLOAD) : { . = ALIGN(4); *(.noinit*) . = ALIGN(4); } > RAM
     _cm_stack_limit = .;
-    ASSERT(_estack - _cm_stack_limit >= 2048, "mehas: less than 2 KB of RAM left for the stack")
+    /* the PIL run's measured high-water is about 3 KB (docs/targets.md): 4 KB leaves a margin */
+    ASSERT(_estack - _cm_stack_limit >= 4096, "mehas: less than 4 KB of RAM left for the stack")
     /DISCARD/ : { *(.ARM.attributes) *(.comment) }
 }
