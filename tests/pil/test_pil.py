@@ -10,6 +10,7 @@ makes no progress (no truth message) for STALL_S, and every wait names what it w
 """
 from __future__ import annotations
 
+import re
 import socket
 import subprocess
 import sys
@@ -136,6 +137,11 @@ def test_lockstep_equals_sil(target, tmp_path, capsys):
         used, avail = pil.stack_high_water(nodes.gdb_ports[0], pil.image_path(target))
     # the paint at the bottom of the stack must still be there: no overflow into .noinit/.bss
     assert 0 < used < avail, (used, avail)
+    # and the linker script's stack floor must cover what the run used (a port to a part with
+    # less RAM relies on that floor)
+    floor = int(re.search(r"_estack - _cm_stack_limit >= (\d+)", (REPO / "firmware/port/cortexm/cm_sections.ld")
+                          .read_text()).group(1))
+    assert used <= floor, f"stack high-water {used} B above the linker script's floor of {floor} B"
     assert cp.returncode == 0, cp.stderr[-800:]
     # the link saw none of its boards' own frames come back from the bus (no echo)
     link_log = (tmp_path / "logs" / "link.log").read_text()
