@@ -470,7 +470,7 @@ NODE_INLINE void deliver_state(mehas_node_t *n, uint32_t slot, const mehas_state
         }
         n->pending[slot][n->pending_n[slot]++] = *m;
         n->any_pending = 1u;
-    } else if (n->core->nbr_update(n->ctl, m) == MEHAS_OK) {
+    } else if (n->core->nbr_update_slot(n->ctl, slot, m) == MEHAS_OK) {
         n->state_frames_rx++;
     }
 }
@@ -691,7 +691,7 @@ int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sens
                 uint8_t keep = 0u;
                 for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
                     if (n->pending[i][j].tick < k_run) {
-                        if (n->core->nbr_update(n->ctl, &n->pending[i][j]) == MEHAS_OK) {
+                        if (n->core->nbr_update_slot(n->ctl, i, &n->pending[i][j]) == MEHAS_OK) {
                             n->state_frames_rx++;
                         }
                     } else {

@@ -280,7 +280,7 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_on_state_frame(mehas_node_t *n,
     } else {
         /* on time, no STATE_S to wait for: the core has it now */
         n->nbr_seen_k[src] = m.tick + 1u;
-        if (n->core->nbr_update(n->ctl, &m) == MEHAS_OK) {
+        if (n->core->nbr_update_slot(n->ctl, slot, &m) == MEHAS_OK) { /* slot: no search by id */
             n->state_frames_rx++;
         }
     }

@@ -606,6 +606,97 @@ static void test_stale(void)
     }
 }
 
+/* nbr_update_slot: the slot's id is stored without a search; an unconfigured core, NULL and an
+ * unknown id are refused like in nbr_update; a wrong or out-of-range slot falls back to the
+ * search (the message lands in its id's slot); the wrap-safe "newer than" rule; and random
+ * sequences through both calls give the same return codes and bit-identical steps. */
+static void test_nbr_update_slot(void)
+{
+    const mehas_core_vt_t *vts[2] = {&mehas_core_float, &mehas_core_fixed};
+    int b;
+    for (b = 0; b < 2; b++) {
+        const mehas_core_vt_t *vt = vts[b];
+        cfg_t c;
+        mehas_sensors_t s = {toq(0.01, 24), toq(0.002, 24), toq(50, 11)};
+        mehas_output_t o, o2;
+        mehas_state_msg_t m, st, st2;
+        uint32_t k;
+        /* unconfigured, NULL */
+        CHECK(vt->init(ctl_mem[0]) == MEHAS_OK);
+        memset(&m, 0, sizeof m);
+        m.node_id = 2;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_ERR_STATE);
+        CHECK(vt->nbr_update_slot(NULL, 0, &m) == MEHAS_ERR_ARG);
+        /* three neighbours 2, 3, 4 in slots 0, 1, 2; a timeout of 10 periods */
+        cfg_paper(&c);
+        c.timeout_us = 1000;
+        c.n_nbrs = 3; c.nbr_id[1] = 3; c.nbr_w[1] = 0.5; c.nbr_id[2] = 4; c.nbr_w[2] = 2.0;
+        CHECK(make_node(vt, 0, &c) == MEHAS_OK);
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, NULL) == MEHAS_ERR_ARG);
+        m.node_id = 9; /* not a neighbour: in a slot's range and out of it */
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_ERR_UNKNOWN_NODE);
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 3, &m) == MEHAS_ERR_UNKNOWN_NODE);
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0xFFFFFFFFu, &m) == MEHAS_ERR_UNKNOWN_NODE);
+        CHECK(vt->step(ctl_mem[0], 0, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 7u && o.n_active_nbrs == 0);
+        /* the right slot, then a wrong one (id 4 given slot 0) and one out of range (id 2 at 7) */
+        m.tick = 0; m.node_id = 3;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 1, &m) == MEHAS_OK);
+        CHECK(vt->step(ctl_mem[0], 1, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 5u && o.n_active_nbrs == 1);
+        m.node_id = 4;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_OK);
+        CHECK(vt->step(ctl_mem[0], 2, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 1u && o.n_active_nbrs == 2);
+        m.node_id = 2;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 7, &m) == MEHAS_OK);
+        CHECK(vt->step(ctl_mem[0], 3, &s, &o, &st) == MEHAS_OK);
+        CHECK(o.stale_mask == 0u && o.n_active_nbrs == 3);
+        /* newer than: tick 20 is kept over a later tick 5; at 31 it is 11 periods old: stale */
+        m.tick = 20;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_OK);
+        m.tick = 5;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_OK);
+        CHECK(vt->step(ctl_mem[0], 30, &s, &o, &st) == MEHAS_OK);
+        CHECK((o.stale_mask & 1u) == 0u);
+        CHECK(vt->step(ctl_mem[0], 31, &s, &o, &st) == MEHAS_OK);
+        CHECK((o.stale_mask & 1u) == 1u);
+        /* across the wrap: 0xFFFFFFF8 then 3 (newer modulo 2^32) replaces it; at 6 it is fresh */
+        CHECK(make_node(vt, 0, &c) == MEHAS_OK);
+        m.tick = 0xFFFFFFF8u;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_OK);
+        m.tick = 3u;
+        CHECK(vt->nbr_update_slot(ctl_mem[0], 0, &m) == MEHAS_OK);
+        CHECK(vt->step(ctl_mem[0], 6, &s, &o, &st) == MEHAS_OK);
+        CHECK((o.stale_mask & 1u) == 0u);
+        /* random messages, ids and slots: nbr_update on instance 0, nbr_update_slot on 1 */
+        CHECK(make_node(vt, 0, &c) == MEHAS_OK);
+        CHECK(make_node(vt, 1, &c) == MEHAS_OK);
+        for (k = 0; k < 3000u; k++) {
+            uint32_t j, n_msgs = (uint32_t)(urand() * 4.0);
+            for (j = 0; j < n_msgs; j++) {
+                static const uint8_t ids[5] = {2, 3, 4, 9, 200};
+                uint32_t slot = (uint32_t)(urand() * 5.0);
+                m.node_id = ids[(uint32_t)(urand() * 5.0)];
+                m.tick = k - (uint32_t)(urand() * 12.0); /* up to 11 periods old, or a wrap at the start */
+                m.z1_m_q24 = toq(uni(-0.05, 0.05), MEHAS_Q_X1);
+                m.z2_m_s_q24 = toq(uni(-0.1, 0.1), MEHAS_Q_X2);
+                m.z3_m_s2_q16 = toq(uni(-1, 1), MEHAS_Q_Z3);
+                m.s_m_s3_q8 = toq(uni(-20, 20), MEHAS_Q_S);
+                CHECK(vt->nbr_update_slot(ctl_mem[1], slot, &m) == vt->nbr_update(ctl_mem[0], &m));
+            }
+            CHECK(vt->step(ctl_mem[0], k, &s, &o, &st) == MEHAS_OK);
+            CHECK(vt->step(ctl_mem[1], k, &s, &o2, &st2) == MEHAS_OK);
+            /* field by field: the structs' padding is not part of the result */
+            CHECK(o.u_V_q24 == o2.u_V_q24 && o.dhat_m_s2_q16 == o2.dhat_m_s2_q16 && o.v_m_s3_q8 == o2.v_m_s3_q8 &&
+                  o.limit_flags == o2.limit_flags && o.stale_mask == o2.stale_mask &&
+                  o.n_active_nbrs == o2.n_active_nbrs && o.broadcast_due == o2.broadcast_due);
+            CHECK(st.tick == st2.tick && st.z1_m_q24 == st2.z1_m_q24 && st.z2_m_s_q24 == st2.z2_m_s_q24 &&
+                  st.z3_m_s2_q16 == st2.z3_m_s2_q16 && st.s_m_s3_q8 == st2.s_m_s3_q8);
+        }
+    }
+}
+
 /* ---- leader and followers (docs/core.md "Leader and followers") ------------------------------ */
 static int set_role(unsigned which, const mehas_core_vt_t *vt, const cfg_t *c, unsigned role, unsigned kind,
                     const double rp[4])
@@ -731,6 +822,7 @@ int main(void)
     test_vel_est_in_loop();
     test_extremes();
     test_stale();
+    test_nbr_update_slot();
     test_roles();
     return MTEST_SUMMARY("test_core");
 }

@@ -7,7 +7,7 @@
  * chosen build's table is wrapped so that the calls made on node NODE_ID's instance are written
  * to OUT.trace, one per line, in call order:
  *   P <MEHAS_PARAM_NBR_ID + 2*MEHAS_MAX_NEIGHBOURS hex words>   the parameter set it was configured with
- *   M tick node_id z1 z2 z3 s                                  a neighbour state message (nbr_update)
+ *   M tick node_id z1 z2 z3 s                                  a neighbour state message (nbr_update, _slot)
  *   S tick x1 x2 x3 u dhat v flags                             a step: sensors in, outputs out
  * Every value is the raw int32 of the API (Q formats of mehas.h). Exit 2 with one line on bad input. */
 #include <stdio.h>
@@ -53,6 +53,14 @@ static int w_nbr_update(void *c, const mehas_state_msg_t *m)
                 (int)m->z2_m_s_q24, (int)m->z3_m_s2_q16, (int)m->s_m_s3_q8);
     }
     return inner->nbr_update(c, m);
+}
+static int w_nbr_update_slot(void *c, uint32_t slot, const mehas_state_msg_t *m)
+{
+    if (c == target_ctl) {
+        fprintf(out_f, "M %u %u %d %d %d %d\n", (unsigned)m->tick, (unsigned)m->node_id, (int)m->z1_m_q24,
+                (int)m->z2_m_s_q24, (int)m->z3_m_s2_q16, (int)m->s_m_s3_q8);
+    }
+    return inner->nbr_update_slot(c, slot, m);
 }
 static int w_step(void *c, uint32_t tick, const mehas_sensors_t *in, mehas_output_t *o, mehas_state_msg_t *st)
 {
@@ -104,6 +112,7 @@ int main(int argc, char **argv)
     wrap.configure = w_configure;
     wrap.reset = w_reset;
     wrap.nbr_update = w_nbr_update;
+    wrap.nbr_update_slot = w_nbr_update_slot;
     wrap.step = w_step;
     if (sil_run(&scn, &wrap, (uint64_t)n_periods, NULL, NULL, err, sizeof err) != 0) {
         fprintf(stderr, "%s\n", err);

@@ -433,6 +433,29 @@ int mehas_ctl_nbr_update(mehas_ctl_t *ctl, const mehas_state_msg_t *msg)
     return MEHAS_ERR_UNKNOWN_NODE;
 }
 
+int mehas_ctl_nbr_update_slot(mehas_ctl_t *ctl, uint32_t slot, const mehas_state_msg_t *msg)
+{
+    mehas_nbr_t *n;
+    if (ctl == 0 || msg == 0) {
+        return MEHAS_ERR_ARG;
+    }
+    if (ctl->configured == 0u) {
+        return MEHAS_ERR_STATE;
+    }
+    if (slot >= ctl->n_nbrs || ctl->nbr[slot].id != msg->node_id) {
+        /* not the id the caller expects there (a caller's table can differ from nbr[], e.g. an
+         * id above 127): the search, so the result is mehas_ctl_nbr_update's */
+        return mehas_ctl_nbr_update(ctl, msg);
+    }
+    n = &ctl->nbr[slot];
+    /* wrap-safe "newer than", as in mehas_ctl_nbr_update */
+    if (n->valid == 0u || (int32_t)(msg->tick - n->msg.tick) > 0) {
+        n->msg = *msg;
+        n->valid = 1u;
+    }
+    return MEHAS_OK;
+}
+
 typedef struct {
     mehas_num_t x1, x2, x3; /* Q_X1, Q_X2, Q_X3 */
     mehas_num_t zc3;        /* Q_Z3, control coordinates */

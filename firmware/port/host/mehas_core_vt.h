@@ -19,6 +19,7 @@ typedef struct {
     int (*configure)(void *ctl, const mehas_params_t *params);
     int (*reset)(void *ctl);
     int (*nbr_update)(void *ctl, const mehas_state_msg_t *msg);
+    int (*nbr_update_slot)(void *ctl, uint32_t slot, const mehas_state_msg_t *msg);
     int (*step)(void *ctl, uint32_t tick, const mehas_sensors_t *in, mehas_output_t *out,
                 mehas_state_msg_t *state_out);
 } mehas_core_vt_t;

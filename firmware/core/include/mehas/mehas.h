@@ -274,6 +274,12 @@ int mehas_ctl_reset(mehas_ctl_t *ctl);
  * configured neighbour. An older message than the stored one (by tick) is ignored. */
 int mehas_ctl_nbr_update(mehas_ctl_t *ctl, const mehas_state_msg_t *msg);
 
+/* mehas_ctl_nbr_update with the neighbour's slot: the k-th configured neighbour (in nbr_id order,
+ * each id's first use with a positive weight) is slot k. A message whose node id is not slot's
+ * is searched for like in mehas_ctl_nbr_update; the result is always that function's. Saves
+ * the search on a receive path that knows the slot. */
+int mehas_ctl_nbr_update_slot(mehas_ctl_t *ctl, uint32_t slot, const mehas_state_msg_t *msg);
+
 /* One control period at `tick` (period index; ticks of consecutive calls increase by one).
  * Reads the sensor samples taken at the start of the period, writes the valve command to hold
  * over it and this node's state message (send it when out->broadcast_due). */
