@@ -256,22 +256,24 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_on_state_frame(mehas_node_t *n,
 {
     const uint32_t src = MEHAS_CAN_NODE(f->id);
     mehas_state_msg_t m;
-    uint32_t slot, ctr;
+    uint32_t slot, ctr, lo, hi; /* lo, hi: data[0..3], data[4..7] */
     if (src == n->node_id) {
         n->rx_field.unknown_id++; /* our own id: not a neighbour's frame */
         return;
     }
     /* unpacked before the check (m is ours and unused when the check fails): the compiler then
      * stores z1..z3 at once instead of keeping payload bytes across the CRC in spilled registers */
-    mehas_unpack_state_(f, &m);
-    if (mehas_e2e_check_(f, &n->trk_state[src], &n->rx_field) != MEHAS_RX_OK) {
+    lo = mehas_le32_(&f->data[0]);
+    hi = mehas_le32_(&f->data[4]);
+    mehas_unpack_state_w_(lo, hi, &m);
+    if (mehas_e2e_check_w_(f, lo, hi, &n->trk_state[src], &n->rx_field) != MEHAS_RX_OK) {
         return;
     }
     slot = n->nbr_slot_of[src];
     if (n->state != MEHAS_NODE_RUNNING || slot >= n->n_nbr_ids) {
         return;
     }
-    ctr = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter, checked < 15 */
+    ctr = (lo >> 8) & 0x0Fu; /* mehas_frame_counter, checked < 15 */
     m.node_id = (uint8_t)src;
     m.tick = mehas_node_rx_tick_(n, ctr); /* the sender's period: maybe one ahead of our last step */
     m.s_m_s3_q8 = 0;

@@ -120,6 +120,30 @@ MEHAS_PROTO_INLINE uint8_t mehas_crc8_update_(uint8_t crc, uint8_t b)
     return mehas_crc8_table[(uint8_t)(crc ^ b)];
 }
 
+/* d[0..3] as a little-endian word, on any host byte order; GCC merges the four byte loads into
+ * one word load where the core allows unaligned loads (Cortex-M4), bytes elsewhere */
+MEHAS_PROTO_INLINE uint32_t mehas_le32_(const uint8_t d[4])
+{
+    return (uint32_t)d[0] | ((uint32_t)d[1] << 8) | ((uint32_t)d[2] << 16) | ((uint32_t)d[3] << 24);
+}
+
+/* mehas_e2e_crc_ of a payload given as its two little-endian words lo = data[0..3], hi = data[4..7]
+ * (the receive path: the unpack reads the same two words) */
+MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_w_(uint32_t id, uint32_t lo, uint32_t hi)
+{
+    uint8_t crc = 0xFFu;
+    crc = mehas_crc8_update_(crc, (uint8_t)(id & 0xFFu));
+    crc = mehas_crc8_update_(crc, (uint8_t)((id >> 8) & 0xFFu));
+    crc = mehas_crc8_update_(crc, (uint8_t)(lo >> 8));
+    crc = mehas_crc8_update_(crc, (uint8_t)(lo >> 16));
+    crc = mehas_crc8_update_(crc, (uint8_t)(lo >> 24));
+    crc = mehas_crc8_update_(crc, (uint8_t)hi);
+    crc = mehas_crc8_update_(crc, (uint8_t)(hi >> 8));
+    crc = mehas_crc8_update_(crc, (uint8_t)(hi >> 16));
+    crc = mehas_crc8_update_(crc, (uint8_t)(hi >> 24));
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
 MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_(uint32_t id, const uint8_t data[8])
 {
     uint8_t crc = 0xFFu;
@@ -142,19 +166,9 @@ MEHAS_PROTO_INLINE void mehas_sat_inc_(uint32_t *c, uint32_t n)
     *c = (*c > 0xFFFFFFFFu - n) ? 0xFFFFFFFFu : (*c + n);
 }
 
-/* mehas_e2e_check for f and stats not NULL (track may be). */
-MEHAS_PROTO_INLINE int mehas_e2e_check_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+/* The counter part of mehas_e2e_check_ (counter 0..15, of a frame whose DLC and CRC passed). */
+MEHAS_PROTO_INLINE int mehas_e2e_counter_(uint32_t counter, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
 {
-    uint32_t counter;
-    if (f->dlc != 8u) {
-        mehas_sat_inc_(&stats->bad_dlc, 1u);
-        return MEHAS_RX_BAD_DLC;
-    }
-    if (mehas_e2e_crc_(f->id, f->data) != f->data[0]) {
-        mehas_sat_inc_(&stats->crc_errors, 1u);
-        return MEHAS_RX_CRC;
-    }
-    counter = (uint32_t)f->data[1] & 0x0Fu; /* mehas_frame_counter */
     if (counter >= MEHAS_COUNTER_MOD) {
         mehas_sat_inc_(&stats->bad_counter, 1u);
         return MEHAS_RX_BAD_COUNTER;
@@ -181,6 +195,36 @@ MEHAS_PROTO_INLINE int mehas_e2e_check_(const mehas_frame_t *f, mehas_rx_track_t
     }
     mehas_sat_inc_(&stats->accepted, 1u);
     return MEHAS_RX_OK;
+}
+
+/* mehas_e2e_check for f and stats not NULL (track may be). */
+MEHAS_PROTO_INLINE int mehas_e2e_check_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+{
+    if (f->dlc != 8u) {
+        mehas_sat_inc_(&stats->bad_dlc, 1u);
+        return MEHAS_RX_BAD_DLC;
+    }
+    if (mehas_e2e_crc_(f->id, f->data) != f->data[0]) {
+        mehas_sat_inc_(&stats->crc_errors, 1u);
+        return MEHAS_RX_CRC;
+    }
+    return mehas_e2e_counter_((uint32_t)f->data[1] & 0x0Fu, track, stats); /* mehas_frame_counter */
+}
+
+/* mehas_e2e_check_ of f's payload given as its two little-endian words lo = data[0..3],
+ * hi = data[4..7] (mehas_le32_), for a receive path that unpacks from the same words. */
+MEHAS_PROTO_INLINE int mehas_e2e_check_w_(const mehas_frame_t *f, uint32_t lo, uint32_t hi, mehas_rx_track_t *track,
+                                          mehas_rx_stats_t *stats)
+{
+    if (f->dlc != 8u) {
+        mehas_sat_inc_(&stats->bad_dlc, 1u);
+        return MEHAS_RX_BAD_DLC;
+    }
+    if (mehas_e2e_crc_w_(f->id, lo, hi) != (lo & 0xFFu)) {
+        mehas_sat_inc_(&stats->crc_errors, 1u);
+        return MEHAS_RX_CRC;
+    }
+    return mehas_e2e_counter_((lo >> 8) & 0x0Fu, track, stats);
 }
 
 /* Bit fields (mehas_proto.c describes them): the low len bits (1..32), the field of len bits at
@@ -238,6 +282,49 @@ MEHAS_PROTO_INLINE void mehas_unpack_state_(const mehas_frame_t *f, mehas_state_
     static const mehas_sig_layout_t lay[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
 #define MEHAS_STATE_SIG_(i) \
     mehas_bits_from_wire_(mehas_bits_sign_extend_(mehas_bits_get_(f->data, lay[i].start, lay[i].len), lay[i].len), lay[i].shift)
+    m->z1_m_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z1);
+    m->z2_m_s_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z2);
+    m->z3_m_s2_q16 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z3);
+#undef MEHAS_STATE_SIG_
+}
+
+/* The field of len bits at start (start + len <= 64) of the payload lo | hi << 32: constant start
+ * and len fold it to a shift and a mask of one word, or of both for a field across them. */
+MEHAS_PROTO_INLINE uint32_t mehas_bits_get_w_(uint32_t lo, uint32_t hi, uint32_t start, uint32_t len)
+{
+    uint32_t w;
+    if (start >= 32u) {
+        w = hi >> (start - 32u);
+    } else if (start == 0u) {
+        w = lo;
+    } else {
+        w = lo >> start;
+        if (start + len > 32u) {
+            w |= hi << (32u - start);
+        }
+    }
+    return w & mehas_bits_mask_(len);
+}
+
+/* The signed field of len bits at start times 2^k (mehas_bits_from_wire_ of
+ * mehas_bits_sign_extend_, the same value): the sign bit flipped and its weight subtracted, no
+ * branch (a shift and a sign extension on the M4; measured against an exact division of the
+ * field moved to the top of a word: 12 cycles a period slower on the M4, 39 faster on the M0+). */
+MEHAS_PROTO_INLINE int32_t mehas_bits_signed_w_(uint32_t lo, uint32_t hi, uint32_t start, uint32_t len, uint32_t k)
+{
+    const uint32_t raw = mehas_bits_get_w_(lo, hi, start, len);
+    if (len < 32u) {
+        const uint32_t sign = 1u << (len - 1u);
+        return mehas_bits_from_wire_((int32_t)(raw ^ sign) - (int32_t)sign, k);
+    }
+    return mehas_bits_from_wire_(mehas_bits_sign_extend_(raw, len), k);
+}
+
+/* mehas_unpack_state_ of a payload given as its two little-endian words (mehas_e2e_check_w_). */
+MEHAS_PROTO_INLINE void mehas_unpack_state_w_(uint32_t lo, uint32_t hi, mehas_state_msg_t *m)
+{
+    static const mehas_sig_layout_t lay[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
+#define MEHAS_STATE_SIG_(i) mehas_bits_signed_w_(lo, hi, lay[i].start, lay[i].len, lay[i].shift)
     m->z1_m_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z1);
     m->z2_m_s_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z2);
     m->z3_m_s2_q16 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z3);

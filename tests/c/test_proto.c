@@ -944,12 +944,13 @@ static void test_crc_table(void)
  * values must agree, and the output stays untouched when the check fails. */
 static void test_rx_state(void)
 {
-    mehas_rx_track_t tr_ref = {0u, 0u}, tr_rx = {0u, 0u}, ts_ref = {0u, 0u}, ts_rx = {0u, 0u};
-    mehas_rx_stats_t st_ref, st_rx, ss_ref, ss_rx;
-    unsigned it, agree = 0, accepted = 0, refused = 0;
+    mehas_rx_track_t tr_ref = {0u, 0u}, tr_rx = {0u, 0u}, tr_w = {0u, 0u}, ts_ref = {0u, 0u}, ts_rx = {0u, 0u};
+    mehas_rx_stats_t st_ref, st_rx, st_w, ss_ref, ss_rx;
+    unsigned it, agree = 0, accepted = 0, refused = 0, agree_w = 0, n_w = 0;
     uint8_t c = 0u;
     memset(&st_ref, 0, sizeof st_ref);
     memset(&st_rx, 0, sizeof st_rx);
+    memset(&st_w, 0, sizeof st_w);
     memset(&ss_ref, 0, sizeof ss_ref);
     memset(&ss_rx, 0, sizeof ss_rx);
     for (it = 0; it < 20000u; it++) {
@@ -1003,11 +1004,27 @@ static void test_rx_state(void)
             r_rx = mehas_rx_state(&f, &tr_rx, &st_rx, &m);
             agree += (r_ref == r_rx && memcmp(&m_ref, &m, sizeof m) == 0 && memcmp(&tr_ref, &tr_rx, sizeof tr_ref) == 0 &&
                       memcmp(&st_ref, &st_rx, sizeof st_ref) == 0);
+            {
+                /* the node's path: the payload as two words, unpacked before the check */
+                const uint32_t lo = mehas_le32_(&f.data[0]), hi = mehas_le32_(&f.data[4]);
+                mehas_state_msg_t m_w;
+                int r_w;
+                memset(&m_w, 0x55, sizeof m_w);
+                mehas_unpack_state_w_(lo, hi, &m_w);
+                r_w = mehas_e2e_check_w_(&f, lo, hi, &tr_w, &st_w);
+                agree_w += (r_w == r_ref && memcmp(&tr_ref, &tr_w, sizeof tr_ref) == 0 &&
+                            memcmp(&st_ref, &st_w, sizeof st_ref) == 0 &&
+                            (r_w != MEHAS_RX_OK || (m_w.z1_m_q24 == m_ref.z1_m_q24 && m_w.z2_m_s_q24 == m_ref.z2_m_s_q24 &&
+                                                    m_w.z3_m_s2_q16 == m_ref.z3_m_s2_q16)));
+                n_w++;
+            }
         }
         accepted += (r_ref == MEHAS_RX_OK);
         refused += (r_ref != MEHAS_RX_OK);
     }
     CHECK_MSG(agree == 20000u, "mehas_rx_state(_s) and check + unpack disagree on %u of 20000 frames", 20000u - agree);
+    CHECK_MSG(n_w > 5000u && agree_w == n_w, "the word path (mehas_e2e_check_w_, mehas_unpack_state_w_) disagrees on %u of %u STATE frames",
+              n_w - agree_w, n_w);
     CHECK_MSG(accepted > 5000u && refused > 5000u, "the stream exercises both sides: %u accepted, %u refused",
               accepted, refused);
 }

@@ -42,7 +42,7 @@ static uint32_t rnd(void)
 
 int main(void)
 {
-    uint32_t start, len, rep, bad_put = 0u, bad_get = 0u, bad_signed = 0u, cases = 0u;
+    uint32_t start, len, rep, bad_put = 0u, bad_get = 0u, bad_signed = 0u, bad_sw = 0u, cases = 0u;
     for (len = 1u; len <= 32u; len++) {
         for (start = 0u; start + len <= 64u; start++) {
             for (rep = 0u; rep < 64u; rep++) {
@@ -56,22 +56,34 @@ int main(void)
                 ref_put(b, start, len, v);
                 bad_put += (memcmp(a, b, 8) != 0) ? 1u : 0u;
                 bad_get += (mehas_bits_get_(a, start, len) != ref_get(a, start, len)) ? 1u : 0u;
+                bad_get += (mehas_bits_get_w_(mehas_le32_(&a[0]), mehas_le32_(&a[4]), start, len) != ref_get(a, start, len)) ? 1u : 0u;
+                {
+                    /* the signed word read times 2^k, for every k whose product fits int32 */
+                    const uint32_t k = rnd() % (33u - len), raw = ref_get(a, start, len);
+                    const int64_t sx = (len < 32u && (raw >> (len - 1u))) ? (int64_t)raw - ((int64_t)1 << len)
+                                                                          : (int64_t)(int32_t)raw;
+                    bad_sw += ((int64_t)mehas_bits_signed_w_(mehas_le32_(&a[0]), mehas_le32_(&a[4]), start, len, k) !=
+                               sx * ((int64_t)1 << k)) ? 1u : 0u;
+                }
                 /* a signed field reads back as the value's low len bits, sign-extended */
                 sv = get_signed(a, start, len);
                 if (len < 32u) {
                     const uint32_t m = (1u << len) - 1u, raw = v & m;
                     const int64_t want = (raw >> (len - 1u)) ? (int64_t)raw - ((int64_t)1 << len) : (int64_t)raw;
                     bad_signed += ((int64_t)sv != want) ? 1u : 0u;
+                    bad_signed += ((int64_t)mehas_bits_sign_extend_(v, len) != want) ? 1u : 0u;
                 } else {
                     bad_signed += ((uint32_t)sv != v) ? 1u : 0u;
+                    bad_signed += ((uint32_t)mehas_bits_sign_extend_(v, len) != v) ? 1u : 0u;
                 }
                 cases++;
             }
         }
     }
     CHECK_MSG(bad_put == 0u, "put_bits differs from the bitwise definition in %u of %u cases", bad_put, cases);
-    CHECK_MSG(bad_get == 0u, "mehas_bits_get_ differs from the bitwise definition in %u of %u cases", bad_get, cases);
-    CHECK_MSG(bad_signed == 0u, "get_signed differs in %u of %u cases", bad_signed, cases);
+    CHECK_MSG(bad_get == 0u, "mehas_bits_get_ or _w_ differs from the bitwise definition in %u of %u cases", bad_get, cases);
+    CHECK_MSG(bad_sw == 0u, "mehas_bits_signed_w_ differs from the sign-extended field times 2^k in %u of %u cases", bad_sw, cases);
+    CHECK_MSG(bad_signed == 0u, "get_signed or mehas_bits_sign_extend_ differs in %u of %u cases", bad_signed, cases);
     {
         /* q_to_wire for every shift 0..16 and length 2..32: the int32 edges, the rounding ties
          * and saturation points around each, and random values */
