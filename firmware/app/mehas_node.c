@@ -682,7 +682,7 @@ int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sens
     int32_t u = 0;
     mehas_frame_t f;
     if (n->state == MEHAS_NODE_RUNNING) {
-        mehas_output_t o;
+        const mehas_output_t *o = &n->last_out; /* the core writes it only when it returns MEHAS_OK */
         mehas_state_msg_t st;
         uint32_t i, j;
         if (n->any_pending) { /* a held-back state (lockstep, a neighbour ahead): due now? */
@@ -703,18 +703,17 @@ int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sens
             }
             n->any_pending = (uint8_t)(left != 0u);
         }
-        if (n->core->step(n->ctl, k_run, s, &o, &st) != MEHAS_OK) {
+        if (n->core->step(n->ctl, k_run, s, &n->last_out, &st) != MEHAS_OK) {
             mehas_node_fault(n, MEHAS_FAULT_CORE, out);
         } else {
-            n->last_out = o;
             n->k = k_run;
             n->stepped = 1u;
             rx_tick_set(n, k_run + 1u);
             n->periods_run++;
-            u = o.u_V_q24;
-            if (check_neighbours(n, k_run, &o, out) != 0) {
+            u = o->u_V_q24;
+            if (check_neighbours(n, k_run, o, out) != 0) {
                 u = 0;
-            } else if (o.broadcast_due != 0u) {
+            } else if (o->broadcast_due != 0u) {
                 mehas_state_wire_t w;
                 /* (k_run / divider) % 15 without a division each broadcast: counted from the
                  * last broadcast when this one follows it by one divider (exact, as
@@ -728,7 +727,7 @@ int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sens
                 n->bcast_k = k_run;
                 n->bcast_ctr = ctr;
                 n->bcast_valid = 1u;
-                w = mehas_state_wire_of(&st, o.dhat_m_s2_q16, (uint8_t)o.limit_flags);
+                w = mehas_state_wire_of(&st, o->dhat_m_s2_q16, (uint8_t)o->limit_flags);
                 /* STATE_S first, so a receiver has s_j when STATE(b) arrives */
                 if (n->paper_observer) {
                     mehas_pack_state_s(&f, n->node_id, ctr, &w);

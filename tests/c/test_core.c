@@ -244,7 +244,20 @@ static void test_configure(void)
         cfg_paper(&c); c.vel_bw = 1000; c.vel_zeta = 4.0; CHECK(make_node(vts[b], b, &c) == MEHAS_ERR_CONFIG);
         /* step before configure */
         CHECK(vts[b]->init(ctl_mem[b]) == MEHAS_OK);
-        CHECK(vts[b]->step(ctl_mem[b], 0, &s, &o, &m) == MEHAS_ERR_STATE);
+        {
+            /* an error writes neither output (the node steps into the output it keeps) */
+            mehas_output_t o0;
+            mehas_state_msg_t m0;
+            memset(&o, 0xA5, sizeof o);
+            memset(&m, 0xA5, sizeof m);
+            o0 = o;
+            m0 = m;
+            CHECK(vts[b]->step(ctl_mem[b], 0, &s, &o, &m) == MEHAS_ERR_STATE);
+            CHECK(memcmp(&o, &o0, sizeof o) == 0 && memcmp(&m, &m0, sizeof m) == 0);
+            CHECK(vts[b]->step(ctl_mem[b], 0, NULL, &o, &m) == MEHAS_ERR_ARG);
+            CHECK(vts[b]->step(ctl_mem[b], 0, &s, &o, NULL) == MEHAS_ERR_ARG);
+            CHECK(memcmp(&o, &o0, sizeof o) == 0 && memcmp(&m, &m0, sizeof m) == 0);
+        }
         CHECK(vts[b]->reset(ctl_mem[b]) == MEHAS_ERR_STATE);
         /* unknown neighbour */
         cfg_paper(&c);

@@ -282,7 +282,8 @@ int mehas_ctl_nbr_update_slot(mehas_ctl_t *ctl, uint32_t slot, const mehas_state
 
 /* One control period at `tick` (period index; ticks of consecutive calls increase by one).
  * Reads the sensor samples taken at the start of the period, writes the valve command to hold
- * over it and this node's state message (send it when out->broadcast_due). */
+ * over it and this node's state message (send it when out->broadcast_due). On an error it writes
+ * neither out nor state_out (a caller may step into the output it keeps). */
 int mehas_ctl_step(mehas_ctl_t *ctl, uint32_t tick, const mehas_sensors_t *in,
                    mehas_output_t *out, mehas_state_msg_t *state_out);
 
