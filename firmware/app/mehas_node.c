@@ -343,22 +343,25 @@ static int node_has_nbr_zero(const mehas_node_t *n)
     return 0;
 }
 
-/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step),
- * divided otherwise, so a period pays no division. */
+/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step,
+ * mehas_node_rx_tick_next_), divided otherwise, so a period pays no division. */
 static void rx_tick_set(mehas_node_t *n, uint32_t t)
 {
     if (t == n->rx_tick_now + 1u && t != 0u) {
-        if (++n->rx_phase == n->divider) {
-            n->rx_phase = 0u;
-            n->rx_b++;
-            n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
-        }
-    } else if (t != n->rx_tick_now) {
+        mehas_node_rx_tick_next_(n);
+        return;
+    }
+    if (t != n->rx_tick_now) {
         n->rx_b = t / n->divider;
         n->rx_phase = t - n->rx_b * n->divider;
         n->rx_bm = (uint8_t)(n->rx_b % MEHAS_COUNTER_MOD);
     }
     n->rx_tick_now = t;
+}
+
+void mehas_node_rx_tick_set_(mehas_node_t *n, uint32_t t)
+{
+    rx_tick_set(n, t);
 }
 
 static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
@@ -632,22 +635,12 @@ int mehas_node_on_io_frame(mehas_node_t *n, const mehas_frame_t *f, mehas_sensor
     return 2;
 }
 
-/* Neighbour loss: the core drops a neighbour whose data is older than nbr_timeout_us
- * (stale_mask; a neighbour never heard from is stale too). From nbr_timeout after t0 on, a
- * stale neighbour is a lost one: policy "fault" faults naming it; "continue" faults only when
- * no neighbour is left. Returns 1 when the node faulted. */
-static int check_neighbours(mehas_node_t *n, uint32_t k_run, const mehas_output_t *o, mehas_node_out_t *out)
+/* Neighbour loss, once the checks are armed and a configured neighbour is stale
+ * (mehas_node_check_neighbours_): policy "fault" faults naming the first stale one; "continue"
+ * faults only when no neighbour is left. Returns 1 when the node faulted. */
+int mehas_node_nbr_stale_(mehas_node_t *n, const mehas_output_t *o, mehas_node_out_t *out)
 {
     uint32_t i;
-    if (n->nbr_fault_armed == 0u) {
-        if (n->nbr_arm_never || k_run <= n->nbr_arm_k) { /* k_run * T <= nbr_timeout_us */
-            return 0;
-        }
-        n->nbr_fault_armed = 1u;
-    }
-    if (n->n_nbr_ids == 0u || o->stale_mask == 0u) {
-        return 0;
-    }
     if (n->cfg.on_nbr_loss == MEHAS_NBR_LOSS_CONTINUE) {
         if (o->n_active_nbrs != 0u) {
             return 0;
@@ -677,69 +670,57 @@ void mehas_node_bus_state(mehas_node_t *n, uint8_t bus_state, uint32_t tx_blocke
     mehas_node_bus_state_inline(n, bus_state, tx_blocked_periods, out);
 }
 
+void mehas_node_pending_due_(mehas_node_t *n, uint32_t k_run)
+{
+    uint32_t i, j, left = 0u;
+    for (i = 0; i < n->n_nbr_ids; i++) {
+        uint8_t keep = 0u;
+        for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
+            if (n->pending[i][j].tick < k_run) {
+                if (n->core->nbr_update_slot(n->ctl, i, &n->pending[i][j]) == MEHAS_OK) {
+                    n->state_frames_rx++;
+                }
+            } else {
+                n->pending[i][keep++] = n->pending[i][j];
+            }
+        }
+        n->pending_n[i] = keep;
+        left += keep;
+    }
+    n->any_pending = (uint8_t)(left != 0u);
+}
+
+void mehas_node_broadcast_(mehas_node_t *n, uint32_t k_run, const mehas_state_msg_t *st, mehas_node_out_t *out)
+{
+    const mehas_output_t *o = &n->last_out;
+    mehas_state_wire_t w;
+    mehas_frame_t f;
+    /* (k_run / divider) % 15 without a division each broadcast: counted from the last broadcast
+     * when this one follows it by one divider (exact, as floor((b + d) / d) = floor(b / d) + 1),
+     * divided otherwise */
+    uint8_t ctr;
+    if (n->bcast_valid && k_run > n->bcast_k && k_run - n->bcast_k == n->divider) {
+        ctr = (uint8_t)(n->bcast_ctr + 1u == MEHAS_COUNTER_MOD ? 0u : n->bcast_ctr + 1u);
+    } else {
+        ctr = (uint8_t)((k_run / n->divider) % MEHAS_COUNTER_MOD);
+    }
+    n->bcast_k = k_run;
+    n->bcast_ctr = ctr;
+    n->bcast_valid = 1u;
+    w = mehas_state_wire_of(st, o->dhat_m_s2_q16, (uint8_t)o->limit_flags);
+    /* STATE_S first, so a receiver has s_j when STATE(b) arrives */
+    if (n->paper_observer) {
+        mehas_pack_state_s(&f, n->node_id, ctr, &w);
+        out_push(out, MEHAS_NODE_BUS_FIELD, &f);
+    }
+    mehas_pack_state(&f, n->node_id, ctr, &w);
+    out_push(out, MEHAS_NODE_BUS_FIELD, &f);
+    n->state_frames_tx++;
+}
+
 int32_t mehas_node_step_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, mehas_node_out_t *out)
 {
-    int32_t u = 0;
-    mehas_frame_t f;
-    if (n->state == MEHAS_NODE_RUNNING) {
-        const mehas_output_t *o = &n->last_out; /* the core writes it only when it returns MEHAS_OK */
-        mehas_state_msg_t st;
-        uint32_t i, j;
-        if (n->any_pending) { /* a held-back state (lockstep, a neighbour ahead): due now? */
-            uint32_t left = 0u;
-            for (i = 0; i < n->n_nbr_ids; i++) {
-                uint8_t keep = 0u;
-                for (j = 0; j < n->pending_n[i]; j++) { /* oldest first */
-                    if (n->pending[i][j].tick < k_run) {
-                        if (n->core->nbr_update_slot(n->ctl, i, &n->pending[i][j]) == MEHAS_OK) {
-                            n->state_frames_rx++;
-                        }
-                    } else {
-                        n->pending[i][keep++] = n->pending[i][j];
-                    }
-                }
-                n->pending_n[i] = keep;
-                left += keep;
-            }
-            n->any_pending = (uint8_t)(left != 0u);
-        }
-        if (n->core->step(n->ctl, k_run, s, &n->last_out, &st) != MEHAS_OK) {
-            mehas_node_fault(n, MEHAS_FAULT_CORE, out);
-        } else {
-            n->k = k_run;
-            n->stepped = 1u;
-            rx_tick_set(n, k_run + 1u);
-            n->periods_run++;
-            u = o->u_V_q24;
-            if (check_neighbours(n, k_run, o, out) != 0) {
-                u = 0;
-            } else if (o->broadcast_due != 0u) {
-                mehas_state_wire_t w;
-                /* (k_run / divider) % 15 without a division each broadcast: counted from the
-                 * last broadcast when this one follows it by one divider (exact, as
-                 * floor((b + d) / d) = floor(b / d) + 1), divided otherwise */
-                uint8_t ctr;
-                if (n->bcast_valid && k_run > n->bcast_k && k_run - n->bcast_k == n->divider) {
-                    ctr = (uint8_t)(n->bcast_ctr + 1u == MEHAS_COUNTER_MOD ? 0u : n->bcast_ctr + 1u);
-                } else {
-                    ctr = (uint8_t)((k_run / n->divider) % MEHAS_COUNTER_MOD);
-                }
-                n->bcast_k = k_run;
-                n->bcast_ctr = ctr;
-                n->bcast_valid = 1u;
-                w = mehas_state_wire_of(&st, o->dhat_m_s2_q16, (uint8_t)o->limit_flags);
-                /* STATE_S first, so a receiver has s_j when STATE(b) arrives */
-                if (n->paper_observer) {
-                    mehas_pack_state_s(&f, n->node_id, ctr, &w);
-                    out_push(out, MEHAS_NODE_BUS_FIELD, &f);
-                }
-                mehas_pack_state(&f, n->node_id, ctr, &w);
-                out_push(out, MEHAS_NODE_BUS_FIELD, &f);
-                n->state_frames_tx++;
-            }
-        }
-    }
-    return u;
+    return mehas_node_step_period_inline(n, k_run, s, out);
 }
 
 int32_t mehas_node_period(mehas_node_t *n, uint32_t k_run, const mehas_sensors_t *s, uint64_t now_us,

@@ -312,6 +312,77 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_poll_inline(mehas_node_t *n, ui
     }
 }
 
+/* Internal (mehas_node.c): the rare parts of a period, out of line. rx_tick_set_: rx_tick_now = t
+ * and the quotients kept with it, from any t; pending_due_: the held-back states due at k_run to
+ * the core; nbr_stale_: the loss policy for a stale neighbour (1: faulted); broadcast_: queues
+ * STATE_S and STATE of st. */
+void mehas_node_rx_tick_set_(mehas_node_t *n, uint32_t t);
+void mehas_node_pending_due_(mehas_node_t *n, uint32_t k_run);
+int mehas_node_nbr_stale_(mehas_node_t *n, const mehas_output_t *o, mehas_node_out_t *out);
+void mehas_node_broadcast_(mehas_node_t *n, uint32_t k_run, const mehas_state_msg_t *st, mehas_node_out_t *out);
+
+/* rx_tick_now + 1 with its quotients counted on (the step's case). */
+static inline MEHAS_NODE_INLINE_ void mehas_node_rx_tick_next_(mehas_node_t *n)
+{
+    if (++n->rx_phase == n->divider) {
+        n->rx_phase = 0u;
+        n->rx_b++;
+        n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
+    }
+    n->rx_tick_now++;
+}
+
+/* Neighbour loss: the core drops a neighbour whose data is older than nbr_timeout_us
+ * (stale_mask; a neighbour never heard from is stale too). From nbr_timeout after t0 on, a
+ * stale neighbour is a lost one (mehas_node_nbr_stale_). Returns 1 when the node faulted. */
+static inline MEHAS_NODE_INLINE_ int mehas_node_check_neighbours_(mehas_node_t *n, uint32_t k_run, mehas_node_out_t *out)
+{
+    if (n->nbr_fault_armed == 0u) {
+        if (n->nbr_arm_never || k_run <= n->nbr_arm_k) { /* k_run * T <= nbr_timeout_us */
+            return 0;
+        }
+        n->nbr_fault_armed = 1u;
+    }
+    if (n->n_nbr_ids == 0u || n->last_out.stale_mask == 0u) {
+        return 0;
+    }
+    return mehas_node_nbr_stale_(n, &n->last_out, out);
+}
+
+static inline MEHAS_NODE_INLINE_ int32_t mehas_node_step_period_inline(mehas_node_t *n, uint32_t k_run,
+                                                                       const mehas_sensors_t *s, mehas_node_out_t *out)
+{
+    mehas_state_msg_t st;
+    int32_t u;
+    if (n->state != MEHAS_NODE_RUNNING) {
+        return 0;
+    }
+    if (n->any_pending) { /* a held-back state (lockstep, a neighbour ahead): due now? */
+        mehas_node_pending_due_(n, k_run);
+    }
+    /* into last_out: the core writes it only when it returns MEHAS_OK */
+    if (n->core->step(n->ctl, k_run, s, &n->last_out, &st) != MEHAS_OK) {
+        mehas_node_fault(n, MEHAS_FAULT_CORE, out);
+        return 0;
+    }
+    n->k = k_run;
+    n->stepped = 1u;
+    if (k_run + 1u == n->rx_tick_now + 1u && k_run + 1u != 0u) {
+        mehas_node_rx_tick_next_(n);
+    } else {
+        mehas_node_rx_tick_set_(n, k_run + 1u);
+    }
+    n->periods_run++;
+    u = n->last_out.u_V_q24;
+    if (mehas_node_check_neighbours_(n, k_run, out) != 0) {
+        return 0;
+    }
+    if (n->last_out.broadcast_due != 0u) {
+        mehas_node_broadcast_(n, k_run, &st, out);
+    }
+    return u;
+}
+
 /* Internal (mehas_node.c): the fault of a bus that is off or refuses to send (n->bus_state and
  * n->tx_blocked_periods already recorded), in ARMED or RUNNING. */
 void mehas_node_bus_fault_(mehas_node_t *n, mehas_node_out_t *out);

@@ -249,7 +249,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_RUNNING && tick >= n->t0_tick) {
         /* this loop writes the command to the DAC (below): no IO_VALVE frame to pack; a port
          * that drives mehas_node_period itself (the PIL lockstep loop) still gets its frame */
-        u = mehas_node_step_period(n, (uint32_t)(tick - n->t0_tick), &s, &out);
+        u = mehas_node_step_period_inline(n, (uint32_t)(tick - n->t0_tick), &s, &out); /* mehas_node_step_period */
     } else {
         u = 0; /* not running (or before t0): 0 V */
     }
