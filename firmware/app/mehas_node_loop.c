@@ -264,9 +264,12 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out);
     /* the bus: bus-off or a transmit queue full for too long faults a running node */
-    L->tx_blocked_periods = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
-    L->tx_failed = 0u;
-    mehas_node_bus_state_inline(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), L->tx_blocked_periods, &out);
+    {
+        const uint32_t blocked = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
+        L->tx_blocked_periods = blocked;
+        L->tx_failed = 0u;
+        mehas_node_bus_state_inline(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), blocked, &out);
+    }
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
