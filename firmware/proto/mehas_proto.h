@@ -127,13 +127,20 @@ MEHAS_PROTO_INLINE uint32_t mehas_le32_(const uint8_t d[4])
     return (uint32_t)d[0] | ((uint32_t)d[1] << 8) | ((uint32_t)d[2] << 16) | ((uint32_t)d[3] << 24);
 }
 
+extern const uint8_t mehas_crc8_state_id[128]; /* the CRC-8 state after a STATE id's two bytes, per node */
+
 /* mehas_e2e_crc_ of a payload given as its two little-endian words lo = data[0..3], hi = data[4..7]
- * (the receive path: the unpack reads the same two words) */
+ * (the receive path: the unpack reads the same two words). A STATE id's two look-ups are one
+ * (mehas_crc8_state_id); a caller that has checked the function code folds the test away. */
 MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_w_(uint32_t id, uint32_t lo, uint32_t hi)
 {
-    uint8_t crc = 0xFFu;
-    crc = mehas_crc8_update_(crc, (uint8_t)(id & 0xFFu));
-    crc = mehas_crc8_update_(crc, (uint8_t)((id >> 8) & 0xFFu));
+    uint8_t crc;
+    if ((id >> 7) == MEHAS_FN_STATE) {
+        crc = mehas_crc8_state_id[id & 0x7Fu];
+    } else {
+        crc = mehas_crc8_update_(0xFFu, (uint8_t)(id & 0xFFu));
+        crc = mehas_crc8_update_(crc, (uint8_t)((id >> 8) & 0xFFu));
+    }
     crc = mehas_crc8_update_(crc, (uint8_t)(lo >> 8));
     crc = mehas_crc8_update_(crc, (uint8_t)(lo >> 16));
     crc = mehas_crc8_update_(crc, (uint8_t)(lo >> 24));

@@ -936,6 +936,25 @@ static void test_crc_table(void)
         }
         CHECK(mehas_crc8_j1850(b, n) == crc8_bitwise(b, n));
     }
+    /* the STATE id prefix table, and the word form of the E2E CRC for every 11-bit id */
+    for (i = 0; i < 128u; i++) {
+        const uint32_t id = MEHAS_CAN_ID(MEHAS_FN_STATE, i);
+        b[0] = (uint8_t)(id & 0xFFu);
+        b[1] = (uint8_t)(id >> 8);
+        CHECK((uint32_t)mehas_crc8_state_id[i] == (0xFFu & ~(uint32_t)crc8_bitwise(b, 2u))); /* the state: no xorout */
+    }
+    for (i = 0; i < 2048u; i++) {
+        uint8_t d[8];
+        uint32_t k, bad = 0u;
+        for (t = 0; t < 16; t++) {
+            for (k = 0; k < 8u; k++) {
+                seed = seed * 1103515245u + 12345u;
+                d[k] = (uint8_t)(seed >> 16);
+            }
+            bad += mehas_e2e_crc_w_(i, mehas_le32_(&d[0]), mehas_le32_(&d[4])) != mehas_e2e_crc(i, d);
+        }
+        CHECK_MSG(bad == 0u, "mehas_e2e_crc_w_ differs from mehas_e2e_crc for id 0x%03x", (unsigned)i);
+    }
 }
 
 /* mehas_rx_state / mehas_rx_state_s (the node's receive path in one call) against the two calls
