@@ -249,7 +249,7 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_RUNNING && tick >= n->t0_tick) {
         /* this loop writes the command to the DAC (below): no IO_VALVE frame to pack; a port
          * that drives mehas_node_period itself (the PIL lockstep loop) still gets its frame */
-        u = mehas_node_step_period(n, (uint32_t)(tick - n->t0_tick), &s, &out);
+        u = mehas_node_step_period_inline(n, (uint32_t)(tick - n->t0_tick), &s, &out); /* mehas_node_step_period */
     } else {
         u = 0; /* not running (or before t0): 0 V */
     }
@@ -264,9 +264,12 @@ void mehas_node_loop_period(mehas_node_loop_t *L)
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out);
     /* the bus: bus-off or a transmit queue full for too long faults a running node */
-    L->tx_blocked_periods = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
-    L->tx_failed = 0u;
-    mehas_node_bus_state_inline(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), L->tx_blocked_periods, &out);
+    {
+        const uint32_t blocked = L->tx_failed ? L->tx_blocked_periods + 1u : 0u;
+        L->tx_blocked_periods = blocked;
+        L->tx_failed = 0u;
+        mehas_node_bus_state_inline(n, mehas_port_can_state(MEHAS_PORT_BUS_FIELD), blocked, &out);
+    }
     if (n->state == MEHAS_NODE_FAULT) mehas_port_valve_safe();
     if (out.n != 0u) send_queued(L, &out); /* a refusal here counts for the next period */
     L->boundary_us += period_us;
