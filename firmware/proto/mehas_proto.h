@@ -129,8 +129,8 @@ MEHAS_PROTO_INLINE uint32_t mehas_le32_(const uint8_t d[4])
 
 extern const uint8_t mehas_crc8_state_id[128]; /* the CRC-8 state after a STATE id's two bytes, per node */
 
-/* mehas_e2e_crc_ of a payload given as its two little-endian words lo = data[0..3], hi = data[4..7]
- * (the receive path: the unpack reads the same two words). A STATE id's two look-ups are one
+/* The E2E CRC-8 (mehas_e2e_crc) of id and a payload given as its two little-endian words
+ * lo = data[0..3], hi = data[4..7] (the receive path: the unpack reads the same two words). A STATE id's two look-ups are one
  * (mehas_crc8_state_id); a caller that has checked the function code folds the test away. */
 MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_w_(uint32_t id, uint32_t lo, uint32_t hi)
 {
@@ -151,21 +151,10 @@ MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_w_(uint32_t id, uint32_t lo, uint32_t h
     return (uint8_t)(crc ^ 0xFFu);
 }
 
+/* The same over a payload in bytes (mehas_e2e_crc, mehas_e2e_protect): one CRC code */
 MEHAS_PROTO_INLINE uint8_t mehas_e2e_crc_(uint32_t id, const uint8_t data[8])
 {
-    uint8_t crc = 0xFFu;
-    /* the id's two bytes, then data[1..7]: written out (-Os keeps a loop, whose compare and
-     * taken branch per byte cost as much as the look-up; every frame in and out pays it) */
-    crc = mehas_crc8_update_(crc, (uint8_t)(id & 0xFFu));
-    crc = mehas_crc8_update_(crc, (uint8_t)((id >> 8) & 0xFFu));
-    crc = mehas_crc8_update_(crc, data[1]);
-    crc = mehas_crc8_update_(crc, data[2]);
-    crc = mehas_crc8_update_(crc, data[3]);
-    crc = mehas_crc8_update_(crc, data[4]);
-    crc = mehas_crc8_update_(crc, data[5]);
-    crc = mehas_crc8_update_(crc, data[6]);
-    crc = mehas_crc8_update_(crc, data[7]);
-    return (uint8_t)(crc ^ 0xFFu);
+    return mehas_e2e_crc_w_(id, mehas_le32_(&data[0]), mehas_le32_(&data[4]));
 }
 
 MEHAS_PROTO_INLINE void mehas_sat_inc_(uint32_t *c, uint32_t n)
@@ -204,22 +193,9 @@ MEHAS_PROTO_INLINE int mehas_e2e_counter_(uint32_t counter, mehas_rx_track_t *tr
     return MEHAS_RX_OK;
 }
 
-/* mehas_e2e_check for f and stats not NULL (track may be). */
-MEHAS_PROTO_INLINE int mehas_e2e_check_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
-{
-    if (f->dlc != 8u) {
-        mehas_sat_inc_(&stats->bad_dlc, 1u);
-        return MEHAS_RX_BAD_DLC;
-    }
-    if (mehas_e2e_crc_(f->id, f->data) != f->data[0]) {
-        mehas_sat_inc_(&stats->crc_errors, 1u);
-        return MEHAS_RX_CRC;
-    }
-    return mehas_e2e_counter_((uint32_t)f->data[1] & 0x0Fu, track, stats); /* mehas_frame_counter */
-}
-
-/* mehas_e2e_check_ of f's payload given as its two little-endian words lo = data[0..3],
- * hi = data[4..7] (mehas_le32_), for a receive path that unpacks from the same words. */
+/* mehas_e2e_check for f and stats not NULL (track may be), with f's payload given as its two
+ * little-endian words lo = data[0..3], hi = data[4..7] (mehas_le32_), for a receive path that
+ * unpacks from the same words. */
 MEHAS_PROTO_INLINE int mehas_e2e_check_w_(const mehas_frame_t *f, uint32_t lo, uint32_t hi, mehas_rx_track_t *track,
                                           mehas_rx_stats_t *stats)
 {
@@ -232,6 +208,12 @@ MEHAS_PROTO_INLINE int mehas_e2e_check_w_(const mehas_frame_t *f, uint32_t lo, u
         return MEHAS_RX_CRC;
     }
     return mehas_e2e_counter_((lo >> 8) & 0x0Fu, track, stats);
+}
+
+/* mehas_e2e_check for f and stats not NULL (track may be). */
+MEHAS_PROTO_INLINE int mehas_e2e_check_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats)
+{
+    return mehas_e2e_check_w_(f, mehas_le32_(&f->data[0]), mehas_le32_(&f->data[4]), track, stats);
 }
 
 /* Bit fields (mehas_proto.c describes them): the low len bits (1..32), the field of len bits at
@@ -283,18 +265,6 @@ MEHAS_PROTO_INLINE int32_t mehas_bits_from_wire_(int32_t w, uint32_t k)
     return w * (int32_t)(1u << k);
 }
 
-/* z1..z3 of a STATE payload into m, by the generated layout (every STATE signal is signed). */
-MEHAS_PROTO_INLINE void mehas_unpack_state_(const mehas_frame_t *f, mehas_state_msg_t *m)
-{
-    static const mehas_sig_layout_t lay[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
-#define MEHAS_STATE_SIG_(i) \
-    mehas_bits_from_wire_(mehas_bits_sign_extend_(mehas_bits_get_(f->data, lay[i].start, lay[i].len), lay[i].len), lay[i].shift)
-    m->z1_m_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z1);
-    m->z2_m_s_q24 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z2);
-    m->z3_m_s2_q16 = MEHAS_STATE_SIG_(MEHAS_SIG_STATE_Z3);
-#undef MEHAS_STATE_SIG_
-}
-
 /* The field of len bits at start (start + len <= 64) of the payload lo | hi << 32: constant start
  * and len fold it to a shift and a mask of one word, or of both for a field across them. */
 MEHAS_PROTO_INLINE uint32_t mehas_bits_get_w_(uint32_t lo, uint32_t hi, uint32_t start, uint32_t len)
@@ -327,7 +297,8 @@ MEHAS_PROTO_INLINE int32_t mehas_bits_signed_w_(uint32_t lo, uint32_t hi, uint32
     return mehas_bits_from_wire_(mehas_bits_sign_extend_(raw, len), k);
 }
 
-/* mehas_unpack_state_ of a payload given as its two little-endian words (mehas_e2e_check_w_). */
+/* z1..z3 of a STATE payload given as its two little-endian words (mehas_e2e_check_w_) into m, by
+ * the generated layout (every STATE signal is signed). */
 MEHAS_PROTO_INLINE void mehas_unpack_state_w_(uint32_t lo, uint32_t hi, mehas_state_msg_t *m)
 {
     static const mehas_sig_layout_t lay[MEHAS_SIG_STATE_COUNT] = MEHAS_LAYOUT_STATE;
@@ -338,13 +309,20 @@ MEHAS_PROTO_INLINE void mehas_unpack_state_w_(uint32_t lo, uint32_t hi, mehas_st
 #undef MEHAS_STATE_SIG_
 }
 
-/* mehas_rx_state. */
+/* z1..z3 of a STATE frame into m: the node's receive path reads the same two words. */
+MEHAS_PROTO_INLINE void mehas_unpack_state_(const mehas_frame_t *f, mehas_state_msg_t *m)
+{
+    mehas_unpack_state_w_(mehas_le32_(&f->data[0]), mehas_le32_(&f->data[4]), m);
+}
+
+/* mehas_rx_state: the check and the unpack of the node's receive path, on the same two words. */
 MEHAS_PROTO_INLINE int mehas_rx_state_(const mehas_frame_t *f, mehas_rx_track_t *track, mehas_rx_stats_t *stats,
                                        mehas_state_msg_t *m)
 {
-    const int rc = mehas_e2e_check_(f, track, stats);
+    const uint32_t lo = mehas_le32_(&f->data[0]), hi = mehas_le32_(&f->data[4]);
+    const int rc = mehas_e2e_check_w_(f, lo, hi, track, stats);
     if (rc == MEHAS_RX_OK) {
-        mehas_unpack_state_(f, m);
+        mehas_unpack_state_w_(lo, hi, m);
     }
     return rc;
 }
