@@ -343,25 +343,15 @@ static int node_has_nbr_zero(const mehas_node_t *n)
     return 0;
 }
 
-/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step,
- * mehas_node_rx_tick_next_), divided otherwise, so a period pays no division. */
-static void rx_tick_set(mehas_node_t *n, uint32_t t)
+/* The division side of mehas_node_rx_tick_set_ (mehas_node.h): t that does not follow. */
+void mehas_node_rx_tick_div_(mehas_node_t *n, uint32_t t)
 {
-    if (t == n->rx_tick_now + 1u && t != 0u) {
-        mehas_node_rx_tick_next_(n);
-        return;
-    }
     if (t != n->rx_tick_now) {
         n->rx_b = t / n->divider;
         n->rx_phase = t - n->rx_b * n->divider;
         n->rx_bm = (uint8_t)(n->rx_b % MEHAS_COUNTER_MOD);
     }
     n->rx_tick_now = t;
-}
-
-void mehas_node_rx_tick_set_(mehas_node_t *n, uint32_t t)
-{
-    rx_tick_set(n, t);
 }
 
 static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now_us, mehas_node_out_t *out)
@@ -420,7 +410,7 @@ static void handle_run_cmd(mehas_node_t *n, const mehas_frame_t *f, uint64_t now
         n->t0_tick = c.t0_tick;
         n->k = 0u;
         n->stepped = 0u;
-        rx_tick_set(n, 0u); /* not stepped yet: frames are read against period 0 */
+        mehas_node_rx_tick_set_(n, 0u); /* not stepped yet: frames are read against period 0 */
         n->periods_run = 0u;
         n->state = MEHAS_NODE_RUNNING;
         queue_status(n, now_us, out);

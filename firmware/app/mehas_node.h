@@ -312,11 +312,11 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_poll_inline(mehas_node_t *n, ui
     }
 }
 
-/* Internal (mehas_node.c): the rare parts of a period, out of line. rx_tick_set_: rx_tick_now = t
- * and the quotients kept with it, from any t; pending_due_: the held-back states due at k_run to
- * the core; nbr_stale_: the loss policy for a stale neighbour (1: faulted); broadcast_: queues
- * STATE_S and STATE of st. */
-void mehas_node_rx_tick_set_(mehas_node_t *n, uint32_t t);
+/* Internal (mehas_node.c): the rare parts of a period, out of line. rx_tick_div_: rx_tick_now = t
+ * and the quotients kept with it, divided from any t; pending_due_: the held-back states due at
+ * k_run to the core; nbr_stale_: the loss policy for a stale neighbour (1: faulted); broadcast_:
+ * queues STATE_S and STATE of st. */
+void mehas_node_rx_tick_div_(mehas_node_t *n, uint32_t t);
 void mehas_node_pending_due_(mehas_node_t *n, uint32_t k_run);
 int mehas_node_nbr_stale_(mehas_node_t *n, const mehas_output_t *o, mehas_node_out_t *out);
 void mehas_node_broadcast_(mehas_node_t *n, uint32_t k_run, const mehas_state_msg_t *st, mehas_node_out_t *out);
@@ -330,6 +330,17 @@ static inline MEHAS_NODE_INLINE_ void mehas_node_rx_tick_next_(mehas_node_t *n)
         n->rx_bm = (uint8_t)(n->rx_bm + 1u == MEHAS_COUNTER_MOD ? 0u : n->rx_bm + 1u);
     }
     n->rx_tick_now++;
+}
+
+/* rx_tick_now = t (mehas_node_t): counted on from the last value when t follows it (each step),
+ * divided otherwise, so a period pays no division. */
+static inline MEHAS_NODE_INLINE_ void mehas_node_rx_tick_set_(mehas_node_t *n, uint32_t t)
+{
+    if (t == n->rx_tick_now + 1u && t != 0u) {
+        mehas_node_rx_tick_next_(n);
+    } else {
+        mehas_node_rx_tick_div_(n, t);
+    }
 }
 
 /* Neighbour loss: the core drops a neighbour whose data is older than nbr_timeout_us
@@ -367,11 +378,7 @@ static inline MEHAS_NODE_INLINE_ int32_t mehas_node_step_period_inline(mehas_nod
     }
     n->k = k_run;
     n->stepped = 1u;
-    if (k_run + 1u == n->rx_tick_now + 1u && k_run + 1u != 0u) {
-        mehas_node_rx_tick_next_(n);
-    } else {
-        mehas_node_rx_tick_set_(n, k_run + 1u);
-    }
+    mehas_node_rx_tick_set_(n, k_run + 1u);
     n->periods_run++;
     u = n->last_out.u_V_q24;
     if (mehas_node_check_neighbours_(n, k_run, out) != 0) {
