@@ -46,20 +46,22 @@ static int w_configure(void *c, const mehas_params_t *p)
     return rc;
 }
 static int w_reset(void *c) { return inner->reset(c); }
-static int w_nbr_update(void *c, const mehas_state_msg_t *m)
+/* an M line for a neighbour message delivered to the traced node's core (either update call) */
+static void trace_msg(const void *c, const mehas_state_msg_t *m)
 {
     if (c == target_ctl) {
         fprintf(out_f, "M %u %u %d %d %d %d\n", (unsigned)m->tick, (unsigned)m->node_id, (int)m->z1_m_q24,
                 (int)m->z2_m_s_q24, (int)m->z3_m_s2_q16, (int)m->s_m_s3_q8);
     }
+}
+static int w_nbr_update(void *c, const mehas_state_msg_t *m)
+{
+    trace_msg(c, m);
     return inner->nbr_update(c, m);
 }
 static int w_nbr_update_slot(void *c, uint32_t slot, const mehas_state_msg_t *m)
 {
-    if (c == target_ctl) {
-        fprintf(out_f, "M %u %u %d %d %d %d\n", (unsigned)m->tick, (unsigned)m->node_id, (int)m->z1_m_q24,
-                (int)m->z2_m_s_q24, (int)m->z3_m_s2_q16, (int)m->s_m_s3_q8);
-    }
+    trace_msg(c, m);
     return inner->nbr_update_slot(c, slot, m);
 }
 static int w_step(void *c, uint32_t tick, const mehas_sensors_t *in, mehas_output_t *o, mehas_state_msg_t *st)

@@ -410,6 +410,15 @@ int mehas_ctl_reset(mehas_ctl_t *ctl)
     return MEHAS_OK;
 }
 
+/* Keeps msg in n when n holds nothing yet or msg is newer (wrap-safe): the latest sample only. */
+CTL_INLINE void nbr_store(mehas_nbr_t *n, const mehas_state_msg_t *msg)
+{
+    if (n->valid == 0u || (int32_t)(msg->tick - n->msg.tick) > 0) {
+        n->msg = *msg;
+        n->valid = 1u;
+    }
+}
+
 int mehas_ctl_nbr_update(mehas_ctl_t *ctl, const mehas_state_msg_t *msg)
 {
     uint32_t k;
@@ -422,11 +431,7 @@ int mehas_ctl_nbr_update(mehas_ctl_t *ctl, const mehas_state_msg_t *msg)
     for (k = 0; k < ctl->n_nbrs; k++) {
         mehas_nbr_t *n = &ctl->nbr[k];
         if (n->id == msg->node_id) {
-            /* wrap-safe "newer than": keep the latest sample only */
-            if (n->valid == 0u || (int32_t)(msg->tick - n->msg.tick) > 0) {
-                n->msg = *msg;
-                n->valid = 1u;
-            }
+            nbr_store(n, msg);
             return MEHAS_OK;
         }
     }
@@ -435,7 +440,6 @@ int mehas_ctl_nbr_update(mehas_ctl_t *ctl, const mehas_state_msg_t *msg)
 
 int mehas_ctl_nbr_update_slot(mehas_ctl_t *ctl, uint32_t slot, const mehas_state_msg_t *msg)
 {
-    mehas_nbr_t *n;
     if (ctl == 0 || msg == 0) {
         return MEHAS_ERR_ARG;
     }
@@ -447,12 +451,7 @@ int mehas_ctl_nbr_update_slot(mehas_ctl_t *ctl, uint32_t slot, const mehas_state
          * id above 127): the search, so the result is mehas_ctl_nbr_update's */
         return mehas_ctl_nbr_update(ctl, msg);
     }
-    n = &ctl->nbr[slot];
-    /* wrap-safe "newer than", as in mehas_ctl_nbr_update */
-    if (n->valid == 0u || (int32_t)(msg->tick - n->msg.tick) > 0) {
-        n->msg = *msg;
-        n->valid = 1u;
-    }
+    nbr_store(&ctl->nbr[slot], msg);
     return MEHAS_OK;
 }
 
