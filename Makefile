@@ -135,13 +135,15 @@ $(BIN)/mehas-bench: tools/bench/mehas_bench.c $(SIL_LIB) $(SCN_SRC) $(PLANT_SRC)
 ARM_WARN := -std=c99 -Wall -Wextra -Werror -Wconversion -Wsign-conversion -Wshadow -pedantic -Os -ffunction-sections -fdata-sections
 M0_FLAGS := -mcpu=cortex-m0plus -mthumb -DMEHAS_NUMERIC_FIXED
 # The Cortex-M0+ objects are compiled by M0_CC and linked by arm-none-eabi-gcc (newlib-nano,
-# libgcc). The default is clang (target thumbv6m-none-eabi, newlib's headers, the AAPCS's short
-# enums of arm-none-eabi): for the fixed step its Thumb-1 code is about 9 % fewer estimated
-# cycles than GCC 12's (docs/targets-perf.md, round 7). `make cross M0_CC=arm-none-eabi-gcc`
-# builds them with GCC; the fixed core compiles warning-free with both (test-cross).
+# libgcc). The default is clang (target thumbv6m-none-eabi, newlib's headers, the short enums of
+# the arm-none-eabi ABI, r7 free for the code): for the fixed step its Thumb-1 code takes about
+# 12 % fewer estimated cycles than GCC 12's (docs/targets-perf.md, round 8). `make cross
+# M0_CC=arm-none-eabi-gcc` builds them with GCC; the sources compile warning-free with both
+# (test-cross).
 M0_CC ?= clang
 ARM_SYSROOT = $(realpath $(dir $(shell $(ARM_CC) -print-file-name=libc.a))..)
-M0_CCX = $(M0_CC) $(if $(findstring clang,$(notdir $(M0_CC))),--target=thumbv6m-none-eabi --sysroot=$(ARM_SYSROOT) -fshort-enums -fomit-frame-pointer)
+M0_CLANG_FLAGS = --target=thumbv6m-none-eabi --sysroot=$(ARM_SYSROOT) -fshort-enums -fomit-frame-pointer
+M0_CCX = $(M0_CC) $(if $(findstring clang,$(notdir $(M0_CC))),$(M0_CLANG_FLAGS))
 # an M0+ object's first prerequisite (order-only): the compiler is there, or the build says how
 .PHONY: m0-cc-check
 m0-cc-check:

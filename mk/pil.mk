@@ -57,7 +57,7 @@ test-cross: test-cross-allowlist
 
 # The M0+ objects ship from M0_CC; the fixed core, the codec and the node must still compile
 # warning-free with the other Cortex-M0+ compiler (arm-none-eabi-gcc and clang both stay usable).
-M0_OTHER_CC = $(if $(findstring clang,$(notdir $(M0_CC))),$(ARM_CC),clang --target=thumbv6m-none-eabi --sysroot=$(ARM_SYSROOT) -fshort-enums)
+M0_OTHER_CC = $(if $(findstring clang,$(notdir $(M0_CC))),$(ARM_CC),clang $(M0_CLANG_FLAGS))
 .PHONY: test-cross-m0-other
 test-cross-m0-other:
 	@mkdir -p $(BUILD)/arm/m0-other
