@@ -951,9 +951,14 @@ static void test_crc_table(void)
                 seed = seed * 1103515245u + 12345u;
                 d[k] = (uint8_t)(seed >> 16);
             }
-            bad += mehas_e2e_crc_w_(i, mehas_le32_(&d[0]), mehas_le32_(&d[4])) != mehas_e2e_crc(i, d);
+            /* against the CRC-8 of [id lo, id hi, data[1..7]] byte by byte (mehas_e2e_crc is the
+             * word form itself) */
+            b[0] = (uint8_t)(i & 0xFFu);
+            b[1] = (uint8_t)(i >> 8);
+            memcpy(&b[2], &d[1], 7u);
+            bad += mehas_e2e_crc_w_(i, mehas_le32_(&d[0]), mehas_le32_(&d[4])) != mehas_crc8_j1850(b, 9u);
         }
-        CHECK_MSG(bad == 0u, "mehas_e2e_crc_w_ differs from mehas_e2e_crc for id 0x%03x", (unsigned)i);
+        CHECK_MSG(bad == 0u, "mehas_e2e_crc_w_ differs from the CRC-8 of id and payload for id 0x%03x", (unsigned)i);
     }
 }
 
@@ -1015,10 +1020,12 @@ static void test_rx_state(void)
             memset(&m_ref, 0x55, sizeof m_ref);
             r_ref = mehas_e2e_check(&f, &tr_ref, &st_ref);
             if (r_ref == MEHAS_RX_OK) {
-                mehas_unpack_state(&f, &o);
-                m_ref.z1_m_q24 = o.z1_m_q24;
-                m_ref.z2_m_s_q24 = o.z2_m_s_q24;
-                m_ref.z3_m_s2_q16 = o.z3_m_s2_q16;
+                /* the fields decoded bit by bit (test_state's layout), not by the codec's unpack:
+                 * mehas_unpack_state is the word path itself */
+                const uint64_t fw = frame_word(&f);
+                m_ref.z1_m_q24 = (int32_t)(field_s(fw, 12u, 20u) * ((int64_t)1 << 5));
+                m_ref.z2_m_s_q24 = (int32_t)(field_s(fw, 32u, 16u) * ((int64_t)1 << 11));
+                m_ref.z3_m_s2_q16 = (int32_t)(field_s(fw, 48u, 16u) * ((int64_t)1 << 8));
             }
             r_rx = mehas_rx_state(&f, &tr_rx, &st_rx, &m);
             agree += (r_ref == r_rx && memcmp(&m_ref, &m, sizeof m) == 0 && memcmp(&tr_ref, &tr_rx, sizeof tr_ref) == 0 &&
